@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# Sets up a fresh Debian 12 machine for mtc and builds it.
+#
+#   bash deploy/setup.sh            install packages (skips installed ones) + build
+#   bash deploy/setup.sh test       ... then run the whole test suite (ctest)
+#   bash deploy/setup.sh demo       ... then run the main job (deploy/demo.sh)
+#   bash deploy/setup.sh bench      ... plus the benchmark references (PyTorch)
+#
+# Environment: MTC_BUILD_DIR (default ./build), MTC_BUILD_TYPE (Release),
+# MTC_JOBS (default: nproc), MTC_SKIP_APT=1 to skip package installation.
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$here"
+mode="${1:-build}"
+build_dir="${MTC_BUILD_DIR:-$here/build}"
+build_type="${MTC_BUILD_TYPE:-Release}"
+jobs="${MTC_JOBS:-$(nproc)}"
+
+# Every Debian package the project needs to build, test and run.
+packages=(
+  build-essential cmake ninja-build pkg-config ccache git
+  libprotobuf-dev protobuf-compiler
+  libzmq3-dev cppzmq-dev libsodium-dev
+  libeigen3-dev libspdlog-dev libfmt-dev libsqlite3-dev libgtest-dev libgmock-dev
+  libpugixml-dev
+  sumo sumo-tools python3
+  gnuplot-nox
+)
+bench_packages=(python3-torch libopenblas0-pthread)
+
+log() { printf '\033[1m[setup]\033[0m %s\n' "$*" >&2; }
+
+install_packages() {
+  local missing=()
+  for p in "$@"; do
+    if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+      missing+=("$p")
+    fi
+  done
+  if [ ${#missing[@]} -eq 0 ]; then
+    log "all ${#} packages already installed"
+    return
+  fi
+  log "installing ${missing[*]}"
+  local sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  export DEBIAN_FRONTEND=noninteractive
+  # apt-get update once per machine (or when the lists are missing).
+  if [ ! -f /var/lib/apt/periodic/mtc-updated ] || [ -z "$(ls -A /var/lib/apt/lists 2>/dev/null | grep -v lock)" ]; then
+    $sudo apt-get update -qq
+    $sudo mkdir -p /var/lib/apt/periodic && $sudo touch /var/lib/apt/periodic/mtc-updated
+  fi
+  $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+}
+
+if [ "${MTC_SKIP_APT:-0}" != "1" ]; then
+  install_packages "${packages[@]}"
+  [ "$mode" != "bench" ] || install_packages "${bench_packages[@]}"
+fi
+
+export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
+
+log "configuring $build_dir ($build_type)"
+cmake -S "$here" -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE="$build_type" >/dev/null
+log "building with $jobs jobs"
+cmake --build "$build_dir" -j "$jobs"
+
+case "$mode" in
+  build) ;;
+  test)
+    log "running tests"
+    cd "$build_dir"
+    ctest --output-on-failure -j "$jobs" --timeout 600
+    ;;
+  demo)
+    MTC_BUILD_DIR="$build_dir" bash "$here/deploy/demo.sh"
+    ;;
+  bench)
+    for b in "$build_dir"/bin/mtc-bench-*; do
+      [ -x "$b" ] && { log "running $b"; "$b"; }
+    done
+    ;;
+  *)
+    echo "usage: deploy/setup.sh [build|test|demo|bench]" >&2
+    exit 2
+    ;;
+esac

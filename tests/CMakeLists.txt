@@ -1,0 +1,44 @@
+# One GoogleTest binary per module, in tests/<module>/. Each is added when
+# present. mtc_add_gtest(NAME SOURCES ... LIBS ... [LABELS ...]) builds one
+# test binary and registers its tests with CTest.
+include(GoogleTest)
+
+function(mtc_add_gtest name)
+  cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main mtc_warnings)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+  if(NOT T_TIMEOUT)
+    set(T_TIMEOUT 120)
+  endif()
+  set(props TIMEOUT ${T_TIMEOUT}
+    ENVIRONMENT "MTC_SOURCE_DIR=${PROJECT_SOURCE_DIR};MTC_BINARY_DIR=${PROJECT_BINARY_DIR}")
+  if(T_LABELS)
+    list(APPEND props LABELS "${T_LABELS}")
+  endif()
+  gtest_discover_tests(${name}
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+    DISCOVERY_TIMEOUT 60
+    PROPERTIES ${props})
+endfunction()
+
+# cli smoke tests: every executable answers --help and --version with exit 0.
+function(mtc_add_cli_smoke target)
+  add_test(NAME cli.${target}.help COMMAND ${target} --help)
+  add_test(NAME cli.${target}.version COMMAND ${target} --version)
+  set_tests_properties(cli.${target}.help PROPERTIES PASS_REGULAR_EXPRESSION "usage: ")
+  set_tests_properties(cli.${target}.version PROPERTIES PASS_REGULAR_EXPRESSION "${PROJECT_VERSION}")
+endfunction()
+
+file(GLOB MTC_TEST_DIRS LIST_DIRECTORIES true ${CMAKE_CURRENT_SOURCE_DIR}/*)
+foreach(dir ${MTC_TEST_DIRS})
+  if(IS_DIRECTORY ${dir} AND EXISTS ${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()
+
+foreach(exe mtc mtc-server mtc-worker mtc-learner mtc-scenarios)
+  if(TARGET ${exe})
+    mtc_add_cli_smoke(${exe})
+  endif()
+endforeach()
