@@ -1,0 +1,144 @@
+// The paper's POMDP over the simulator seam (ARCHITECTURE.md "Environment"
+// and "Metrics"). One Env drives one Simulator; one episode at a time.
+//
+// Per step: the current RVs' speed commands clamp(v + a·dt, 0, allowed) are
+// sent, the simulator advances, departed vehicles become RVs with probability
+// P_rv (seeded: same seed => same assignment), HVs/RVs get their vType and
+// speed mode, collisions/arrivals/zone exits are counted, the global reward is
+// computed, the next observations are built, and one transition per RV of the
+// previous step is emitted: done=1 when it left the network, truncated=1 when
+// the episode hit its step limit (or the RV vanished into a teleport).
+//
+// Not thread-safe. Errors from the simulator end the episode (the caller
+// reports it failed and Closes).
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <random>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "common/status.h"
+#include "mtc/v1/eval.pb.h"
+#include "mtc/v1/rollout.pb.h"
+#include "worker/observation.h"
+#include "worker/reward.h"
+#include "worker/scenario.h"
+#include "worker/simulator.h"
+
+namespace mtc::worker {
+
+// How vehicles treat junctions.
+enum class TrafficRules {
+  kNoRightOfWay,  // RL and NoTL: lights held all-green, right of way dropped
+  kSignals,       // TL: static signal programs, SUMO's default speed mode
+};
+
+struct EnvConfig {
+  double step_length_s = 1.0;
+  ObservationConfig observation;
+  RewardConfig reward;
+  double action_limit = 10.0;  // |a| <= this (m/s^2)
+  // Collisions (recorded with every result): collided vehicles stand still
+  // for stoptime, then SUMO removes them (--collision.action remove).
+  double collision_stoptime_s = 10.0;
+  std::string collision_action = "remove";
+  double time_to_teleport_s = 300.0;
+  int hv_speed_mode = 7;   // no right-of-way checks (upstream value)
+  int rv_speed_mode = 39;  // safe speed, accel/decel bounds, ignore junction priority
+  std::vector<std::string> extra_sumo_args;
+};
+
+struct EpisodeSpec {
+  double penetration = 0;  // P_rv
+  uint64_t seed = 0;       // SUMO seed and RV assignment seed
+  TrafficRules rules = TrafficRules::kNoRightOfWay;
+  int max_steps = 1000;
+};
+
+// Per-episode metric sums; see Env::Metrics for the definitions.
+struct MetricSums {
+  int steps = 0;
+  int counted_steps = 0;      // steps with at least one vehicle in the network
+  double wait_mean_sum = 0;   // sum over counted steps of mean current waiting time
+  double throughput_sum = 0;  // sum over counted steps of arrived / in-network
+  uint64_t departed = 0, arrived = 0, collisions = 0, collided_vehicles = 0, teleports = 0;
+  double trip_wait_sum = 0;   // accumulated waiting of arrived (non-collided) trips
+  double return_sum = 0;      // sum of the global reward over steps
+};
+
+class Env {
+ public:
+  // `sim` must outlive the Env.
+  Env(Simulator* sim, EnvConfig config);
+  ~Env();
+
+  // Starts an episode of `scenario` (the simulator is (re)started). Errors
+  // from SUMO (bad files, options) are returned; no episode is then running.
+  Status Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec);
+  // Applies `actions` (act_dim=1 x rv_count(); checked) to the current RVs,
+  // advances one step and appends the finished transitions to *out unless
+  // null (obs_dim/act_dim are set, ids are left to the caller). Internal with
+  // SUMO's message on a simulator error.
+  Status Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out);
+  // Closes the simulation (no-op when none is running).
+  void Close();
+
+  bool running() const { return running_; }
+  bool episode_over() const { return sums_.steps >= spec_.max_steps; }
+  int steps() const { return sums_.steps; }
+  // RVs to act now and their observations (obs_dim x rv_count, column j = rv_ids()[j]).
+  const std::vector<std::string>& rv_ids() const { return rv_ids_; }
+  int rv_count() const { return static_cast<int>(rv_ids_.size()); }
+  const Eigen::MatrixXf& observations() const { return obs_; }
+  int obs_dim() const { return config_.observation.dim(); }
+  const RewardTerms& last_reward() const { return last_reward_; }
+  int vehicles_in_network() const { return static_cast<int>(states_.size()); }
+  const MetricSums& sums() const { return sums_; }
+  const EnvConfig& config() const { return config_; }
+
+  // Metrics of the episode so far:
+  //  avg_wait_s: mean over steps of the mean current waiting time of the
+  //    vehicles in the network (the paper's); throughput_rate: mean over steps
+  //    of arrivals this step / vehicles in the network after it (the paper's).
+  //    Both skip steps with an empty network.
+  //  arrivals_per_hour: arrivals / simulated hours; mean_trip_wait_s: per
+  //    arrived trip, seconds spent at speed < 0.1 m/s (counted by the worker:
+  //    SUMO's accumulated waiting time forgets after 100 s).
+  //  collisions: collision events (a collider/victim pair with at least one
+  //    vehicle not collided before); collisions_per_1000: per 1000 departed.
+  //  Arrivals exclude vehicles removed after a collision.
+  //  not_inserted: vehicles waiting for insertion now (needs a running sim).
+  mtc::v1::EpisodeMetrics Metrics();
+
+ private:
+  struct Record {
+    bool is_rv = false;
+    bool in_zone = false;
+    bool collided = false;
+    double trip_wait_s = 0;
+  };
+  bool InZone(double x, double y) const;
+
+  Simulator* sim_;
+  EnvConfig config_;
+  EpisodeSpec spec_;
+  ScenarioInfo scenario_;
+  ObservationBuilder builder_;
+  std::mt19937_64 rv_rng_;
+  bool running_ = false;
+  std::unordered_map<std::string, Record> records_;
+  std::vector<VehicleState> states_;
+  std::vector<Kinematics> kin_;
+  std::vector<int> rv_index_;          // indices of RVs into states_
+  std::vector<std::string> rv_ids_;
+  Eigen::MatrixXf obs_;
+  std::unordered_map<std::string, int> rv_col_;  // scratch: id -> column of obs_
+  StepEvents events_;
+  RewardTerms last_reward_;
+  MetricSums sums_;
+};
+
+}  // namespace mtc::worker

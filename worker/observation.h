@@ -1,0 +1,63 @@
+// The RV observation of ARCHITECTURE.md "Environment", made exact.
+//
+// Ego frame: y points along the ego's heading (forward), x to its right.
+// SUMO's angle θ is clockwise from north, so forward = (sin θ, cos θ) and
+// right = (cos θ, -sin θ) in network coordinates. Velocities are speed along
+// each vehicle's own heading; relative velocity is v_other - v_ego, rotated
+// into the ego frame.
+//
+// A vehicle is in the front region when 0 <= y <= front_m and |x| <= lateral_m,
+// in the rear region when -rear_m <= y < 0 and |x| <= lateral_m. Within each
+// region the nearest (Euclidean distance) come first; at most front_slots and
+// rear_slots are kept. Each slot is (x / lateral_m, y / region length,
+// vx / max_speed, vy / max_speed), each clipped to [-1, 1]. Front slots come
+// first, then rear slots. Missing front slots are (1, 1, 1, 1), missing rear
+// slots (-1, -1, -1, -1). With the defaults: 10 front + 5 rear = 60 floats.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <vector>
+
+namespace mtc::worker {
+
+struct ObservationConfig {
+  double front_m = 50;   // d_f
+  double rear_m = 20;    // d_b
+  double lateral_m = 5;  // d
+  int front_slots = 10;  // N_f
+  int rear_slots = 5;    // N_b
+  double max_speed = 0;  // velocity normalizer (m/s); 0: the scenario's fastest lane
+  int dim() const { return 4 * (front_slots + rear_slots); }
+};
+
+// Position and velocity of one vehicle, as the observation needs it.
+struct Kinematics {
+  double x = 0, y = 0;
+  double angle_deg = 0;
+  double speed = 0;
+};
+
+// Builds observations for vehicles `egos` (indices into `all`) against every
+// other vehicle in `all`, using a uniform grid for the neighbour search.
+// Reusable (keeps its buffers); not thread-safe.
+class ObservationBuilder {
+ public:
+  explicit ObservationBuilder(ObservationConfig config);
+  const ObservationConfig& config() const { return config_; }
+  // *out is resized to dim() x egos.size(); column j is egos[j]'s observation.
+  // config.max_speed must be > 0 (checked).
+  void Build(const std::vector<Kinematics>& all, const std::vector<int>& egos, Eigen::MatrixXf* out);
+
+ private:
+  struct Candidate {
+    float dist2, x, y, vx, vy;
+  };
+  ObservationConfig config_;
+  double cell_m_;
+  std::vector<std::pair<int64_t, int>> cells_;  // (cell key, vehicle) sorted by key
+  std::vector<double> vx_, vy_, fx_, fy_;
+  std::vector<Candidate> front_, rear_;
+};
+
+}  // namespace mtc::worker

@@ -1,0 +1,37 @@
+// Evaluation episodes: one scenario, one method, one seed -> EpisodeMetrics.
+#pragma once
+
+#include <string>
+
+#include "mtc/v1/eval.pb.h"
+#include "worker/actions.h"
+#include "worker/env.h"
+#include "worker/scenario.h"
+#include "worker/simulator.h"
+
+namespace mtc::worker {
+
+struct EvalRequest {
+  // "notl" (0 % RV, lights off, no right of way), "tl" (0 % RV, static
+  // signals, SUMO's default driving), "random" or "policy" (P_rv RVs, lights
+  // off, no right of way).
+  std::string method = "notl";
+  double penetration = 0;  // ignored (0) for notl and tl
+  uint64_t seed = 0;
+  int steps = 3000;
+  std::string policy_ref;  // recorded in the metrics
+};
+
+// Method name check: InvalidArgument unless notl|tl|random|policy.
+Status ValidateMethod(const std::string& method);
+
+// Runs one evaluation episode. `actions` chooses the RVs' actions (required
+// for random/policy, ignored for notl/tl). Never fails as a call: a SUMO error
+// (at start or mid-episode) gives metrics with failed=true and error set to
+// SUMO's message, and the simulator is closed, ready for the next episode.
+// Blocking (simulates the whole horizon).
+mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
+                                       const ScenarioInfo& scenario, const EvalRequest& request,
+                                       ActionSource* actions);
+
+}  // namespace mtc::worker

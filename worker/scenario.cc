@@ -1,0 +1,163 @@
+#include "worker/scenario.h"
+
+#include <google/protobuf/util/json_util.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <map>
+
+#include "common/file_util.h"
+
+namespace mtc::worker {
+namespace fs = std::filesystem;
+namespace {
+
+// Value of attribute `name` inside one XML start tag, or "" when absent.
+std::string Attr(std::string_view tag, std::string_view name) {
+  size_t pos = 0;
+  while (true) {
+    pos = tag.find(name, pos);
+    if (pos == std::string_view::npos) return "";
+    const bool starts = pos > 0 && (tag[pos - 1] == ' ' || tag[pos - 1] == '\t' ||
+                                    tag[pos - 1] == '\n' || tag[pos - 1] == '\r');
+    const size_t eq = pos + name.size();
+    if (starts && eq + 1 < tag.size() && tag[eq] == '=' && (tag[eq + 1] == '"' || tag[eq + 1] == '\'')) {
+      const char quote = tag[eq + 1];
+      const size_t end = tag.find(quote, eq + 2);
+      if (end == std::string_view::npos) return "";
+      return std::string(tag.substr(eq + 2, end - eq - 2));
+    }
+    pos = eq;
+  }
+}
+
+struct NetSummary {
+  std::map<std::string, std::pair<double, double>> junctions;  // non-dead-end
+  double max_lane_speed = 0;
+  int lanes = 0;
+  bool has_signals = false;
+};
+
+// Scans a SUMO .net.xml for junction positions and lane speeds.
+StatusOr<NetSummary> ScanNet(const std::string& path) {
+  StatusOr<std::string> text = ReadFile(path);
+  if (!text.ok()) return text.status();
+  std::string_view s = *text;
+  if (s.find("<net") == std::string_view::npos) return DataLoss(path + ": not a SUMO network (no <net>)");
+  NetSummary out;
+  auto each_tag = [&](std::string_view open, auto&& fn) {
+    size_t pos = 0;
+    while ((pos = s.find(open, pos)) != std::string_view::npos) {
+      const size_t end = s.find('>', pos);
+      if (end == std::string_view::npos) break;
+      fn(s.substr(pos, end - pos));
+      pos = end;
+    }
+  };
+  each_tag("<junction ", [&](std::string_view tag) {
+    const std::string type = Attr(tag, "type");
+    if (type == "internal" || type == "dead_end") return;
+    if (type == "traffic_light" || type == "traffic_light_right_on_red" ||
+        type == "traffic_light_unregulated") {
+      out.has_signals = true;
+    }
+    try {
+      out.junctions[Attr(tag, "id")] = {std::stod(Attr(tag, "x")), std::stod(Attr(tag, "y"))};
+    } catch (const std::exception&) {
+    }
+  });
+  each_tag("<lane ", [&](std::string_view tag) {
+    try {
+      out.max_lane_speed = std::max(out.max_lane_speed, std::stod(Attr(tag, "speed")));
+      ++out.lanes;
+    } catch (const std::exception&) {
+    }
+  });
+  if (out.lanes == 0) return DataLoss(path + ": network has no lanes (corrupt or truncated?)");
+  if (out.junctions.empty()) return DataLoss(path + ": network has no junctions besides dead ends");
+  return out;
+}
+
+}  // namespace
+
+StatusOr<ScenarioInfo> LoadScenarioDir(const std::string& dir) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return NotFound("scenario dir " + dir + " does not exist");
+  ScenarioInfo info;
+  info.dir = dir;
+  const fs::path json_path = fs::path(dir) / "scenario.json";
+  if (fs::exists(json_path, ec)) {
+    StatusOr<std::string> text = ReadFile(json_path.string());
+    if (!text.ok()) return text.status();
+    google::protobuf::util::JsonParseOptions opts;
+    opts.ignore_unknown_fields = true;
+    auto st = google::protobuf::util::JsonStringToMessage(*text, &info.scenario, opts);
+    if (!st.ok()) {
+      return DataLoss(json_path.string() + ": not a mtc.v1.Scenario: " + std::string(st.message()));
+    }
+    if (info.scenario.net_path().empty()) return DataLoss(json_path.string() + ": net_path is empty");
+    if (info.scenario.route_path().empty()) return DataLoss(json_path.string() + ": route_path is empty");
+    info.net_path = (fs::path(dir) / info.scenario.net_path()).string();
+    info.route_path = (fs::path(dir) / info.scenario.route_path()).string();
+  } else {
+    std::vector<std::string> nets, routes;
+    for (const auto& entry : fs::directory_iterator(dir, ec)) {
+      const std::string name = entry.path().filename().string();
+      auto ends = [&](const std::string& suffix) {
+        return name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
+      };
+      if (ends(".net.xml")) nets.push_back(entry.path().string());
+      if (ends(".rou.xml")) routes.push_back(entry.path().string());
+    }
+    if (nets.size() != 1 || routes.size() != 1) {
+      return InvalidArgument("scenario dir " + dir +
+                             " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
+                             std::to_string(nets.size()) + " nets, " + std::to_string(routes.size()) +
+                             " route files)");
+    }
+    info.net_path = nets[0];
+    info.route_path = routes[0];
+    info.scenario.set_id(fs::path(dir).filename().string());
+    info.scenario.set_net_path(fs::path(nets[0]).filename().string());
+    info.scenario.set_route_path(fs::path(routes[0]).filename().string());
+  }
+  if (!fs::exists(info.route_path, ec)) return NotFound("route file " + info.route_path + " does not exist");
+  StatusOr<NetSummary> net = ScanNet(info.net_path);
+  if (!net.ok()) return net.status();
+  info.max_lane_speed = net->max_lane_speed;
+  info.has_signals = net->has_signals;
+  info.junctions = static_cast<int>(net->junctions.size());
+
+  const auto& stats = info.scenario.stats();
+  if (stats.zone_radius_m() > 0) {
+    info.zone_x = stats.zone_center_x();
+    info.zone_y = stats.zone_center_y();
+    info.zone_radius_m = stats.zone_radius_m();
+  } else {
+    // The disc around the zone's junctions (named ones when given, else all).
+    std::vector<std::pair<double, double>> pts;
+    for (const auto& id : stats.junction_ids()) {
+      auto it = net->junctions.find(id);
+      if (it != net->junctions.end()) pts.push_back(it->second);
+    }
+    if (pts.empty()) {
+      for (const auto& [id, p] : net->junctions) pts.push_back(p);
+    }
+    double cx = 0, cy = 0;
+    for (const auto& p : pts) {
+      cx += p.first;
+      cy += p.second;
+    }
+    cx /= pts.size();
+    cy /= pts.size();
+    double r = 0;
+    for (const auto& p : pts) r = std::max(r, std::hypot(p.first - cx, p.second - cy));
+    info.zone_x = cx;
+    info.zone_y = cy;
+    info.zone_radius_m = std::max(15.0, r + 10.0);  // margin: junction shapes extend beyond centres
+  }
+  return info;
+}
+
+}  // namespace mtc::worker

@@ -1,0 +1,45 @@
+// The Simulator over libsumo. libsumo is process-global: at most one
+// LibsumoSimulator may be loaded per process at a time (checked). This is the
+// only file pair in mtc that includes libsumo headers.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "worker/simulator.h"
+
+namespace mtc::worker {
+
+class LibsumoSimulator final : public Simulator {
+ public:
+  LibsumoSimulator() = default;
+  ~LibsumoSimulator() override;
+  LibsumoSimulator(const LibsumoSimulator&) = delete;
+  LibsumoSimulator& operator=(const LibsumoSimulator&) = delete;
+
+  Status Start(const SimLaunch& launch) override;
+  void Close() override;
+  bool loaded() const override { return loaded_; }
+  Status Step(StepEvents* events) override;
+  double time_s() const override { return time_s_; }
+  Status GetVehicles(std::vector<VehicleState>* out) override;
+  int PendingCount() override;
+  Status DefineVehicleType(const std::string& id) override;
+  Status SetVehicleType(const std::string& veh, const std::string& type) override;
+  Status SetSpeedMode(const std::string& veh, int mode) override;
+  StatusOr<double> AllowedSpeed(const std::string& veh) override;
+  Status SetSpeed(const std::string& veh, double speed) override;
+  Status HoldLightsGreen() override;
+
+  // The sumo command line of the last Start (argv[0] = "sumo").
+  const std::vector<std::string>& command() const { return command_; }
+  // The command line for the same launch, for the `sumo` binary.
+  static std::vector<std::string> CommandLine(const SimLaunch& launch);
+
+ private:
+  bool loaded_ = false;
+  double time_s_ = 0;
+  std::vector<std::string> command_;
+};
+
+}  // namespace mtc::worker
