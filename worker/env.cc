@@ -149,10 +149,11 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     if (r.is_rv) rv_index_.push_back(static_cast<int>(i));
   }
   const double mean_wait = states_.empty() ? 0.0 : wait_sum / states_.size();
-  if (!states_.empty()) {
+  if (!states_.empty() || arrived_now > 0) {
+    // Vehicles in the network during this step: still there, or arrived.
     ++sums_.counted_steps;
     sums_.wait_mean_sum += mean_wait;
-    sums_.throughput_sum += static_cast<double>(arrived_now) / states_.size();
+    sums_.throughput_sum += static_cast<double>(arrived_now) / (states_.size() + arrived_now);
   }
   last_reward_ = ComputeReward(config_.reward, passed, collided_now, mean_wait);
   sums_.return_sum += last_reward_.total;

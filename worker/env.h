@@ -61,7 +61,7 @@ struct EpisodeSpec {
 // Per-episode metric sums; see Env::Metrics for the definitions.
 struct MetricSums {
   int steps = 0;
-  int counted_steps = 0;      // steps with at least one vehicle in the network
+  int counted_steps = 0;      // steps with at least one vehicle in the network during it
   double wait_mean_sum = 0;   // sum over counted steps of mean current waiting time
   double throughput_sum = 0;  // sum over counted steps of arrived / in-network
   uint64_t departed = 0, arrived = 0, collisions = 0, collided_vehicles = 0, teleports = 0;
@@ -101,9 +101,10 @@ class Env {
 
   // Metrics of the episode so far:
   //  avg_wait_s: mean over steps of the mean current waiting time of the
-  //    vehicles in the network (the paper's); throughput_rate: mean over steps
-  //    of arrivals this step / vehicles in the network after it (the paper's).
-  //    Both skip steps with an empty network.
+  //    vehicles in the network after the step (0 when empty; the paper's);
+  //    throughput_rate: mean over steps of arrivals this step / vehicles in
+  //    the network during it (those still there + those that arrived; the
+  //    paper's). Both skip steps when the network was empty throughout.
   //  arrivals_per_hour: arrivals / simulated hours; mean_trip_wait_s: per
   //    arrived trip, seconds spent at speed < 0.1 m/s (counted by the worker:
   //    SUMO's accumulated waiting time forgets after 100 s).

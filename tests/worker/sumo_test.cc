@@ -1,0 +1,228 @@
+// Real SUMO (libsumo) on networks the tests build with netconvert.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <memory>
+
+#include "nn/mlp.h"
+#include "nn/policy.h"
+#include "tests/worker/test_nets.h"
+#include "worker/rollout.h"
+#include "worker/scenario.h"
+#include "worker/sumo_sim.h"
+
+namespace mtc::worker {
+namespace {
+
+using testing::MakeCross;
+using testing::MakeSignalRoad;
+using testing::TempDir;
+using testing::WriteText;
+namespace fs = std::filesystem;
+
+EvalRequest Req(const std::string& method, double p, uint64_t seed, int steps) {
+  EvalRequest r;
+  r.method = method;
+  r.penetration = p;
+  r.seed = seed;
+  r.steps = steps;
+  return r;
+}
+
+std::shared_ptr<const nn::Policy> RandomPolicy(uint64_t seed) {
+  nn::Mlp actor({60, 32, 32, 2});
+  std::mt19937_64 rng(seed);
+  actor.InitUniform(&rng);
+  auto p = nn::Policy::FromWeights(nn::ToPolicyWeights(actor, 1, 10.0f, 60, 1));
+  EXPECT_TRUE(p.ok()) << p.status().ToString();
+  return std::make_shared<const nn::Policy>(std::move(*p));
+}
+
+void ExpectSameMetrics(const mtc::v1::EpisodeMetrics& a, const mtc::v1::EpisodeMetrics& b) {
+  mtc::v1::EpisodeMetrics x = a, y = b;
+  x.clear_wall_s();
+  y.clear_wall_s();
+  EXPECT_EQ(x.SerializeAsString(), y.SerializeAsString())
+      << x.ShortDebugString() << "\nvs\n" << y.ShortDebugString();
+}
+
+class SumoTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    cross_ = new TempDir();
+    MakeCross(cross_->path(), 400);
+  }
+  static void TearDownTestSuite() {
+    delete cross_;
+    cross_ = nullptr;
+  }
+  static ScenarioInfo Cross() {
+    auto s = LoadScenarioDir(cross_->path().string());
+    EXPECT_TRUE(s.ok()) << s.status().ToString();
+    return *s;
+  }
+  static TempDir* cross_;
+  LibsumoSimulator sim_;
+};
+TempDir* SumoTest::cross_ = nullptr;
+
+TEST_F(SumoTest, PlainDirScenarioHasAZoneAroundTheJunction) {
+  ScenarioInfo s = Cross();
+  EXPECT_EQ(s.junctions, 1);
+  EXPECT_TRUE(s.has_signals);
+  EXPECT_NEAR(s.max_lane_speed, 13.89, 1e-6);
+  EXPECT_GE(s.zone_radius_m, 15.0);
+  EXPECT_LT(s.zone_radius_m, 50.0);
+}
+
+TEST_F(SumoTest, SameSeedSameMetricsRandomAndPolicy) {
+  ScenarioInfo s = Cross();
+  RandomActions r1(9), r2(9);
+  auto a = RunEvalEpisode(&sim_, EnvConfig(), s, Req("random", 0.5, 4, 300), &r1);
+  auto b = RunEvalEpisode(&sim_, EnvConfig(), s, Req("random", 0.5, 4, 300), &r2);
+  ASSERT_FALSE(a.failed()) << a.error();
+  EXPECT_GT(a.departed(), 50u);
+  ExpectSameMetrics(a, b);
+  PolicyActions p1(RandomPolicy(1), true, 4), p2(RandomPolicy(1), true, 4);
+  auto c = RunEvalEpisode(&sim_, EnvConfig(), s, Req("policy", 1.0, 4, 300), &p1);
+  auto d = RunEvalEpisode(&sim_, EnvConfig(), s, Req("policy", 1.0, 4, 300), &p2);
+  ASSERT_FALSE(c.failed()) << c.error();
+  ExpectSameMetrics(c, d);
+  // Another seed gives another episode.
+  RandomActions r3(9);
+  auto e = RunEvalEpisode(&sim_, EnvConfig(), s, Req("random", 0.5, 5, 300), &r3);
+  mtc::v1::EpisodeMetrics x = a, y = e;
+  x.clear_wall_s();
+  y.clear_wall_s();
+  x.clear_seed();
+  y.clear_seed();
+  EXPECT_NE(x.SerializeAsString(), y.SerializeAsString());
+}
+
+TEST_F(SumoTest, SignalsPreventCollisionsThatNoRightOfWayCauses) {
+  ScenarioInfo s = Cross();
+  auto notl = RunEvalEpisode(&sim_, EnvConfig(), s, Req("notl", 0, 1, 400), nullptr);
+  auto tl = RunEvalEpisode(&sim_, EnvConfig(), s, Req("tl", 0, 1, 400), nullptr);
+  ASSERT_FALSE(notl.failed()) << notl.error();
+  ASSERT_FALSE(tl.failed()) << tl.error();
+  EXPECT_EQ(tl.collisions(), 0u);
+  EXPECT_GT(notl.collisions(), 0u);  // crossing flows, lights all-green, no right of way
+  EXPECT_GT(tl.avg_wait_s(), notl.avg_wait_s());
+  EXPECT_GT(tl.arrived(), 100u);
+}
+
+TEST_F(SumoTest, KnownArrivalsAndWaitsOnASignalRoad) {
+  TempDir dir;
+  MakeSignalRoad(dir.path(), 40, 3);  // departures at 0, 5, 10; red until t=40
+  auto s = LoadScenarioDir(dir.path().string());
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  auto tl = RunEvalEpisode(&sim_, EnvConfig(), *s, Req("tl", 0, 1, 120), nullptr);
+  ASSERT_FALSE(tl.failed()) << tl.error();
+  EXPECT_EQ(tl.departed(), 3u);
+  EXPECT_EQ(tl.arrived(), 3u);
+  EXPECT_EQ(tl.collisions(), 0u);
+  EXPECT_EQ(tl.not_inserted(), 0u);
+  // Each reaches the stop line (100 m at 10 m/s) and waits for green at t=40:
+  // roughly 40 - 10 - 5 i - queueing, i.e. 20..32 s on average.
+  EXPECT_GT(tl.mean_trip_wait_s(), 18.0);
+  EXPECT_LT(tl.mean_trip_wait_s(), 32.0);
+  EXPECT_NEAR(tl.arrivals_per_hour(), 3 * 3600.0 / 120, 1e-9);
+  // Lights held green: nobody waits, all arrive.
+  auto notl = RunEvalEpisode(&sim_, EnvConfig(), *s, Req("notl", 0, 1, 120), nullptr);
+  ASSERT_FALSE(notl.failed()) << notl.error();
+  EXPECT_EQ(notl.arrived(), 3u);
+  EXPECT_DOUBLE_EQ(notl.mean_trip_wait_s(), 0.0);
+  EXPECT_DOUBLE_EQ(notl.avg_wait_s(), 0.0);
+  // Each trip takes ~21 s with one vehicle in the network at a time (5 s
+  // headway): throughput rate = mean over counted steps of arrivals/in-network.
+  EXPECT_GT(notl.throughput_rate(), 0.0);
+}
+
+TEST_F(SumoTest, EnvProducesBoundedObservationsAndTerminalTransitions) {
+  ScenarioInfo s = Cross();
+  Env env(&sim_, EnvConfig());
+  EpisodeSpec spec;
+  spec.penetration = 1.0;
+  spec.seed = 2;
+  spec.max_steps = 200;
+  ASSERT_TRUE(env.Reset(s, spec).ok());
+  RandomActions actions(3);
+  mtc::v1::TransitionBatch batch;
+  Eigen::MatrixXf act;
+  int max_rvs = 0;
+  while (!env.episode_over()) {
+    actions.Act(env.observations(), &act);
+    ASSERT_TRUE(env.Step(act, &batch).ok());
+    max_rvs = std::max(max_rvs, env.rv_count());
+    ASSERT_LE(env.observations().maxCoeff(), 1.0f);
+    ASSERT_GE(env.observations().minCoeff(), -1.0f);
+  }
+  EXPECT_GT(max_rvs, 3);
+  int done = 0, truncated = 0;
+  for (int i = 0; i < batch.done_size(); ++i) {
+    done += batch.done(i);
+    truncated += batch.truncated(i);
+  }
+  EXPECT_GT(done, 0);
+  EXPECT_GT(truncated, 0);
+  EXPECT_EQ(batch.obs_size(), batch.reward_size() * 60);
+  env.Close();
+}
+
+TEST_F(SumoTest, MissingAndCorruptScenarioFiles) {
+  EXPECT_EQ(LoadScenarioDir("/nonexistent/mtc").status().code(), StatusCode::kNotFound);
+  TempDir empty;
+  EXPECT_EQ(LoadScenarioDir(empty.path().string()).status().code(), StatusCode::kInvalidArgument);
+  // Truncated network.
+  TempDir bad;
+  fs::copy(cross_->path() / "cross.rou.xml", bad.path() / "cross.rou.xml");
+  WriteText(bad.path() / "cross.net.xml", "<net version=\"1.9\">\n  <edge id=\"x\"");
+  auto st = LoadScenarioDir(bad.path().string()).status();
+  EXPECT_EQ(st.code(), StatusCode::kDataLoss);
+  EXPECT_NE(st.message().find("cross.net.xml"), std::string::npos);
+  // scenario.json that does not parse, or points at a missing route file.
+  TempDir js;
+  WriteText(js.path() / "scenario.json", "{\"id\": 12, \"net_path\": ");
+  EXPECT_EQ(LoadScenarioDir(js.path().string()).status().code(), StatusCode::kDataLoss);
+  WriteText(js.path() / "scenario.json", R"({"id": "x", "net_path": "a.net.xml", "route_path": "a.rou.xml"})");
+  EXPECT_EQ(LoadScenarioDir(js.path().string()).status().code(), StatusCode::kNotFound);
+  // A network SUMO rejects although it scans: the episode fails with SUMO's message.
+  TempDir broken;
+  fs::copy(cross_->path() / "cross.rou.xml", broken.path() / "cross.rou.xml");
+  WriteText(broken.path() / "cross.net.xml",
+            "<net version=\"1.9\"><junction id=\"C\" type=\"priority\" x=\"0\" y=\"0\"/>"
+            "<edge id=\"e\"><lane id=\"e_0\" speed=\"13\" length=\"x\" shape=\"0,0 1,1\"/></edge></net>");
+  auto s = LoadScenarioDir(broken.path().string());
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  auto m = RunEvalEpisode(&sim_, EnvConfig(), *s, Req("notl", 0, 1, 10), nullptr);
+  EXPECT_TRUE(m.failed());
+  EXPECT_NE(m.error().find("SUMO"), std::string::npos) << m.error();
+  // The worker carries on.
+  auto ok = RunEvalEpisode(&sim_, EnvConfig(), Cross(), Req("notl", 0, 1, 20), nullptr);
+  EXPECT_FALSE(ok.failed()) << ok.error();
+}
+
+TEST_F(SumoTest, SumoErrorMidEpisodeIsReportedAndTheNextEpisodeRuns) {
+  TempDir dir;
+  fs::copy(cross_->path() / "cross.net.xml", dir.path() / "cross.net.xml");
+  // A vehicle far in the future with an unknown edge: SUMO reads routes
+  // incrementally and fails when it gets there.
+  WriteText(dir.path() / "cross.rou.xml", R"(<routes>
+  <flow id="ns" begin="0" end="250" vehsPerHour="600" from="NC" to="CS"/>
+  <vehicle id="late" depart="300"><route edges="SC CN"/></vehicle>
+  <vehicle id="ghost" depart="450"><route edges="NC nowhere"/></vehicle>
+</routes>)");
+  auto s = LoadScenarioDir(dir.path().string());
+  ASSERT_TRUE(s.ok());
+  auto m = RunEvalEpisode(&sim_, EnvConfig(), *s, Req("notl", 0, 1, 500), nullptr);
+  EXPECT_TRUE(m.failed());
+  EXPECT_GT(m.steps(), 10u);
+  EXPECT_LT(m.steps(), 500u);
+  EXPECT_NE(m.error().find("nowhere"), std::string::npos) << m.error();
+  auto next = RunEvalEpisode(&sim_, EnvConfig(), Cross(), Req("notl", 0, 1, 50), nullptr);
+  EXPECT_FALSE(next.failed()) << next.error();
+  EXPECT_EQ(next.steps(), 50u);
+}
+
+}  // namespace
+}  // namespace mtc::worker
