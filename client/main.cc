@@ -1,0 +1,403 @@
+// mtc: thin client of mtc-server. Submits train and evaluation jobs, lists
+// and watches them, fetches results and artifacts.
+//
+// Exit codes: 0 success; 1 the job failed or was cancelled (watch, submit
+// --wait); 2 usage error; 3 server unreachable; 4 request refused by the
+// server (invalid spec, unknown job, ...).
+#include <google/protobuf/util/json_util.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <thread>
+
+#include "common/eval_report.h"
+#include "common/file_util.h"
+#include "common/flags.h"
+#include "common/transport.h"
+#include "mtc/v1/jobs.pb.h"
+
+namespace {
+
+using namespace std::chrono_literals;
+constexpr int kExitJobFailed = 1, kExitUsage = 2, kExitUnreachable = 3, kExitRefused = 4;
+
+const char* kUsage =
+    "mtc <command> [options]\n\n"
+    "commands:\n"
+    "  submit train [options]     submit a training job (or --spec FILE.json: a TrainSpec)\n"
+    "  submit eval [options]      submit an evaluation job (or --spec FILE.json: an EvalSpec)\n"
+    "  list                       list jobs, newest first\n"
+    "  status JOB                 show one job\n"
+    "  watch JOB                  follow a job's progress until it ends\n"
+    "  cancel JOB                 cancel a queued or running job\n"
+    "  results JOB [--format md|csv|json] [--per-scenario]   evaluation tables\n"
+    "  download JOB NAME [--out FILE]   fetch an artifact: policy, checkpoint, report";
+
+std::string DefaultServer() {
+  if (const char* s = std::getenv("MTC_SERVER")) return s;
+  std::string home = std::getenv("MTC_HOME") ? std::getenv("MTC_HOME") : "./mtc-data";
+  auto json = mtc::ReadFile(home + "/server.json");
+  if (json.ok()) {
+    auto pos = json->find("\"client\":\"");
+    if (pos != std::string::npos) {
+      auto start = pos + 10;
+      return json->substr(start, json->find('"', start) - start);
+    }
+  }
+  return "tcp://127.0.0.1:7700";
+}
+
+std::vector<std::string> SplitList(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
+}
+
+// Parses a comma list of numbers; exits 2 naming the flag on bad text.
+std::vector<double> NumberList(const std::string& flag, const std::string& s) {
+  std::vector<double> out;
+  for (const auto& item : SplitList(s)) {
+    char* end = nullptr;
+    double v = std::strtod(item.c_str(), &end);
+    if (*end != '\0') {
+      std::cerr << "mtc: --" << flag << " expects numbers, got '" << item << "'\n";
+      std::exit(kExitUsage);
+    }
+    out.push_back(v);
+  }
+  return out;
+}
+
+int ExitFor(const mtc::Status& st) {
+  std::cerr << "mtc: " << st.ToString() << "\n";
+  return st.code() == mtc::StatusCode::kUnavailable ? kExitUnreachable : kExitRefused;
+}
+
+std::string StateName(mtc::v1::JobState s) {
+  std::string n = mtc::v1::JobState_Name(s);
+  n = n.substr(std::string("JOB_STATE_").size());
+  for (auto& c : n) c = static_cast<char>(std::tolower(c));
+  return n;
+}
+
+void PrintJob(const mtc::v1::JobStatus& j) {
+  std::cout << j.job_id() << "  " << j.kind() << "  " << StateName(j.state());
+  if (!j.name().empty()) std::cout << "  '" << j.name() << "'";
+  std::cout << "  " << static_cast<int>(j.progress() * 100) << "%";
+  if (!j.reason().empty()) std::cout << "  (" << j.reason() << ")";
+  std::cout << "\n";
+}
+
+bool Terminal(mtc::v1::JobState s) {
+  return s == mtc::v1::JOB_STATE_SUCCEEDED || s == mtc::v1::JOB_STATE_FAILED ||
+         s == mtc::v1::JOB_STATE_CANCELLED;
+}
+
+class Client {
+ public:
+  explicit Client(const std::string& endpoint) : rpc_(ctx_, endpoint, "mtc-cli") {}
+  mtc::Status Call(const google::protobuf::Message& req, google::protobuf::Message* reply,
+                   std::chrono::milliseconds timeout = 10s) {
+    return rpc_.Call(req, reply, timeout);
+  }
+
+ private:
+  zmq::context_t ctx_;
+  mtc::transport::RequestClient rpc_;
+};
+
+int Watch(Client& client, const std::string& job_id) {
+  const bool tty = isatty(STDOUT_FILENO);
+  uint64_t after = 0;
+  int misses = 0;
+  while (true) {
+    mtc::v1::WatchJob q;
+    q.set_job_id(job_id);
+    q.set_after_seq(after);
+    mtc::v1::WatchJobReply reply;
+    auto st = client.Call(q, &reply, 5s);
+    if (!st.ok()) {
+      if (st.code() == mtc::StatusCode::kUnavailable && ++misses < 12) {
+        std::this_thread::sleep_for(1s);  // server restarting: keep watching
+        continue;
+      }
+      return ExitFor(st);
+    }
+    misses = 0;
+    for (const auto& e : reply.events()) {
+      after = e.seq();
+      if (tty) std::cout << "\r\033[K";
+      std::cout << "[" << job_id << " " << StateName(e.state()) << " "
+                << static_cast<int>(e.progress() * 100) << "%] " << e.message();
+      if (e.eta_s() > 0) std::cout << "  eta " << static_cast<int>(e.eta_s()) << " s";
+      std::cout << "\n";
+    }
+    if (tty) {
+      int pct = static_cast<int>(reply.status().progress() * 100);
+      int bars = pct * 30 / 100;
+      std::cout << "\r[" << std::string(bars, '#') << std::string(30 - bars, '.') << "] " << pct
+                << "% " << StateName(reply.status().state()) << std::flush;
+    }
+    if (Terminal(reply.status().state())) {
+      if (tty) std::cout << "\n";
+      PrintJob(reply.status());
+      return reply.status().state() == mtc::v1::JOB_STATE_SUCCEEDED ? 0 : kExitJobFailed;
+    }
+    std::this_thread::sleep_for(500ms);
+  }
+}
+
+void FillSelector(const mtc::Flags& f, mtc::v1::ScenarioSelector* sel) {
+  if (f.IsSet("split")) sel->set_split(f.Get("split"));
+  if (f.IsSet("category")) sel->set_category(f.Get("category"));
+  for (const auto& id : SplitList(f.Get("ids"))) sel->add_ids(id);
+  for (double d : NumberList("demands", f.Get("demands"))) sel->add_demands(static_cast<uint32_t>(d));
+  if (f.IsSet("limit")) sel->set_limit(static_cast<uint32_t>(f.GetInt("limit")));
+}
+
+int Submit(int argc, char** argv) {
+  if (argc < 3 || (std::string(argv[2]) != "train" && std::string(argv[2]) != "eval")) {
+    std::cerr << "mtc: submit needs 'train' or 'eval'\n\nusage: " << kUsage << "\n";
+    return kExitUsage;
+  }
+  const bool train = std::string(argv[2]) == "train";
+  mtc::Flags f("mtc", std::string("mtc submit ") + argv[2] + " [options]",
+               train ? "Submits a training job (SAC on the selected catalog scenarios)."
+                     : "Submits an evaluation job (methods x scenarios x penetrations x repeats).");
+  f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+  f.Add("spec", "", "JSON file with a TrainSpec / EvalSpec; flags given override it");
+  f.Add("name", "", "job name");
+  f.Add("split", train ? "train" : "test", "scenario split: train, test or '' for any");
+  f.Add("category", "", "intersection or roundabout ('' = both)");
+  f.Add("ids", "", "comma list of scenario ids (overrides split/category)");
+  f.Add("demands", "", "comma list of demand levels, veh/h (default: all)");
+  f.Add("limit", "0", "use at most N scenarios (0 = all)");
+  f.Add("workers", "0", "workers to use (0 = every idle worker)");
+  f.Add("seed", "1", "seed");
+  f.AddBool("wait", false, "watch the job until it ends; exit code tells how it ended");
+  if (train) {
+    f.Add("penetration", "1.0", "RV penetration, or a comma list sampled per episode");
+    f.Add("max-updates", "0", "budget: SAC updates");
+    f.Add("max-env-steps", "0", "budget: environment steps (all workers)");
+    f.Add("max-wall-s", "0", "budget: wall-clock seconds");
+    f.Add("checkpoint-every", "0", "checkpoint every N updates (0 = learner default)");
+    f.Add("episode-steps", "0", "steps per training episode (0 = 1000)");
+    f.Add("batch-size", "0", "SAC minibatch (0 = 256)");
+    f.Add("replay-capacity", "0", "replay capacity (0 = 5e4)");
+    f.Add("hidden", "", "hidden layer sizes, e.g. 256,256");
+  } else {
+    f.Add("methods", "notl,tl", "comma list: notl, tl, random, job:<id>, or a policy file");
+    f.Add("penetrations", "0.4,0.5,0.6,0.7,0.8,0.9,1.0", "RV penetrations for policies");
+    f.Add("repeats", "5", "episodes per scenario and penetration (seeds seed..seed+n-1)");
+    f.Add("horizon", "3000", "steps per evaluation episode");
+  }
+  if (auto rc = f.Parse(argc, argv, 3)) return *rc;
+
+  mtc::v1::SubmitJob submit;
+  std::string spec_json;
+  if (!f.Get("spec").empty()) {
+    auto text = mtc::ReadFile(f.Get("spec"));
+    if (!text.ok()) return ExitFor(text.status());
+    spec_json = *text;
+  }
+  auto parse_spec = [&](google::protobuf::Message* m) -> bool {
+    if (spec_json.empty()) return true;
+    auto st = google::protobuf::util::JsonStringToMessage(spec_json, m);
+    if (!st.ok()) {
+      std::cerr << "mtc: " << f.Get("spec") << ": " << st.ToString() << "\n";
+      return false;
+    }
+    return true;
+  };
+  if (train) {
+    auto* t = submit.mutable_train();
+    if (!parse_spec(t)) return kExitUsage;
+    if (f.IsSet("name") || t->name().empty()) t->set_name(f.Get("name"));
+    if (spec_json.empty() || f.IsSet("split") || f.IsSet("category") || f.IsSet("ids") ||
+        f.IsSet("demands") || f.IsSet("limit")) {
+      t->clear_scenarios();
+      FillSelector(f, t->mutable_scenarios());
+    }
+    if (spec_json.empty() || f.IsSet("penetration")) {
+      t->clear_penetrations();
+      for (double p : NumberList("penetration", f.Get("penetration"))) t->add_penetrations(p);
+    }
+    auto set_u64 = [&](const char* flag, auto setter) {
+      if (f.IsSet(flag) || spec_json.empty()) setter(static_cast<uint64_t>(f.GetInt(flag)));
+    };
+    set_u64("max-updates", [&](uint64_t v) { t->set_max_updates(v); });
+    set_u64("max-env-steps", [&](uint64_t v) { t->set_max_env_steps(v); });
+    if (f.IsSet("max-wall-s") || spec_json.empty()) t->set_max_wall_s(f.GetDouble("max-wall-s"));
+    set_u64("workers", [&](uint64_t v) { t->set_workers(static_cast<uint32_t>(v)); });
+    set_u64("seed", [&](uint64_t v) { t->set_seed(v); });
+    set_u64("checkpoint-every", [&](uint64_t v) { t->set_checkpoint_every(static_cast<uint32_t>(v)); });
+    set_u64("episode-steps", [&](uint64_t v) { t->set_episode_steps(static_cast<uint32_t>(v)); });
+    if (f.GetInt("batch-size") > 0) t->mutable_sac()->set_batch_size(static_cast<uint32_t>(f.GetInt("batch-size")));
+    if (f.GetInt("replay-capacity") > 0) t->mutable_sac()->set_replay_capacity(static_cast<uint64_t>(f.GetInt("replay-capacity")));
+    if (!f.Get("hidden").empty()) {
+      t->mutable_sac()->clear_hidden();
+      for (double h : NumberList("hidden", f.Get("hidden"))) t->mutable_sac()->add_hidden(static_cast<uint32_t>(h));
+    }
+  } else {
+    auto* e = submit.mutable_eval();
+    if (!parse_spec(e)) return kExitUsage;
+    if (f.IsSet("name") || e->name().empty()) e->set_name(f.Get("name"));
+    if (spec_json.empty() || f.IsSet("split") || f.IsSet("category") || f.IsSet("ids") ||
+        f.IsSet("demands") || f.IsSet("limit")) {
+      e->clear_scenarios();
+      FillSelector(f, e->mutable_scenarios());
+    }
+    if (spec_json.empty() || f.IsSet("methods")) {
+      e->clear_methods();
+      for (const auto& m : SplitList(f.Get("methods"))) e->add_methods(m);
+    }
+    if (spec_json.empty() || f.IsSet("penetrations")) {
+      e->clear_penetrations();
+      for (double p : NumberList("penetrations", f.Get("penetrations"))) e->add_penetrations(p);
+    }
+    if (spec_json.empty() || f.IsSet("repeats")) e->set_repeats(static_cast<uint32_t>(f.GetInt("repeats")));
+    if (spec_json.empty() || f.IsSet("horizon")) e->set_horizon_steps(static_cast<uint32_t>(f.GetInt("horizon")));
+    if (spec_json.empty() || f.IsSet("workers")) e->set_workers(static_cast<uint32_t>(f.GetInt("workers")));
+    if (spec_json.empty() || f.IsSet("seed")) e->set_seed(static_cast<uint64_t>(f.GetInt("seed")));
+  }
+  Client client(f.Get("server"));
+  mtc::v1::SubmitJobReply reply;
+  auto st = client.Call(submit, &reply);
+  if (!st.ok()) return ExitFor(st);
+  std::cout << reply.job_id() << "\n";
+  if (f.GetBool("wait")) return Watch(client, reply.job_id());
+  return 0;
+}
+
+int Results(Client& client, const std::string& job_id, const std::string& format,
+            bool per_scenario) {
+  mtc::v1::GetResults q;
+  q.set_job_id(job_id);
+  mtc::v1::GetResultsReply reply;
+  auto st = client.Call(q, &reply, 30s);
+  if (!st.ok()) return ExitFor(st);
+  if (format == "csv") {
+    std::cout << mtc::FormatCsv(reply.report());
+  } else if (format == "json") {
+    std::string json;
+    google::protobuf::util::JsonPrintOptions opts;
+    opts.add_whitespace = true;
+    (void)google::protobuf::util::MessageToJsonString(reply.report(), &json, opts);
+    std::cout << json << "\n";
+  } else if (format == "md") {
+    std::cout << mtc::FormatMarkdown(reply.report(), per_scenario);
+  } else {
+    std::cerr << "mtc: --format must be md, csv or json, got '" << format << "'\n";
+    return kExitUsage;
+  }
+  return 0;
+}
+
+int Download(Client& client, const std::string& job_id, const std::string& name,
+             const std::string& out) {
+  std::string data;
+  uint64_t total = 0;
+  do {
+    mtc::v1::DownloadArtifact q;
+    q.set_job_id(job_id);
+    q.set_name(name);
+    q.set_offset(data.size());
+    mtc::v1::DownloadArtifactReply reply;
+    auto st = client.Call(q, &reply, 30s);
+    if (!st.ok()) return ExitFor(st);
+    data += reply.data();
+    total = reply.total_size();
+    if (reply.last()) break;
+  } while (data.size() < total);
+  std::string path = out.empty() ? job_id + "-" + name + (name == "report" ? ".md" : ".pb") : out;
+  auto st = mtc::WriteFileAtomic(path, data);
+  if (!st.ok()) return ExitFor(st);
+  std::cout << path << " (" << data.size() << " bytes)\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::cerr << "usage: " << kUsage << "\n";
+    return kExitUsage;
+  }
+  std::string cmd = argv[1];
+  if (cmd == "--help" || cmd == "-h" || cmd == "help") {
+    mtc::Flags f("mtc", kUsage, "Thin client of mtc-server.");
+    f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+    std::cout << f.HelpText();
+    return 0;
+  }
+  if (cmd == "--version") {
+    mtc::Flags f("mtc", kUsage, "");
+    char* args[] = {argv[0], argv[1]};
+    return f.Parse(2, args).value_or(0);
+  }
+  if (cmd == "submit") return Submit(argc, argv);
+  mtc::Flags f("mtc", "mtc " + cmd + " [JOB] [options]", "See 'mtc --help'.");
+  f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+  f.Add("format", "md", "results: md, csv or json");
+  f.AddBool("per-scenario", false, "results: add the per-scenario table (md)");
+  f.Add("out", "", "download: output file");
+  f.Add("limit", "50", "list: at most N jobs");
+  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  const auto& pos = f.positional();
+  Client client(f.Get("server"));
+  auto need_job = [&](size_t n) {
+    if (pos.size() < n) {
+      std::cerr << "mtc: " << cmd << " needs " << (n == 1 ? "a job id" : "a job id and a name")
+                << "\n";
+      return false;
+    }
+    return true;
+  };
+  if (cmd == "list") {
+    mtc::v1::ListJobs q;
+    q.set_limit(static_cast<uint32_t>(f.GetInt("limit")));
+    mtc::v1::ListJobsReply reply;
+    if (auto st = client.Call(q, &reply); !st.ok()) return ExitFor(st);
+    for (const auto& j : reply.jobs()) PrintJob(j);
+    return 0;
+  }
+  if (cmd == "status" || cmd == "cancel") {
+    if (!need_job(1)) return kExitUsage;
+    mtc::v1::JobStatus reply;
+    mtc::Status st;
+    if (cmd == "status") {
+      mtc::v1::GetJob q;
+      q.set_job_id(pos[0]);
+      st = client.Call(q, &reply);
+    } else {
+      mtc::v1::CancelJob q;
+      q.set_job_id(pos[0]);
+      st = client.Call(q, &reply);
+    }
+    if (!st.ok()) return ExitFor(st);
+    PrintJob(reply);
+    return 0;
+  }
+  if (cmd == "watch") {
+    if (!need_job(1)) return kExitUsage;
+    return Watch(client, pos[0]);
+  }
+  if (cmd == "results") {
+    if (!need_job(1)) return kExitUsage;
+    return Results(client, pos[0], f.Get("format"), f.GetBool("per-scenario"));
+  }
+  if (cmd == "download") {
+    if (!need_job(2)) return kExitUsage;
+    return Download(client, pos[0], pos[1], f.Get("out"));
+  }
+  std::cerr << "mtc: unknown command '" << cmd << "'\n\nusage: " << kUsage << "\n";
+  return kExitUsage;
+}

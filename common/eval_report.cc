@@ -1,0 +1,130 @@
+#include "common/eval_report.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <map>
+#include <sstream>
+#include <tuple>
+
+namespace mtc {
+namespace {
+
+int MethodRank(const std::string& m) {
+  if (m == "notl") return 0;
+  if (m == "tl") return 1;
+  if (m == "random") return 2;
+  return 3;
+}
+
+std::string Fmt(double v, int prec) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), "%.*f", prec, v);
+  return buf;
+}
+
+}  // namespace
+
+std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMetrics>& episodes) {
+  using Key = std::tuple<int, std::string, double, int>;  // rank, method, penetration, subset
+  struct Acc {
+    double thr = 0, wait = 0, col = 0;
+    uint32_t n = 0;
+  };
+  std::map<Key, Acc> acc;
+  const char* subsets[] = {"all", "intersection", "roundabout"};
+  for (const auto& e : episodes) {
+    if (e.failed()) continue;
+    int cat = e.category() == mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION ? 1
+              : e.category() == mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT ? 2
+                                                                       : -1;
+    for (int s : {0, cat}) {
+      if (s < 0) continue;
+      Acc& a = acc[Key{MethodRank(e.method()), e.method(), e.penetration(), s}];
+      a.thr += e.throughput_rate() * 1e3;
+      a.wait += e.avg_wait_s();
+      a.col += e.collisions_per_1000();
+      ++a.n;
+    }
+  }
+  std::vector<mtc::v1::EvalRow> rows;
+  for (const auto& [key, a] : acc) {
+    mtc::v1::EvalRow r;
+    r.set_method(std::get<1>(key));
+    r.set_penetration(std::get<2>(key));
+    r.set_subset(subsets[std::get<3>(key)]);
+    r.set_throughput_rate_e3(a.thr / a.n);
+    r.set_avg_wait_s(a.wait / a.n);
+    r.set_collisions_per_1000(a.col / a.n);
+    r.set_episodes(a.n);
+    rows.push_back(std::move(r));
+  }
+  return rows;
+}
+
+void FillRows(mtc::v1::EvalReport* report) {
+  std::vector<mtc::v1::EpisodeMetrics> eps(report->episodes().begin(), report->episodes().end());
+  report->clear_rows();
+  for (auto& r : AggregateRows(eps)) *report->add_rows() = std::move(r);
+}
+
+std::string FormatMarkdown(const mtc::v1::EvalReport& report, bool per_scenario) {
+  std::ostringstream os;
+  // Group rows by (method, penetration) preserving order.
+  std::vector<std::pair<std::string, double>> order;
+  std::map<std::pair<std::string, double>, std::map<std::string, const mtc::v1::EvalRow*>> cells;
+  for (const auto& r : report.rows()) {
+    auto k = std::make_pair(r.method(), r.penetration());
+    if (!cells.count(k)) order.push_back(k);
+    cells[k][r.subset()] = &r;
+  }
+  os << "| Method | RV % | All: thr (1e-3) | All: wait (s) | All: coll/1000 "
+        "| Int: thr | Int: wait | Int: coll/1000 | Rb: thr | Rb: wait | Rb: coll/1000 |\n";
+  os << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const auto& k : order) {
+    os << "| " << k.first << " | " << Fmt(k.second * 100, 0);
+    for (const char* s : {"all", "intersection", "roundabout"}) {
+      auto it = cells[k].find(s);
+      if (it == cells[k].end()) {
+        os << " | – | – | –";
+      } else {
+        os << " | " << Fmt(it->second->throughput_rate_e3(), 2) << " | "
+           << Fmt(it->second->avg_wait_s(), 2) << " | "
+           << Fmt(it->second->collisions_per_1000(), 1);
+      }
+    }
+    os << " |\n";
+  }
+  if (per_scenario && report.episodes_size() > 0) {
+    os << "\n| Scenario | Method | RV % | Seed | thr (1e-3) | wait (s) | coll/1000 | arrivals/h "
+          "| trip wait (s) | teleports | not inserted | status |\n";
+    os << "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    std::vector<const mtc::v1::EpisodeMetrics*> eps;
+    for (const auto& e : report.episodes()) eps.push_back(&e);
+    std::sort(eps.begin(), eps.end(), [](auto* a, auto* b) {
+      return std::make_tuple(a->scenario_id(), a->method(), a->penetration(), a->seed()) <
+             std::make_tuple(b->scenario_id(), b->method(), b->penetration(), b->seed());
+    });
+    for (const auto* e : eps) {
+      os << "| " << e->scenario_id() << " | " << e->method() << " | " << Fmt(e->penetration() * 100, 0)
+         << " | " << e->seed() << " | " << Fmt(e->throughput_rate() * 1e3, 2) << " | "
+         << Fmt(e->avg_wait_s(), 2) << " | " << Fmt(e->collisions_per_1000(), 1) << " | "
+         << Fmt(e->arrivals_per_hour(), 0) << " | " << Fmt(e->mean_trip_wait_s(), 1) << " | "
+         << e->teleports() << " | " << e->not_inserted() << " | "
+         << (e->failed() ? "failed: " + e->error() : "ok") << " |\n";
+    }
+  }
+  return os.str();
+}
+
+std::string FormatCsv(const mtc::v1::EvalReport& report) {
+  std::ostringstream os;
+  os << "method,penetration,subset,throughput_e3,avg_wait_s,collisions_per_1000,episodes\n";
+  for (const auto& r : report.rows()) {
+    os << r.method() << "," << Fmt(r.penetration(), 2) << "," << r.subset() << ","
+       << Fmt(r.throughput_rate_e3(), 4) << "," << Fmt(r.avg_wait_s(), 3) << ","
+       << Fmt(r.collisions_per_1000(), 3) << "," << r.episodes() << "\n";
+  }
+  return os.str();
+}
+
+}  // namespace mtc

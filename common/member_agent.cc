@@ -1,0 +1,158 @@
+#include "common/member_agent.h"
+
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include "common/version.h"
+
+namespace mtc::cluster {
+
+using namespace std::chrono_literals;
+
+namespace {
+std::string DefaultMemberId(mtc::v1::MemberRole role) {
+  char host[256] = {0};
+  gethostname(host, sizeof(host) - 1);
+  return std::string(host) + ":" + std::to_string(getpid()) + ":" +
+         (role == mtc::v1::MEMBER_ROLE_LEARNER ? "learner" : "worker");
+}
+}  // namespace
+
+bool WorkContext::cancelled() const {
+  return agent_->stopping_ || (agent_->stop_ && *agent_->stop_) ||
+         !agent_->IsCurrent(assignment_id_);
+}
+
+Status WorkContext::Report(const google::protobuf::Message& report) {
+  mtc::v1::Ack ack;
+  return agent_->client_.Call(report, &ack, agent_->options_.request_timeout);
+}
+
+const std::string& WorkContext::member_id() const { return agent_->options_.member_id; }
+
+MemberAgent::MemberAgent(zmq::context_t& ctx, MemberOptions options)
+    : ctx_(ctx),
+      options_([&] {
+        if (options.member_id.empty()) options.member_id = DefaultMemberId(options.role);
+        return options;
+      }()),
+      client_(ctx, options_.server, options_.member_id) {}
+
+MemberAgent::~MemberAgent() {
+  stopping_ = true;
+  if (heartbeat_.joinable()) heartbeat_.join();
+}
+
+bool MemberAgent::IsCurrent(const std::string& assignment_id) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return latest_.has_value() && latest_->assignment_id() == assignment_id;
+}
+
+Status MemberAgent::Register(transport::RequestClient& client) {
+  mtc::v1::Register reg;
+  reg.set_role(options_.role);
+  reg.set_member_id(options_.member_id);
+  char host[256] = {0};
+  gethostname(host, sizeof(host) - 1);
+  reg.set_host(host);
+  reg.set_pid(static_cast<uint32_t>(getpid()));
+  reg.set_version(kVersion);
+  mtc::v1::RegisterReply reply;
+  MTC_RETURN_IF_ERROR(client.Call(reg, &reply, options_.request_timeout));
+  if (reply.heartbeat_interval_ms() > 0) interval_ms_ = reply.heartbeat_interval_ms();
+  return Status::Ok();
+}
+
+void MemberAgent::HeartbeatLoop() {
+  transport::RequestClient client(ctx_, options_.server, options_.member_id);
+  bool registered = false;
+  auto backoff = 100ms;
+  while (!stopping_ && !(stop_ && *stop_)) {
+    if (!registered) {
+      auto st = Register(client);
+      if (!st.ok()) {
+        spdlog::debug("register with {} failed: {}", options_.server, st.ToString());
+        std::this_thread::sleep_for(backoff);
+        backoff = std::min(backoff * 2, std::chrono::milliseconds(5000));
+        continue;
+      }
+      spdlog::info("member {} registered with {}", options_.member_id, options_.server);
+      registered = true;
+      backoff = 100ms;
+    }
+    mtc::v1::Heartbeat hb;
+    hb.set_member_id(options_.member_id);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      hb.set_job_id(running_job_);
+    }
+    hb.set_state(hb.job_id().empty() ? "idle" : "running");
+    mtc::v1::HeartbeatReply reply;
+    auto st = client.Call(hb, &reply, options_.request_timeout);
+    if (!st.ok()) {
+      // Server gone or restarting: keep the current assignment, retry.
+      spdlog::debug("heartbeat to {} failed: {}", options_.server, st.ToString());
+    } else if (reply.unknown_member()) {
+      registered = false;
+      continue;
+    } else {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (reply.has_assignment() && !reply.assignment().assignment_id().empty()) {
+        latest_ = reply.assignment();
+      } else {
+        latest_.reset();
+      }
+    }
+    auto interval = std::chrono::milliseconds(interval_ms_.load());
+    for (auto slept = 0ms; slept < interval && !stopping_ && !(stop_ && *stop_); slept += 20ms) {
+      std::this_thread::sleep_for(20ms);
+    }
+  }
+}
+
+Status MemberAgent::Run(const WorkFn& work, const std::atomic<bool>* stop) {
+  stop_ = stop;
+  heartbeat_ = std::thread([this] { HeartbeatLoop(); });
+  std::string last_done;
+  while (!(stop && *stop)) {
+    std::optional<mtc::v1::Assignment> next;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (latest_ && latest_->assignment_id() != last_done) next = latest_;
+    }
+    if (!next) {
+      std::this_thread::sleep_for(20ms);
+      continue;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      running_job_ = next->job_id();
+    }
+    spdlog::info("member {}: starting assignment {} of {}", options_.member_id,
+                 next->assignment_id(), next->job_id());
+    WorkContext ctx(this, next->assignment_id());
+    Status result = work(*next, ctx);
+    ++assignments_run_;
+    last_done = next->assignment_id();
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      running_job_.clear();
+    }
+    mtc::v1::Release rel;
+    rel.set_member_id(options_.member_id);
+    rel.set_job_id(next->job_id());
+    rel.set_assignment_id(next->assignment_id());
+    rel.set_failed(!result.ok());
+    rel.set_reason(result.ok() ? "" : result.ToString());
+    if (!result.ok()) spdlog::warn("assignment {} failed: {}", next->assignment_id(), result.ToString());
+    mtc::v1::Ack ack;
+    for (int attempt = 0; attempt < 5 && !(stop && *stop); ++attempt) {
+      if (client_.Call(rel, &ack, options_.request_timeout).ok()) break;
+    }
+  }
+  stopping_ = true;
+  if (heartbeat_.joinable()) heartbeat_.join();
+  return Status::Ok();
+}
+
+}  // namespace mtc::cluster

@@ -1,0 +1,89 @@
+// The member side of the cluster API: a learner or worker process registers
+// with mtc-server, heartbeats, receives assignments and runs them.
+//
+// Threads: Run() runs the work function in the calling thread; a heartbeat
+// thread owns its own socket and polls the server every interval. Reports
+// from the work function go through WorkContext on the caller's socket.
+// A server that is briefly gone (restart) is retried with backoff; the
+// current work goes on meanwhile.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <functional>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include "common/status.h"
+#include "common/transport.h"
+#include "mtc/v1/cluster.pb.h"
+
+namespace mtc::cluster {
+
+struct MemberOptions {
+  std::string server;            // cluster API endpoint of mtc-server
+  mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_WORKER;
+  std::string member_id;         // unique per process; default host:pid:role
+  std::chrono::milliseconds request_timeout{3000};
+};
+
+class MemberAgent;
+
+// Handed to the work function for one assignment. Not thread-safe: use from
+// the thread that called MemberAgent::Run.
+class WorkContext {
+ public:
+  // True once the server withdrew or replaced this assignment, or the agent
+  // is stopping. Work functions poll it between steps and return promptly.
+  bool cancelled() const;
+  // Sends a member report (LearnerReady, LearnerProgress, WorkerProgress,
+  // EvalResult) and waits for the server's Ack. Unavailable when the server
+  // does not answer within the request timeout.
+  Status Report(const google::protobuf::Message& report);
+  const std::string& member_id() const;
+
+ private:
+  friend class MemberAgent;
+  WorkContext(MemberAgent* agent, std::string assignment_id)
+      : agent_(agent), assignment_id_(std::move(assignment_id)) {}
+  MemberAgent* agent_;
+  std::string assignment_id_;
+};
+
+// The work function: runs one assignment to completion (or until
+// ctx.cancelled()); its Status becomes the Release sent to the server.
+using WorkFn = std::function<Status(const mtc::v1::Assignment&, WorkContext&)>;
+
+class MemberAgent {
+ public:
+  MemberAgent(zmq::context_t& ctx, MemberOptions options);
+  ~MemberAgent();
+
+  // Blocks until *stop becomes true: registers, then runs every new
+  // assignment with `work` and releases it. Returns OK on stop.
+  Status Run(const WorkFn& work, const std::atomic<bool>* stop);
+  const std::string& member_id() const { return options_.member_id; }
+  uint64_t assignments_run() const { return assignments_run_; }
+
+ private:
+  friend class WorkContext;
+  void HeartbeatLoop();
+  Status Register(transport::RequestClient& client);
+  bool IsCurrent(const std::string& assignment_id) const;
+
+  zmq::context_t& ctx_;
+  MemberOptions options_;
+  transport::RequestClient client_;  // owned by the Run() thread
+  std::thread heartbeat_;
+  std::atomic<bool> stopping_{false};
+  std::atomic<uint32_t> interval_ms_{500};
+  mutable std::mutex mu_;
+  std::optional<mtc::v1::Assignment> latest_;  // guarded by mu_
+  std::string running_job_;                   // guarded by mu_
+  const std::atomic<bool>* stop_ = nullptr;
+  uint64_t assignments_run_ = 0;
+};
+
+}  // namespace mtc::cluster

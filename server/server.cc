@@ -1,0 +1,811 @@
+#include "server/server.h"
+
+#include <google/protobuf/util/json_util.h>
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <random>
+
+#include "common/eval_report.h"
+#include "common/file_util.h"
+#include "mtc/v1/learner.pb.h"
+
+namespace mtc::server {
+
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+
+namespace {
+
+int64_t NowMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+bool IsBaseline(const std::string& m) { return m == "notl" || m == "tl" || m == "random"; }
+
+std::string PenetrationKey(double p) {
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "%.2f", p);
+  return buf;
+}
+
+}  // namespace
+
+Server::Server(ServerOptions options, ScenarioResolver resolver)
+    : options_(std::move(options)), resolver_(std::move(resolver)) {}
+
+std::string Server::ArtifactDir(const std::string& job_id) const {
+  return (fs::path(options_.home) / "artifacts" / job_id).string();
+}
+
+std::string Server::NewAssignmentId() {
+  static std::mt19937_64 rng(std::random_device{}());
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "a%llu-%04x", static_cast<unsigned long long>(++assignment_seq_),
+                static_cast<unsigned>(rng() & 0xffff));
+  return buf;
+}
+
+Status Server::Init() {
+  std::error_code ec;
+  fs::create_directories(options_.home, ec);
+  if (ec) return Unavailable("cannot create MTC_HOME " + options_.home + ": " + ec.message());
+  auto store = JobStore::Open((fs::path(options_.home) / "jobs.sqlite").string());
+  if (!store.ok()) return store.status();
+  store_ = std::move(store).value();
+  client_ = std::make_unique<transport::RouterServer>(ctx_, options_.client_endpoint, "client-api");
+  MTC_RETURN_IF_ERROR(client_->status());
+  cluster_ =
+      std::make_unique<transport::RouterServer>(ctx_, options_.cluster_endpoint, "cluster-api");
+  MTC_RETURN_IF_ERROR(cluster_->status());
+  client_endpoint_ = client_->endpoint();
+  cluster_endpoint_ = cluster_->endpoint();
+  std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" +
+                     cluster_endpoint_ + "\",\"pid\":" + std::to_string(getpid()) + "}\n";
+  MTC_RETURN_IF_ERROR(WriteFileAtomic((fs::path(options_.home) / "server.json").string(), json));
+  // Jobs that were running when the server stopped are queued again at the
+  // front: the scheduler resumes them (train from the last checkpoint, eval
+  // keeping the results already stored).
+  for (auto& job : store_->ActiveJobs()) {
+    if (job.state() == mtc::v1::JOB_STATE_RUNNING) {
+      job.set_state(mtc::v1::JOB_STATE_QUEUED);
+      (void)store_->UpdateJob(job);
+      Event(job.job_id(), "server restarted: job will resume");
+    }
+  }
+  spdlog::info("mtc-server: client API {}, cluster API {}, home {}", client_endpoint_,
+               cluster_endpoint_, options_.home);
+  return Status::Ok();
+}
+
+void Server::Run(const std::atomic<bool>* stop) {
+  while (!*stop) RunOnce(50ms);
+}
+
+void Server::RunOnce(std::chrono::milliseconds timeout) {
+  zmq::pollitem_t items[] = {{client_->socket().handle(), 0, ZMQ_POLLIN, 0},
+                             {cluster_->socket().handle(), 0, ZMQ_POLLIN, 0}};
+  try {
+    zmq::poll(items, 2, timeout);
+  } catch (const zmq::error_t&) {
+    return;
+  }
+  // Cluster first: heartbeats keep members alive under client load.
+  for (int i = 0; i < 256; ++i) {
+    auto req = cluster_->Receive(0ms);
+    if (!req) break;
+    HandleCluster(*req);
+  }
+  for (int i = 0; i < 64; ++i) {
+    auto req = client_->Receive(0ms);
+    if (!req) break;
+    HandleClient(*req);
+  }
+  supervisor_.Poll();
+  ExpireMembers();
+  Schedule();
+}
+
+void Server::Event(const std::string& job_id, const std::string& message,
+                   std::optional<mtc::v1::JobEvent> base) {
+  mtc::v1::JobEvent e = base.value_or(mtc::v1::JobEvent());
+  e.set_job_id(job_id);
+  e.set_unix_ms(NowMs());
+  e.set_message(message);
+  if (e.state() == mtc::v1::JOB_STATE_UNSPECIFIED) {
+    auto job = store_->GetJob(job_id);
+    if (job.ok()) {
+      e.set_state(job->state());
+      if (e.progress() == 0) e.set_progress(job->progress());
+    }
+  }
+  auto st = store_->AppendEvent(e);
+  if (!st.ok()) spdlog::error("cannot store event for {}: {}", job_id, st.status().ToString());
+  spdlog::info("[{}] {}", job_id, message);
+}
+
+// ------------------------------------------------------------------ client API
+
+Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
+  auto check_pen = [](const google::protobuf::RepeatedField<double>& ps) -> Status {
+    for (double p : ps) {
+      if (!(p >= 0.0 && p <= 1.0)) {
+        return InvalidArgument("penetration " + std::to_string(p) + " is outside [0, 1]");
+      }
+    }
+    return Status::Ok();
+  };
+  if (submit.has_train()) {
+    const auto& t = submit.train();
+    if (t.max_updates() == 0 && t.max_env_steps() == 0 && t.max_wall_s() <= 0) {
+      return InvalidArgument("train spec needs a budget: max_updates, max_env_steps or max_wall_s");
+    }
+    MTC_RETURN_IF_ERROR(check_pen(t.penetrations()));
+    if (t.max_wall_s() < 0) return InvalidArgument("max_wall_s must not be negative");
+    return Status::Ok();
+  }
+  if (submit.has_eval()) {
+    const auto& e = submit.eval();
+    if (e.methods_size() == 0) return InvalidArgument("eval spec needs at least one method");
+    for (const auto& m : e.methods()) {
+      if (m.empty()) return InvalidArgument("eval spec has an empty method");
+    }
+    MTC_RETURN_IF_ERROR(check_pen(e.penetrations()));
+    if (e.repeats() > 100) return InvalidArgument("repeats must be at most 100");
+    if (e.horizon_steps() > 1000000) return InvalidArgument("horizon_steps too large");
+    return Status::Ok();
+  }
+  return InvalidArgument("SubmitJob carries neither a train nor an eval spec");
+}
+
+void Server::HandleClient(const transport::Request& req) {
+  const auto& type = req.envelope.payload_type();
+  auto reply_status = [&](const Status& st) {
+    client_->ReplyError(req, transport::ErrorCodeFromStatus(st), st.message());
+  };
+  if (type == "mtc.v1.SubmitJob") {
+    mtc::v1::SubmitJob submit;
+    auto st = transport::Unpack(req.envelope, &submit);
+    if (st.ok()) st = ValidateSubmit(submit);
+    if (!st.ok()) return reply_status(st);
+    auto job = store_->CreateJob(submit, NowMs());
+    if (!job.ok()) return reply_status(job.status());
+    Event(job->job_id(), "submitted " + job->kind() + " job" +
+                             (job->name().empty() ? "" : " '" + job->name() + "'"));
+    mtc::v1::SubmitJobReply reply;
+    reply.set_job_id(job->job_id());
+    return client_->Reply(req, reply);
+  }
+  if (type == "mtc.v1.ListJobs") {
+    mtc::v1::ListJobs q;
+    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
+    mtc::v1::ListJobsReply reply;
+    for (auto& j : store_->ListJobs(q.limit())) *reply.add_jobs() = std::move(j);
+    return client_->Reply(req, reply);
+  }
+  if (type == "mtc.v1.GetJob") {
+    mtc::v1::GetJob q;
+    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
+    auto job = store_->GetJob(q.job_id());
+    if (!job.ok()) return reply_status(job.status());
+    return client_->Reply(req, *job);
+  }
+  if (type == "mtc.v1.CancelJob") {
+    mtc::v1::CancelJob q;
+    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
+    auto job = store_->GetJob(q.job_id());
+    if (!job.ok()) return reply_status(job.status());
+    if (job->state() == mtc::v1::JOB_STATE_QUEUED || job->state() == mtc::v1::JOB_STATE_RUNNING) {
+      if (run_ && run_->job_id == q.job_id()) {
+        FinishJob(mtc::v1::JOB_STATE_CANCELLED, "cancelled by the client");
+      } else {
+        job->set_state(mtc::v1::JOB_STATE_CANCELLED);
+        job->set_reason("cancelled by the client");
+        job->set_finished_unix_ms(NowMs());
+        (void)store_->UpdateJob(*job);
+        Event(job->job_id(), "cancelled by the client");
+      }
+      job = store_->GetJob(q.job_id());
+    }
+    return client_->Reply(req, *job);
+  }
+  if (type == "mtc.v1.WatchJob") {
+    mtc::v1::WatchJob q;
+    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
+    auto job = store_->GetJob(q.job_id());
+    if (!job.ok()) return reply_status(job.status());
+    mtc::v1::WatchJobReply reply;
+    *reply.mutable_status() = *job;
+    for (auto& e : store_->Events(q.job_id(), q.after_seq(), 200)) *reply.add_events() = std::move(e);
+    return client_->Reply(req, reply);
+  }
+  if (type == "mtc.v1.GetResults") {
+    mtc::v1::GetResults q;
+    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
+    auto job = store_->GetJob(q.job_id());
+    if (!job.ok()) return reply_status(job.status());
+    if (job->kind() != "eval") {
+      return reply_status(InvalidArgument(q.job_id() + " is a " + job->kind() +
+                                          " job; results belong to eval jobs"));
+    }
+    mtc::v1::GetResultsReply reply;
+    auto* report = reply.mutable_report();
+    report->set_job_id(q.job_id());
+    for (auto& m : store_->Results(q.job_id())) *report->add_episodes() = std::move(m);
+    FillRows(report);
+    return client_->Reply(req, reply);
+  }
+  if (type == "mtc.v1.DownloadArtifact") {
+    mtc::v1::DownloadArtifact q;
+    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
+    auto job = store_->GetJob(q.job_id());
+    if (!job.ok()) return reply_status(job.status());
+    auto path = store_->GetArtifact(q.job_id(), q.name());
+    if (!path) {
+      return reply_status(NotFound("job " + q.job_id() + " has no artifact '" + q.name() +
+                                   "' (known: policy, checkpoint, report)"));
+    }
+    auto data = ReadFile(*path);
+    if (!data.ok()) return reply_status(data.status());
+    constexpr size_t kChunk = 1 << 20;
+    mtc::v1::DownloadArtifactReply reply;
+    size_t off = std::min<size_t>(q.offset(), data->size());
+    size_t n = std::min(kChunk, data->size() - off);
+    reply.set_data(data->substr(off, n));
+    reply.set_total_size(data->size());
+    reply.set_last(off + n >= data->size());
+    return client_->Reply(req, reply);
+  }
+  client_->ReplyError(req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
+                      "the client API does not serve '" + type + "'");
+}
+
+// ----------------------------------------------------------------- cluster API
+
+void Server::HandleCluster(const transport::Request& req) {
+  const auto& type = req.envelope.payload_type();
+  const auto now = Clock::now();
+  mtc::v1::Ack ack;
+  auto bad = [&](const Status& st) {
+    cluster_->ReplyError(req, transport::ErrorCodeFromStatus(st), st.message());
+  };
+  if (type == "mtc.v1.Register") {
+    mtc::v1::Register r;
+    if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
+    if (r.member_id().empty() || r.role() == mtc::v1::MEMBER_ROLE_UNSPECIFIED) {
+      return bad(InvalidArgument("Register needs member_id and role"));
+    }
+    auto it = members_.find(r.member_id());
+    if (it != members_.end()) MemberLost(it->second, "re-registered");
+    Member& m = members_[r.member_id()];
+    m = Member{};
+    m.id = r.member_id();
+    m.role = r.role();
+    m.last_seen = now;
+    spdlog::info("member {} registered ({}, host {}, pid {})", m.id,
+                 mtc::v1::MemberRole_Name(m.role), r.host(), r.pid());
+    mtc::v1::RegisterReply reply;
+    reply.set_heartbeat_interval_ms(static_cast<uint32_t>(options_.heartbeat_interval.count()));
+    reply.set_liveness(options_.liveness);
+    return cluster_->Reply(req, reply);
+  }
+  if (type == "mtc.v1.Heartbeat") {
+    mtc::v1::Heartbeat hb;
+    if (auto st = transport::Unpack(req.envelope, &hb); !st.ok()) return bad(st);
+    mtc::v1::HeartbeatReply reply;
+    auto it = members_.find(hb.member_id());
+    if (it == members_.end()) {
+      reply.set_unknown_member(true);
+      return cluster_->Reply(req, reply);
+    }
+    it->second.last_seen = now;
+    if (it->second.assignment) *reply.mutable_assignment() = *it->second.assignment;
+    return cluster_->Reply(req, reply);
+  }
+  // Reports: only from known members; reports for another job are stale.
+  auto member_of = [&](const std::string& id) -> Member* {
+    auto it = members_.find(id);
+    if (it == members_.end()) return nullptr;
+    it->second.last_seen = now;
+    return &it->second;
+  };
+  auto current = [&](const std::string& job_id) { return run_ && run_->job_id == job_id; };
+  if (type == "mtc.v1.LearnerReady") {
+    mtc::v1::LearnerReady r;
+    if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
+    Member* m = member_of(r.member_id());
+    if (!m) return bad(NotFound("unknown member " + r.member_id()));
+    if (current(r.job_id()) && run_->is_train && run_->learner == r.member_id()) {
+      run_->endpoints = r.endpoints();
+      run_->learner_ready = true;
+      Event(r.job_id(), "learner " + r.member_id() + " ready at " + r.endpoints().transitions());
+      // Workers of an earlier learner incarnation follow the new endpoints.
+      for (auto& [id, w] : members_) {
+        if (w.role == mtc::v1::MEMBER_ROLE_WORKER && w.assignment &&
+            w.assignment->job_id() == r.job_id() && w.assignment->has_train()) {
+          *w.assignment->mutable_train()->mutable_learner() = r.endpoints();
+          w.assignment->set_assignment_id(NewAssignmentId());
+        }
+      }
+    }
+    return cluster_->Reply(req, ack);
+  }
+  if (type == "mtc.v1.LearnerProgress") {
+    mtc::v1::LearnerProgress p;
+    if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
+    if (!member_of(p.member_id())) return bad(NotFound("unknown member " + p.member_id()));
+    if (current(p.job_id()) && run_->is_train) {
+      if (!p.checkpoint_path().empty()) {
+        (void)store_->PutArtifact(p.job_id(), "checkpoint", p.checkpoint_path());
+      }
+      if (!p.policy_path().empty()) (void)store_->PutArtifact(p.job_id(), "policy", p.policy_path());
+      run_->updates = p.metrics().updates();
+      run_->updates_per_s = p.metrics().updates_per_s();
+      auto job = store_->GetJob(p.job_id());
+      if (job.ok()) {
+        const auto& spec = job->train();
+        double progress = 0;
+        double eta = 0;
+        if (spec.max_updates() > 0) {
+          progress = std::max(progress, double(run_->updates) / spec.max_updates());
+          if (run_->updates_per_s > 0) {
+            eta = (double(spec.max_updates()) - run_->updates) / run_->updates_per_s;
+          }
+        }
+        if (spec.max_env_steps() > 0) {
+          progress = std::max(progress, double(JobEnvSteps()) / spec.max_env_steps());
+        }
+        double elapsed = std::chrono::duration<double>(now - run_->started).count();
+        if (spec.max_wall_s() > 0) {
+          progress = std::max(progress, elapsed / spec.max_wall_s());
+          eta = eta > 0 ? std::min(eta, spec.max_wall_s() - elapsed) : spec.max_wall_s() - elapsed;
+        }
+        progress = std::min(progress, 1.0);
+        job->set_progress(progress);
+        (void)store_->UpdateJob(*job);
+        mtc::v1::JobEvent e;
+        e.set_updates(run_->updates);
+        e.set_env_steps(JobEnvSteps());
+        e.set_updates_per_s(run_->updates_per_s);
+        e.set_eta_s(std::max(0.0, eta));
+        e.set_progress(progress);
+        e.set_episode_return(p.metrics().mean_reward());
+        char msg[256];
+        std::snprintf(msg, sizeof(msg),
+                      "updates %llu, env steps %llu, %.1f updates/s, replay %llu, critic loss "
+                      "%.4g, alpha %.3g, mean Q %.3g, lag %.2f",
+                      static_cast<unsigned long long>(run_->updates),
+                      static_cast<unsigned long long>(JobEnvSteps()), run_->updates_per_s,
+                      static_cast<unsigned long long>(p.metrics().replay_size()),
+                      p.metrics().critic_loss(), p.metrics().alpha(), p.metrics().mean_q(),
+                      p.metrics().mean_policy_lag());
+        Event(p.job_id(), msg, e);
+      }
+    }
+    return cluster_->Reply(req, ack);
+  }
+  if (type == "mtc.v1.WorkerProgress") {
+    mtc::v1::WorkerProgress p;
+    if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
+    Member* m = member_of(p.member_id());
+    if (!m) return bad(NotFound("unknown member " + p.member_id()));
+    if (current(p.job_id()) && run_->is_train) {
+      m->env_steps = p.env_steps();
+      mtc::v1::JobEvent e;
+      e.set_env_steps(JobEnvSteps());
+      e.set_updates(run_->updates);
+      e.set_episode_return(p.last_episode_return());
+      e.set_collisions(p.collisions());
+      char msg[200];
+      std::snprintf(msg, sizeof(msg), "worker %s: episode %llu done, return %.2f, collisions %u",
+                    p.member_id().c_str(), static_cast<unsigned long long>(p.episodes()),
+                    p.last_episode_return(), p.collisions());
+      Event(p.job_id(), msg, e);
+    }
+    return cluster_->Reply(req, ack);
+  }
+  if (type == "mtc.v1.EvalResult") {
+    mtc::v1::EvalResult r;
+    if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
+    if (!member_of(r.member_id())) return bad(NotFound("unknown member " + r.member_id()));
+    if (r.task_key().empty()) return bad(InvalidArgument("EvalResult without task_key"));
+    // Stored even when the job moved on: results are keyed and idempotent.
+    auto st = store_->PutResult(r.job_id(), r.task_key(), r.metrics());
+    if (!st.ok()) return bad(st);
+    if (current(r.job_id()) && !run_->is_train) {
+      size_t done = 0;
+      for (auto& t : run_->tasks) {
+        if (t.task.task_key() == r.task_key()) t.done = true;
+        done += t.done;
+      }
+      auto job = store_->GetJob(r.job_id());
+      if (job.ok()) {
+        job->set_progress(double(done) / run_->tasks.size());
+        (void)store_->UpdateJob(*job);
+      }
+      mtc::v1::JobEvent e;
+      e.set_progress(double(done) / run_->tasks.size());
+      e.set_collisions(r.metrics().collisions());
+      char msg[300];
+      std::snprintf(msg, sizeof(msg), "%zu/%zu episodes: %s %s rv=%.0f%% seed %llu: %s", done,
+                    run_->tasks.size(), r.metrics().scenario_id().c_str(),
+                    r.metrics().method().c_str(), r.metrics().penetration() * 100,
+                    static_cast<unsigned long long>(r.metrics().seed()),
+                    r.metrics().failed() ? ("failed: " + r.metrics().error()).c_str() : "ok");
+      Event(r.job_id(), msg, e);
+    }
+    return cluster_->Reply(req, ack);
+  }
+  if (type == "mtc.v1.Release") {
+    mtc::v1::Release r;
+    if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
+    Member* m = member_of(r.member_id());
+    if (!m) return bad(NotFound("unknown member " + r.member_id()));
+    cluster_->Reply(req, ack);
+    if (current(r.job_id()) && run_->finishing && !run_->finishing_assignment.empty() &&
+        r.assignment_id() == run_->finishing_assignment) {
+      // The learner wrapped up after the server's budget was reached.
+      std::string policy = (fs::path(ArtifactDir(r.job_id())) / "policy.pb").string();
+      if (fs::exists(policy)) (void)store_->PutArtifact(r.job_id(), "policy", policy);
+      return r.failed() ? FinishJob(mtc::v1::JOB_STATE_FAILED, "learner failed: " + r.reason())
+                        : FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+    }
+    if (!m->assignment || m->assignment->assignment_id() != r.assignment_id()) return;  // stale
+    mtc::v1::Assignment a = *m->assignment;
+    m->assignment.reset();
+    if (!current(r.job_id())) return;
+    if (a.has_learn()) {
+      run_->learner.clear();
+      run_->learner_ready = false;
+      if (!r.failed()) {
+        std::string policy = (fs::path(ArtifactDir(r.job_id())) / "policy.pb").string();
+        if (fs::exists(policy)) (void)store_->PutArtifact(r.job_id(), "policy", policy);
+        FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+      } else if (++run_->learner_restarts > options_.max_learner_restarts) {
+        FinishJob(mtc::v1::JOB_STATE_FAILED, "learner failed: " + r.reason());
+      } else {
+        Event(r.job_id(), "learner failed (" + r.reason() + "); restarting from last checkpoint");
+      }
+    } else if (a.has_train()) {
+      run_->env_steps_done += m->env_steps;
+      m->env_steps = 0;
+      if (r.failed()) {
+        Event(r.job_id(), "worker " + r.member_id() + " failed: " + r.reason());
+        size_t pool = std::max<size_t>(1, a.train().spec().workers());
+        if (++run_->worker_failures > options_.max_task_attempts * pool) {
+          FinishJob(mtc::v1::JOB_STATE_FAILED, "workers keep failing: " + r.reason());
+        }
+      }
+    } else if (a.has_eval()) {
+      for (auto& t : run_->tasks) {
+        for (const auto& at : a.eval().tasks()) {
+          if (t.task.task_key() != at.task_key()) continue;
+          t.member.clear();
+          if (r.failed() && !t.done && ++t.attempts >= options_.max_task_attempts) {
+            FinishJob(mtc::v1::JOB_STATE_FAILED,
+                      "evaluation task " + t.task.task_key() + " failed: " + r.reason());
+            return;
+          }
+        }
+      }
+    }
+    return;
+  }
+  cluster_->ReplyError(req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
+                       "the cluster API does not serve '" + type + "'");
+}
+
+// ------------------------------------------------------------------ scheduling
+
+uint64_t Server::JobEnvSteps() const {
+  if (!run_) return 0;
+  uint64_t n = run_->env_steps_done;
+  for (const auto& [id, m] : members_) {
+    if (m.assignment && m.assignment->job_id() == run_->job_id) n += m.env_steps;
+  }
+  return n;
+}
+
+void Server::MemberLost(Member& m, const std::string& why) {
+  if (!m.assignment) return;
+  mtc::v1::Assignment a = *m.assignment;
+  m.assignment.reset();
+  if (!run_ || run_->job_id != a.job_id()) return;
+  if (a.has_learn()) {
+    run_->learner.clear();
+    run_->learner_ready = false;
+    if (run_->finishing) {
+      bool has_policy = store_->GetArtifact(a.job_id(), "policy").has_value();
+      FinishJob(has_policy ? mtc::v1::JOB_STATE_SUCCEEDED : mtc::v1::JOB_STATE_FAILED,
+                has_policy ? "learner lost while finishing; last policy kept"
+                           : "learner lost while finishing, no policy written");
+      return;
+    }
+    if (++run_->learner_restarts > options_.max_learner_restarts) {
+      FinishJob(mtc::v1::JOB_STATE_FAILED, "learner " + m.id + " lost (" + why + ") too often");
+      return;
+    }
+    Event(a.job_id(), "learner " + m.id + " lost (" + why + "); restarting from last checkpoint");
+  } else if (a.has_train()) {
+    run_->env_steps_done += m.env_steps;
+    Event(a.job_id(), "worker " + m.id + " lost (" + why + "); its share goes to another worker");
+  } else if (a.has_eval()) {
+    for (auto& t : run_->tasks) {
+      for (const auto& at : a.eval().tasks()) {
+        if (t.task.task_key() == at.task_key()) t.member.clear();
+      }
+    }
+    Event(a.job_id(), "worker " + m.id + " lost (" + why + "); its episodes are reassigned");
+  }
+}
+
+void Server::ExpireMembers() {
+  const auto deadline = options_.heartbeat_interval * options_.liveness;
+  const auto now = Clock::now();
+  for (auto it = members_.begin(); it != members_.end();) {
+    if (now - it->second.last_seen > deadline) {
+      spdlog::warn("member {} missed {} heartbeats: declared dead", it->first, options_.liveness);
+      MemberLost(it->second, "missed heartbeats");
+      it = members_.erase(it);
+    } else {
+      ++it;
+    }
+  }
+}
+
+void Server::WithdrawAll() {
+  if (!run_) return;
+  for (auto& [id, m] : members_) {
+    if (m.assignment && m.assignment->job_id() == run_->job_id) m.assignment.reset();
+  }
+}
+
+void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
+  if (!run_) return;
+  std::string job_id = run_->job_id;
+  WithdrawAll();
+  run_.reset();
+  auto job = store_->GetJob(job_id);
+  if (!job.ok()) return;
+  job->set_state(state);
+  job->set_reason(reason);
+  job->set_finished_unix_ms(NowMs());
+  if (state == mtc::v1::JOB_STATE_SUCCEEDED) job->set_progress(1.0);
+  (void)store_->UpdateJob(*job);
+  Event(job_id, std::string("job ") + mtc::v1::JobState_Name(state) +
+                    (reason.empty() ? "" : ": " + reason));
+}
+
+StatusOr<std::string> Server::ResolvePolicy(const std::string& method) const {
+  if (IsBaseline(method)) return std::string();
+  if (method.rfind("job:", 0) == 0) {
+    std::string ref = method.substr(4);
+    std::string job_id = ref.substr(0, ref.find(':'));
+    auto job = store_->GetJob(job_id);
+    if (!job.ok()) return NotFound("policy " + method + ": no job '" + job_id + "'");
+    auto path = store_->GetArtifact(job_id, "policy");
+    if (!path || !fs::exists(*path)) {
+      return NotFound("policy " + method + ": job " + job_id + " has no policy yet");
+    }
+    return *path;
+  }
+  if (!fs::exists(method)) {
+    return NotFound("policy '" + method + "' is neither a baseline (notl, tl, random), a job "
+                    "reference (job:<id>) nor an existing policy file on the server");
+  }
+  return method;
+}
+
+Status Server::StartJob(mtc::v1::JobStatus& job) {
+  RunState run;
+  run.job_id = job.job_id();
+  run.started = Clock::now();
+  std::error_code ec;
+  fs::create_directories(ArtifactDir(job.job_id()), ec);
+  if (ec) return Unavailable("cannot create artifact dir: " + ec.message());
+  if (job.kind() == "train") {
+    run.is_train = true;
+    auto sc = resolver_(job.train().scenarios());
+    if (!sc.ok()) return sc.status();
+    run.scenarios = std::move(sc).value();
+    run_ = std::move(run);
+    return Status::Ok();
+  }
+  mtc::v1::EvalSpec spec = job.eval();
+  mtc::v1::ScenarioSelector sel = spec.scenarios();
+  if (sel.ids_size() == 0 && sel.split().empty()) sel.set_split("test");
+  auto sc = resolver_(sel);
+  if (!sc.ok()) return sc.status();
+  uint32_t repeats = spec.repeats() ? spec.repeats() : 5;
+  uint32_t horizon = spec.horizon_steps() ? spec.horizon_steps() : 3000;
+  std::vector<double> pens(spec.penetrations().begin(), spec.penetrations().end());
+  if (pens.empty()) pens = {1.0};
+  for (const auto& method : spec.methods()) {
+    auto policy = ResolvePolicy(method);
+    if (!policy.ok()) return policy.status();
+    std::string label = IsBaseline(method) ? method : "policy";
+    std::vector<double> ps = (method == "notl" || method == "tl") ? std::vector<double>{0.0} : pens;
+    for (const auto& s : *sc) {
+      run.scenario_by_id[s.id] = s;
+      for (double p : ps) {
+        for (uint32_t r = 0; r < repeats; ++r) {
+          EvalTaskState t;
+          t.task.set_scenario_id(s.id);
+          t.task.set_scenario_dir(s.dir);
+          t.task.set_method(label == "policy" ? "policy" : method);
+          t.task.set_penetration(p);
+          t.task.set_seed(spec.seed() + r);
+          t.task.set_horizon_steps(horizon);
+          t.task.set_policy_path(*policy);
+          *t.task.mutable_env() = spec.env();
+          t.task.set_task_key(s.id + "|" + method + "|" + PenetrationKey(p) + "|" +
+                              std::to_string(spec.seed() + r));
+          run.tasks.push_back(std::move(t));
+        }
+      }
+    }
+  }
+  // Results already stored (a restarted server) count as done.
+  std::set<std::string> stored;
+  for (auto& k : store_->ResultKeys(job.job_id())) stored.insert(k);
+  for (auto& t : run.tasks) t.done = stored.count(t.task.task_key()) > 0;
+  run_ = std::move(run);
+  return Status::Ok();
+}
+
+void Server::Schedule() {
+  if (!run_) {
+    for (auto& job : store_->ActiveJobs()) {
+      if (job.state() != mtc::v1::JOB_STATE_QUEUED && job.state() != mtc::v1::JOB_STATE_RUNNING) {
+        continue;
+      }
+      auto st = StartJob(job);
+      bool resumed = job.started_unix_ms() != 0;
+      job.set_state(st.ok() ? mtc::v1::JOB_STATE_RUNNING : mtc::v1::JOB_STATE_FAILED);
+      if (!resumed) job.set_started_unix_ms(NowMs());
+      if (!st.ok()) {
+        job.set_reason(st.message());
+        job.set_finished_unix_ms(NowMs());
+      }
+      (void)store_->UpdateJob(job);
+      if (!st.ok()) {
+        Event(job.job_id(), "job failed: " + st.message());
+        continue;
+      }
+      Event(job.job_id(), resumed ? "job resumed" : "job started");
+      break;
+    }
+  }
+  if (!run_) return;
+  if (run_->is_train) ScheduleTrain();
+  else ScheduleEval();
+}
+
+void Server::ScheduleTrain() {
+  auto job = store_->GetJob(run_->job_id);
+  if (!job.ok()) return;
+  const auto& spec = job->train();
+  // Budgets the server watches (the learner enforces updates and wall time
+  // itself): env steps, and wall time as a backstop.
+  double elapsed = std::chrono::duration<double>(Clock::now() - run_->started).count();
+  bool over = (spec.max_env_steps() > 0 && JobEnvSteps() >= spec.max_env_steps()) ||
+              (spec.max_wall_s() > 0 && elapsed > spec.max_wall_s() + 120);
+  if (over && !run_->finishing && !run_->learner.empty()) {
+    run_->finishing = true;
+    Event(run_->job_id, "budget reached: asking the learner to finish");
+    // Withdrawing the learner's assignment makes it write its final
+    // checkpoint and policy and release; the release completes the job.
+    for (auto& [id, m] : members_) {
+      if (m.assignment && m.assignment->job_id() == run_->job_id) {
+        if (m.assignment->has_learn()) run_->finishing_assignment = m.assignment->assignment_id();
+        m.assignment.reset();
+      }
+    }
+  }
+  if (run_->finishing) return;
+  if (run_->learner.empty()) {
+    for (auto& [id, m] : members_) {
+      if (m.role != mtc::v1::MEMBER_ROLE_LEARNER || m.assignment) continue;
+      mtc::v1::Assignment a;
+      a.set_job_id(run_->job_id);
+      a.set_assignment_id(NewAssignmentId());
+      auto* learn = a.mutable_learn();
+      *learn->mutable_spec() = spec;
+      learn->set_artifact_dir(ArtifactDir(run_->job_id));
+      if (auto ckpt = store_->GetArtifact(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {
+        learn->set_checkpoint_path(*ckpt);
+      }
+      m.assignment = a;
+      run_->learner = id;
+      run_->learner_ready = false;
+      Event(run_->job_id, "learner " + id + " assigned" +
+                              (learn->checkpoint_path().empty()
+                                   ? ""
+                                   : " (resuming from " + learn->checkpoint_path() + ")"));
+      break;
+    }
+    return;
+  }
+  if (!run_->learner_ready) return;
+  size_t want = spec.workers() ? spec.workers() : members_.size();
+  size_t have = 0;
+  for (auto& [id, m] : members_) {
+    if (m.assignment && m.assignment->job_id() == run_->job_id && m.assignment->has_train()) ++have;
+  }
+  for (auto& [id, m] : members_) {
+    if (have >= want) break;
+    if (m.role != mtc::v1::MEMBER_ROLE_WORKER || m.assignment) continue;
+    mtc::v1::Assignment a;
+    a.set_job_id(run_->job_id);
+    a.set_assignment_id(NewAssignmentId());
+    auto* tw = a.mutable_train();
+    *tw->mutable_spec() = spec;
+    for (const auto& s : run_->scenarios) tw->add_scenario_dirs(s.dir);
+    *tw->mutable_learner() = run_->endpoints;
+    tw->set_seed(spec.seed() * 1000003ULL + (++run_->worker_seq));
+    m.assignment = a;
+    m.env_steps = 0;
+    ++have;
+    Event(run_->job_id, "worker " + id + " assigned " + std::to_string(run_->scenarios.size()) +
+                            " scenarios");
+  }
+}
+
+void Server::ScheduleEval() {
+  bool all_done = true;
+  for (auto& t : run_->tasks) all_done &= t.done;
+  if (all_done) return CompleteEval();
+  auto job = store_->GetJob(run_->job_id);
+  if (!job.ok()) return;
+  size_t want = job->eval().workers() ? job->eval().workers() : members_.size();
+  size_t busy = 0;
+  for (auto& [id, m] : members_) {
+    if (m.assignment && m.assignment->job_id() == run_->job_id) ++busy;
+  }
+  for (auto& [id, m] : members_) {
+    if (busy >= want) break;
+    if (m.role != mtc::v1::MEMBER_ROLE_WORKER || m.assignment) continue;
+    EvalTaskState* next = nullptr;
+    for (auto& t : run_->tasks) {
+      if (!t.done && t.member.empty()) {
+        next = &t;
+        break;
+      }
+    }
+    if (!next) break;
+    mtc::v1::Assignment a;
+    a.set_job_id(run_->job_id);
+    a.set_assignment_id(NewAssignmentId());
+    auto* ew = a.mutable_eval();
+    *ew->mutable_spec() = job->eval();
+    *ew->add_tasks() = next->task;
+    next->member = id;
+    m.assignment = a;
+    ++busy;
+  }
+}
+
+void Server::CompleteEval() {
+  mtc::v1::EvalReport report;
+  report.set_job_id(run_->job_id);
+  for (auto& m : store_->Results(run_->job_id)) *report.add_episodes() = std::move(m);
+  FillRows(&report);
+  std::string dir = ArtifactDir(run_->job_id);
+  std::string pb = (fs::path(dir) / "report.pb").string();
+  std::string md = (fs::path(dir) / "report.md").string();
+  auto st = WriteFileAtomic(pb, report.SerializeAsString());
+  if (st.ok()) st = WriteFileAtomic(md, FormatMarkdown(report, true));
+  if (!st.ok()) return FinishJob(mtc::v1::JOB_STATE_FAILED, "cannot write report: " + st.message());
+  (void)store_->PutArtifact(run_->job_id, "report", md);
+  size_t failed = 0;
+  for (const auto& e : report.episodes()) failed += e.failed();
+  FinishJob(mtc::v1::JOB_STATE_SUCCEEDED,
+            failed ? std::to_string(failed) + " episodes failed (left out of the means)" : "");
+}
+
+}  // namespace mtc::server

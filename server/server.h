@@ -1,0 +1,138 @@
+// mtc-server: the control plane. Owns the job store and artifacts, serves
+// the client API and the cluster API (two ROUTER sockets), keeps the pool of
+// registered learners and workers alive by heartbeats, schedules jobs onto
+// them (one job at a time, oldest first), reassigns the work of members that
+// die and aggregates evaluation results into the paper's tables.
+//
+// Threading: everything runs on the thread that calls Run()/RunOnce(); the
+// sockets, store and scheduler state are owned by it.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+#include "common/transport.h"
+#include "mtc/v1/cluster.pb.h"
+#include "mtc/v1/jobs.pb.h"
+#include "mtc/v1/scenario.pb.h"
+#include "server/job_store.h"
+#include "server/supervisor.h"
+
+namespace mtc::server {
+
+// A catalog scenario as the scheduler needs it.
+struct ResolvedScenario {
+  std::string id;
+  std::string dir;  // directory holding scenario.json (server-local path)
+  mtc::v1::TopologyCategory category = mtc::v1::TOPOLOGY_CATEGORY_UNSPECIFIED;
+};
+// Resolves a selector against the scenario catalog. NotFound names a
+// scenario id that is not in the catalog; an empty result is an error too.
+using ScenarioResolver =
+    std::function<StatusOr<std::vector<ResolvedScenario>>(const mtc::v1::ScenarioSelector&)>;
+
+struct ServerOptions {
+  std::string home = "./mtc-data";                  // MTC_HOME
+  std::string client_endpoint = "tcp://127.0.0.1:7700";
+  std::string cluster_endpoint = "tcp://127.0.0.1:7701";
+  std::chrono::milliseconds heartbeat_interval{500};
+  uint32_t liveness = 6;              // missed intervals before a member is dead
+  uint32_t max_learner_restarts = 3;  // per job, then the job fails
+  uint32_t max_task_attempts = 3;     // per eval task / worker failures per train job x workers
+};
+
+class Server {
+ public:
+  Server(ServerOptions options, ScenarioResolver resolver);
+  // Opens the store (MTC_HOME/jobs.sqlite), binds both sockets, writes
+  // MTC_HOME/server.json with the bound endpoints, and restores active jobs.
+  Status Init();
+  // Serves until *stop is true.
+  void Run(const std::atomic<bool>* stop);
+  // One iteration: waits up to `timeout` for requests, handles them, then
+  // expires dead members and schedules.
+  void RunOnce(std::chrono::milliseconds timeout);
+
+  const std::string& client_endpoint() const { return client_endpoint_; }
+  const std::string& cluster_endpoint() const { return cluster_endpoint_; }
+  Supervisor& supervisor() { return supervisor_; }
+  JobStore& store() { return *store_; }
+  // Members currently alive (for tests and status).
+  size_t live_members() const { return members_.size(); }
+
+ private:
+  struct Member {
+    std::string id;
+    mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_UNSPECIFIED;
+    std::chrono::steady_clock::time_point last_seen;
+    std::optional<mtc::v1::Assignment> assignment;
+    uint64_t env_steps = 0;  // reported by a training worker for its assignment
+  };
+  struct EvalTaskState {
+    mtc::v1::EvalTask task;
+    std::string member;  // running on, empty when pending
+    uint32_t attempts = 0;
+    bool done = false;
+  };
+  struct RunState {
+    std::string job_id;
+    bool is_train = false;
+    // train
+    std::vector<ResolvedScenario> scenarios;
+    std::string learner;  // member id, empty when none
+    bool learner_ready = false;
+    bool finishing = false;  // budget met: learner asked to wrap up
+    std::string finishing_assignment;  // the learner assignment that was withdrawn
+    mtc::v1::LearnerEndpoints endpoints;
+    uint32_t learner_restarts = 0;
+    uint32_t worker_failures = 0;
+    uint64_t updates = 0, env_steps_done = 0;  // env steps of finished assignments
+    double updates_per_s = 0;
+    std::chrono::steady_clock::time_point started;
+    uint64_t worker_seq = 0;
+    // eval
+    std::vector<EvalTaskState> tasks;
+    std::map<std::string, ResolvedScenario> scenario_by_id;
+  };
+
+  void HandleClient(const transport::Request& req);
+  void HandleCluster(const transport::Request& req);
+  void ExpireMembers();
+  void Schedule();
+  Status StartJob(mtc::v1::JobStatus& job);
+  void ScheduleTrain();
+  void ScheduleEval();
+  void FinishJob(mtc::v1::JobState state, const std::string& reason);
+  void WithdrawAll();
+  void MemberLost(Member& m, const std::string& why);
+  void Event(const std::string& job_id, const std::string& message,
+             std::optional<mtc::v1::JobEvent> base = std::nullopt);
+  uint64_t JobEnvSteps() const;
+  std::string ArtifactDir(const std::string& job_id) const;
+  std::string NewAssignmentId();
+  Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
+  StatusOr<std::string> ResolvePolicy(const std::string& method) const;
+  void CompleteEval();
+
+  ServerOptions options_;
+  ScenarioResolver resolver_;
+  zmq::context_t ctx_;
+  std::unique_ptr<transport::RouterServer> client_;
+  std::unique_ptr<transport::RouterServer> cluster_;
+  std::string client_endpoint_, cluster_endpoint_;
+  std::unique_ptr<JobStore> store_;
+  Supervisor supervisor_;
+  std::map<std::string, Member> members_;
+  std::optional<RunState> run_;
+  uint64_t assignment_seq_ = 0;
+};
+
+}  // namespace mtc::server

@@ -1,0 +1,99 @@
+#include "server/supervisor.h"
+
+#include <signal.h>
+#include <spdlog/spdlog.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstring>
+#include <thread>
+
+namespace mtc::server {
+
+using Clock = std::chrono::steady_clock;
+
+Supervisor::~Supervisor() { StopAll(); }
+
+void Supervisor::Add(std::string name, std::vector<std::string> argv) {
+  Child c;
+  c.name = std::move(name);
+  c.argv = std::move(argv);
+  c.next_start = Clock::now();
+  children_.push_back(std::move(c));
+}
+
+void Supervisor::Start(Child& child) {
+  std::vector<char*> args;
+  for (auto& a : child.argv) args.push_back(a.data());
+  args.push_back(nullptr);
+  pid_t pid = fork();
+  if (pid < 0) {
+    spdlog::error("supervisor: fork for {} failed: {}", child.name, std::strerror(errno));
+    child.next_start = Clock::now() + child.backoff;
+    return;
+  }
+  if (pid == 0) {
+    setpgid(0, 0);
+    execv(args[0], args.data());
+    std::fprintf(stderr, "supervisor: cannot exec %s: %s\n", args[0], std::strerror(errno));
+    _exit(127);
+  }
+  child.pid = pid;
+  child.started = Clock::now();
+  spdlog::info("supervisor: started {} (pid {})", child.name, pid);
+}
+
+void Supervisor::Poll() {
+  auto now = Clock::now();
+  for (auto& c : children_) {
+    if (c.pid > 0) {
+      int status = 0;
+      pid_t r = waitpid(c.pid, &status, WNOHANG);
+      if (r == c.pid) {
+        auto up = now - c.started;
+        if (up > std::chrono::seconds(60)) c.backoff = std::chrono::milliseconds(1000);
+        spdlog::warn("supervisor: {} (pid {}) exited ({}); restarting in {} ms", c.name, c.pid,
+                     WIFEXITED(status) ? "code " + std::to_string(WEXITSTATUS(status))
+                                       : "signal " + std::to_string(WTERMSIG(status)),
+                     c.backoff.count());
+        c.pid = -1;
+        c.next_start = now + c.backoff;
+        c.backoff = std::min(c.backoff * 2, std::chrono::milliseconds(30000));
+        ++c.restarts;
+      }
+    }
+    if (c.pid <= 0 && now >= c.next_start) Start(c);
+  }
+}
+
+void Supervisor::StopAll() {
+  for (auto& c : children_) {
+    if (c.pid > 0) kill(c.pid, SIGTERM);
+  }
+  auto deadline = Clock::now() + std::chrono::seconds(3);
+  for (auto& c : children_) {
+    while (c.pid > 0) {
+      int status = 0;
+      pid_t r = waitpid(c.pid, &status, WNOHANG);
+      if (r == c.pid || r < 0) {
+        c.pid = -1;
+        break;
+      }
+      if (Clock::now() > deadline) {
+        kill(c.pid, SIGKILL);
+        waitpid(c.pid, &status, 0);
+        c.pid = -1;
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+}
+
+int Supervisor::restarts() const {
+  int n = 0;
+  for (const auto& c : children_) n += c.restarts;
+  return n;
+}
+
+}  // namespace mtc::server

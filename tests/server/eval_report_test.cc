@@ -1,0 +1,60 @@
+#include "common/eval_report.h"
+
+#include <gtest/gtest.h>
+
+namespace {
+
+mtc::v1::EpisodeMetrics Ep(const std::string& scenario, mtc::v1::TopologyCategory cat,
+                           const std::string& method, double pen, double thr, double wait,
+                           double col, bool failed = false) {
+  mtc::v1::EpisodeMetrics e;
+  e.set_scenario_id(scenario);
+  e.set_category(cat);
+  e.set_method(method);
+  e.set_penetration(pen);
+  e.set_throughput_rate(thr);
+  e.set_avg_wait_s(wait);
+  e.set_collisions_per_1000(col);
+  e.set_failed(failed);
+  return e;
+}
+
+TEST(EvalReport, MeansPerMethodPenetrationAndSubset) {
+  using mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION;
+  using mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT;
+  std::vector<mtc::v1::EpisodeMetrics> eps = {
+      Ep("i1", TOPOLOGY_CATEGORY_INTERSECTION, "tl", 0, 0.010, 100, 0),
+      Ep("r1", TOPOLOGY_CATEGORY_ROUNDABOUT, "tl", 0, 0.020, 300, 2),
+      Ep("i1", TOPOLOGY_CATEGORY_INTERSECTION, "policy", 1.0, 0.004, 50, 1),
+      Ep("r1", TOPOLOGY_CATEGORY_ROUNDABOUT, "policy", 1.0, 0.999, 999, 9, /*failed=*/true),
+      Ep("i1", TOPOLOGY_CATEGORY_INTERSECTION, "notl", 0, 0.001, 500, 4),
+  };
+  auto rows = mtc::AggregateRows(eps);
+  // notl: all + intersection; tl: all + int + rb; policy: all + int (failed left out).
+  ASSERT_EQ(rows.size(), 7u);
+  EXPECT_EQ(rows[0].method(), "notl");
+  EXPECT_EQ(rows[2].method(), "tl");
+  EXPECT_EQ(rows[2].subset(), "all");
+  EXPECT_NEAR(rows[2].throughput_rate_e3(), 15.0, 1e-9);
+  EXPECT_NEAR(rows[2].avg_wait_s(), 200.0, 1e-9);
+  EXPECT_NEAR(rows[2].collisions_per_1000(), 1.0, 1e-9);
+  EXPECT_EQ(rows[2].episodes(), 2u);
+  EXPECT_EQ(rows[4].subset(), "roundabout");
+  EXPECT_NEAR(rows[4].avg_wait_s(), 300.0, 1e-9);
+  EXPECT_EQ(rows[5].method(), "policy");
+  EXPECT_EQ(rows[5].episodes(), 1u);
+  EXPECT_NEAR(rows[5].throughput_rate_e3(), 4.0, 1e-9);
+
+  mtc::v1::EvalReport report;
+  for (auto& e : eps) *report.add_episodes() = e;
+  mtc::FillRows(&report);
+  std::string md = mtc::FormatMarkdown(report, true);
+  EXPECT_NE(md.find("| tl | 0 | 15.00 | 200.00 | 1.0 | 10.00 | 100.00 | 0.0 | 20.00 | 300.00 | 2.0 |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("failed"), std::string::npos);
+  std::string csv = mtc::FormatCsv(report);
+  EXPECT_NE(csv.find("policy,1.00,intersection,4.0000,50.000,1.000,1"), std::string::npos) << csv;
+}
+
+}  // namespace

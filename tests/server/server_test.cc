@@ -1,0 +1,437 @@
+// Scheduler and API tests of mtc-server over real loopback sockets and a real
+// SQLite file. Members are MemberAgents whose work functions are fakes of the
+// worker and learner (the real processes are covered by the end-to-end test).
+#include "server/server.h"
+
+#include <google/protobuf/util/json_util.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <filesystem>
+#include <memory>
+#include <thread>
+
+#include "common/file_util.h"
+#include "common/member_agent.h"
+#include "common/transport.h"
+#include "server/catalog_resolver.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+
+// Writes a catalog of three scenarios: two test (one intersection, one
+// roundabout) and one train.
+void WriteCatalog(const fs::path& dir) {
+  mtc::v1::ScenarioCatalog catalog;
+  struct S {
+    const char* id;
+    mtc::v1::Split split;
+    mtc::v1::TopologyCategory cat;
+  } list[] = {{"i1-1000", mtc::v1::SPLIT_TEST, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION},
+              {"r1-1000", mtc::v1::SPLIT_TEST, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT},
+              {"t1-1000", mtc::v1::SPLIT_TRAIN, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION}};
+  for (const auto& s : list) {
+    auto* sc = catalog.add_scenarios();
+    sc->set_id(s.id);
+    sc->set_split(s.split);
+    sc->mutable_stats()->set_category(s.cat);
+    sc->set_demand_veh_h(1000);
+    sc->set_dir(std::string("scenarios/") + s.id);
+    std::string json;
+    ASSERT_TRUE(google::protobuf::util::MessageToJsonString(*sc, &json).ok());
+    ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "scenario.json").string(), json).ok());
+  }
+  std::string json;
+  ASSERT_TRUE(google::protobuf::util::MessageToJsonString(catalog, &json).ok());
+  ASSERT_TRUE(mtc::WriteFileAtomic((dir / "catalog.json").string(), json).ok());
+}
+
+// A fake member process: a MemberAgent on its own thread.
+struct FakeMember {
+  std::atomic<bool> stop{false};
+  std::atomic<int> tasks_run{0};
+  zmq::context_t ctx;
+  std::unique_ptr<mtc::cluster::MemberAgent> agent;
+  std::thread thread;
+  ~FakeMember() {
+    stop = true;
+    if (thread.joinable()) thread.join();
+  }
+};
+
+// Eval: one EvalResult per task, throughput = penetration / 100, category by name.
+// Train: WorkerProgress every 20 ms until cancelled.
+mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
+                           mtc::cluster::WorkContext& ctx, const std::atomic<bool>* hang) {
+  if (hang && *hang) {
+    while (true) std::this_thread::sleep_for(10ms);  // a hung or killed process
+  }
+  if (a.has_eval()) {
+    for (const auto& t : a.eval().tasks()) {
+      std::this_thread::sleep_for(20ms);
+      mtc::v1::EvalResult r;
+      r.set_member_id(ctx.member_id());
+      r.set_job_id(a.job_id());
+      r.set_task_key(t.task_key());
+      auto* m = r.mutable_metrics();
+      m->set_scenario_id(t.scenario_id());
+      m->set_method(t.method());
+      m->set_penetration(t.penetration());
+      m->set_seed(t.seed());
+      m->set_category(t.scenario_id()[0] == 'i' ? mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION
+                                                : mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
+      m->set_throughput_rate(t.method() == "tl" ? 0.01 : t.penetration() / 100);
+      m->set_avg_wait_s(t.method() == "notl" ? 500 : 100);
+      if (ctx.cancelled()) return mtc::Cancelled("withdrawn");
+      MTC_RETURN_IF_ERROR(ctx.Report(r));
+      ++self->tasks_run;
+    }
+    return mtc::Status::Ok();
+  }
+  if (a.has_train()) {
+    EXPECT_FALSE(a.train().learner().transitions().empty());
+    EXPECT_GT(a.train().scenario_dirs_size(), 0);
+    uint64_t steps = 0;
+    while (!ctx.cancelled()) {
+      std::this_thread::sleep_for(20ms);
+      steps += 100;
+      mtc::v1::WorkerProgress p;
+      p.set_member_id(ctx.member_id());
+      p.set_job_id(a.job_id());
+      p.set_env_steps(steps);
+      (void)ctx.Report(p);
+    }
+    ++self->tasks_run;
+    return mtc::Status::Ok();
+  }
+  return mtc::InvalidArgument("a worker got a learner assignment");
+}
+
+// Fake learner: ready at once, one "update" per 10 ms, policy file at the end.
+mtc::Status FakeLearnerWork(FakeMember* self, const mtc::v1::Assignment& a,
+                            mtc::cluster::WorkContext& ctx) {
+  if (!a.has_learn()) return mtc::InvalidArgument("a learner got a worker assignment");
+  mtc::v1::LearnerReady ready;
+  ready.set_member_id(ctx.member_id());
+  ready.set_job_id(a.job_id());
+  ready.mutable_endpoints()->set_transitions("tcp://127.0.0.1:1");
+  ready.mutable_endpoints()->set_weights_pub("tcp://127.0.0.1:2");
+  ready.mutable_endpoints()->set_weights_snapshot("tcp://127.0.0.1:3");
+  MTC_RETURN_IF_ERROR(ctx.Report(ready));
+  uint64_t updates = 0;
+  const uint64_t max = a.learn().spec().max_updates();
+  while (!ctx.cancelled() && (max == 0 || updates < max)) {
+    std::this_thread::sleep_for(10ms);
+    ++updates;
+    if (updates % 5 == 0) {
+      mtc::v1::LearnerProgress p;
+      p.set_member_id(ctx.member_id());
+      p.set_job_id(a.job_id());
+      p.mutable_metrics()->set_updates(updates);
+      (void)ctx.Report(p);
+    }
+  }
+  mtc::v1::PolicyWeights w;
+  w.set_version(updates);
+  MTC_RETURN_IF_ERROR(mtc::WriteFileAtomic(a.learn().artifact_dir() + "/policy.pb",
+                                           w.SerializeAsString()));
+  ++self->tasks_run;
+  return mtc::Status::Ok();
+}
+
+class ServerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    root_ = fs::temp_directory_path() /
+            ("mtc-server-" + std::to_string(getpid()) + "-" +
+             ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(root_);
+    WriteCatalog(root_ / "catalog");
+    StartServer();
+  }
+  void TearDown() override {
+    members_.clear();
+    StopServer();
+    fs::remove_all(root_);
+  }
+
+  void StartServer() {
+    mtc::server::ServerOptions opt;
+    opt.home = (root_ / "home").string();
+    opt.client_endpoint = "tcp://127.0.0.1:*";
+    opt.cluster_endpoint = "tcp://127.0.0.1:*";
+    opt.heartbeat_interval = 50ms;
+    opt.liveness = 4;
+    server_ = std::make_unique<mtc::server::Server>(
+        opt, mtc::server::MakeCatalogResolver((root_ / "catalog").string()));
+    ASSERT_TRUE(server_->Init().ok());
+    stop_server_ = false;
+    server_thread_ = std::thread([this] { server_->Run(&stop_server_); });
+    client_ = std::make_unique<mtc::transport::RequestClient>(ctx_, server_->client_endpoint(), "t");
+  }
+  void StopServer() {
+    stop_server_ = true;
+    if (server_thread_.joinable()) server_thread_.join();
+    client_.reset();
+    server_.reset();
+  }
+
+  FakeMember* AddMember(mtc::v1::MemberRole role, const std::string& id,
+                        const std::atomic<bool>* hang = nullptr) {
+    auto m = std::make_unique<FakeMember>();
+    mtc::cluster::MemberOptions opt;
+    opt.server = server_->cluster_endpoint();
+    opt.role = role;
+    opt.member_id = id;
+    opt.request_timeout = 1000ms;
+    m->agent = std::make_unique<mtc::cluster::MemberAgent>(m->ctx, opt);
+    FakeMember* raw = m.get();
+    m->thread = std::thread([raw, role, hang] {
+      auto work = [&](const mtc::v1::Assignment& a, mtc::cluster::WorkContext& ctx) {
+        return role == mtc::v1::MEMBER_ROLE_LEARNER ? FakeLearnerWork(raw, a, ctx)
+                                                    : FakeWorkerWork(raw, a, ctx, hang);
+      };
+      (void)raw->agent->Run(work, &raw->stop);
+    });
+    members_.push_back(std::move(m));
+    return raw;
+  }
+
+  std::string Submit(const mtc::v1::SubmitJob& s) {
+    mtc::v1::SubmitJobReply reply;
+    auto st = client_->Call(s, &reply, 2000ms);
+    EXPECT_TRUE(st.ok()) << st.ToString();
+    return reply.job_id();
+  }
+  mtc::v1::JobStatus Get(const std::string& id) {
+    mtc::v1::GetJob q;
+    q.set_job_id(id);
+    mtc::v1::JobStatus s;
+    EXPECT_TRUE(client_->Call(q, &s, 2000ms).ok());
+    return s;
+  }
+  // Waits until the job ends (bounded) and returns its status.
+  mtc::v1::JobStatus WaitDone(const std::string& id, std::chrono::seconds limit = 20s) {
+    auto deadline = std::chrono::steady_clock::now() + limit;
+    mtc::v1::JobStatus s;
+    while (std::chrono::steady_clock::now() < deadline) {
+      s = Get(id);
+      if (s.state() >= mtc::v1::JOB_STATE_SUCCEEDED) return s;
+      std::this_thread::sleep_for(20ms);
+    }
+    ADD_FAILURE() << "job " << id << " did not end: " << s.DebugString();
+    return s;
+  }
+  static mtc::v1::SubmitJob EvalJob(int repeats, std::vector<std::string> methods = {"notl", "tl"}) {
+    mtc::v1::SubmitJob s;
+    auto* e = s.mutable_eval();
+    for (auto& m : methods) e->add_methods(m);
+    e->add_penetrations(0.5);
+    e->add_penetrations(1.0);
+    e->set_repeats(repeats);
+    e->set_horizon_steps(10);
+    return s;
+  }
+
+  fs::path root_;
+  zmq::context_t ctx_;
+  std::unique_ptr<mtc::server::Server> server_;
+  std::thread server_thread_;
+  std::atomic<bool> stop_server_{false};
+  std::unique_ptr<mtc::transport::RequestClient> client_;
+  std::vector<std::unique_ptr<FakeMember>> members_;
+};
+
+TEST_F(ServerTest, EvalJobSplitsAcrossWorkersAndAggregates) {
+  auto* w1 = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  auto* w2 = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w2");
+  std::string id = Submit(EvalJob(3, {"notl", "tl", "random"}));
+  auto s = WaitDone(id);
+  ASSERT_EQ(s.state(), mtc::v1::JOB_STATE_SUCCEEDED) << s.reason();
+  // notl and tl: 2 test scenarios x 3 repeats each; random: x 2 penetrations.
+  EXPECT_EQ(w1->tasks_run + w2->tasks_run, 6 + 6 + 12);
+  EXPECT_GT(w1->tasks_run, 0);
+  EXPECT_GT(w2->tasks_run, 0);
+  mtc::v1::GetResults q;
+  q.set_job_id(id);
+  mtc::v1::GetResultsReply r;
+  ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+  EXPECT_EQ(r.report().episodes_size(), 24);
+  // Rows: notl, tl at 0 % and random at 50 / 100 %, each with 3 subsets.
+  ASSERT_EQ(r.report().rows_size(), 12);
+  const auto& last = r.report().rows(r.report().rows_size() - 3);
+  EXPECT_EQ(last.method(), "random");
+  EXPECT_DOUBLE_EQ(last.penetration(), 1.0);
+  EXPECT_EQ(last.subset(), "all");
+  EXPECT_NEAR(last.throughput_rate_e3(), 10.0, 1e-9);
+  EXPECT_EQ(last.episodes(), 6u);
+  // The report artifact is downloadable.
+  mtc::v1::DownloadArtifact d;
+  d.set_job_id(id);
+  d.set_name("report");
+  mtc::v1::DownloadArtifactReply dr;
+  ASSERT_TRUE(client_->Call(d, &dr, 2000ms).ok());
+  EXPECT_NE(dr.data().find("| tl |"), std::string::npos);
+  EXPECT_TRUE(dr.last());
+}
+
+TEST_F(ServerTest, MissingScenarioFailsWithThatReason) {
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  auto s = EvalJob(1);
+  s.mutable_eval()->mutable_scenarios()->add_ids("i1-1000");
+  s.mutable_eval()->mutable_scenarios()->add_ids("nowhere-3000");
+  auto st = WaitDone(Submit(s));
+  EXPECT_EQ(st.state(), mtc::v1::JOB_STATE_FAILED);
+  EXPECT_NE(st.reason().find("nowhere-3000"), std::string::npos) << st.reason();
+  EXPECT_NE(st.reason().find("not in the catalog"), std::string::npos) << st.reason();
+}
+
+TEST_F(ServerTest, InvalidSpecsAreRefusedAtSubmit) {
+  mtc::v1::SubmitJob no_budget;
+  no_budget.mutable_train()->set_name("x");
+  mtc::v1::SubmitJobReply reply;
+  auto st = client_->Call(no_budget, &reply, 2000ms);
+  EXPECT_EQ(st.code(), mtc::StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find("budget"), std::string::npos) << st.ToString();
+  auto bad_pen = EvalJob(1);
+  bad_pen.mutable_eval()->add_penetrations(1.5);
+  st = client_->Call(bad_pen, &reply, 2000ms);
+  EXPECT_NE(st.message().find("penetration"), std::string::npos) << st.ToString();
+  mtc::v1::SubmitJob empty;
+  st = client_->Call(empty, &reply, 2000ms);
+  EXPECT_NE(st.message().find("neither"), std::string::npos) << st.ToString();
+  mtc::v1::ListJobs list;
+  mtc::v1::ListJobsReply jobs;
+  ASSERT_TRUE(client_->Call(list, &jobs, 2000ms).ok());
+  EXPECT_EQ(jobs.jobs_size(), 0);  // nothing stored for refused specs
+}
+
+TEST_F(ServerTest, TwoQueuedJobsRunOneAfterAnother) {
+  std::string a = Submit(EvalJob(2));
+  std::string b = Submit(EvalJob(2));
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  auto sa = WaitDone(a);
+  auto sb = WaitDone(b);
+  ASSERT_EQ(sa.state(), mtc::v1::JOB_STATE_SUCCEEDED);
+  ASSERT_EQ(sb.state(), mtc::v1::JOB_STATE_SUCCEEDED);
+  EXPECT_GE(sb.started_unix_ms(), sa.finished_unix_ms());
+}
+
+TEST_F(ServerTest, CancelMidRun) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  auto* w = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  mtc::v1::SubmitJob s;
+  s.mutable_train()->set_max_updates(1000000);
+  std::string id = Submit(s);
+  auto deadline = std::chrono::steady_clock::now() + 10s;
+  while (Get(id).progress() == 0 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(20ms);
+  }
+  EXPECT_EQ(Get(id).state(), mtc::v1::JOB_STATE_RUNNING);
+  mtc::v1::CancelJob c;
+  c.set_job_id(id);
+  mtc::v1::JobStatus cs;
+  ASSERT_TRUE(client_->Call(c, &cs, 2000ms).ok());
+  EXPECT_EQ(cs.state(), mtc::v1::JOB_STATE_CANCELLED);
+  // The worker's training loop notices the withdrawn assignment and stops.
+  deadline = std::chrono::steady_clock::now() + 5s;
+  while (w->tasks_run == 0 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(20ms);
+  }
+  EXPECT_EQ(w->tasks_run, 1);
+  // Cancelling again is harmless; the state stays cancelled.
+  ASSERT_TRUE(client_->Call(c, &cs, 2000ms).ok());
+  EXPECT_EQ(cs.state(), mtc::v1::JOB_STATE_CANCELLED);
+}
+
+TEST_F(ServerTest, TrainJobCompletesWithPolicyArtifact) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w2");
+  mtc::v1::SubmitJob s;
+  s.mutable_train()->set_max_updates(40);
+  s.mutable_train()->add_penetrations(1.0);
+  std::string id = Submit(s);
+  auto st = WaitDone(id);
+  ASSERT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+  mtc::v1::DownloadArtifact d;
+  d.set_job_id(id);
+  d.set_name("policy");
+  mtc::v1::DownloadArtifactReply dr;
+  ASSERT_TRUE(client_->Call(d, &dr, 2000ms).ok());
+  mtc::v1::PolicyWeights w;
+  ASSERT_TRUE(w.ParseFromString(dr.data()));
+  EXPECT_EQ(w.version(), 40u);
+  // Progress events were recorded for watch.
+  mtc::v1::WatchJob q;
+  q.set_job_id(id);
+  mtc::v1::WatchJobReply wr;
+  ASSERT_TRUE(client_->Call(q, &wr, 2000ms).ok());
+  bool saw_updates = false;
+  for (const auto& e : wr.events()) saw_updates |= e.updates() > 0;
+  EXPECT_TRUE(saw_updates);
+}
+
+TEST_F(ServerTest, EnvStepBudgetEndsTraining) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  mtc::v1::SubmitJob s;
+  s.mutable_train()->set_max_env_steps(1000);  // the fake worker does 100 per 20 ms
+  auto st = WaitDone(Submit(s));
+  EXPECT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+}
+
+TEST_F(ServerTest, DeadWorkerWorkIsReassigned) {
+  std::atomic<bool> hang{true};
+  auto* dying = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "dying", &hang);
+  std::string id = Submit(EvalJob(1));
+  // Let the dying worker take a task, then kill its heartbeats.
+  std::this_thread::sleep_for(300ms);
+  dying->stop = true;
+  auto* healthy = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "healthy");
+  auto st = WaitDone(id);
+  EXPECT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+  EXPECT_EQ(healthy->tasks_run, 4);  // 2 methods x 2 scenarios x 1 repeat
+  EXPECT_EQ(server_->live_members(), 1u);
+  // The hung thread never returns; detach it so the fixture can end.
+  dying->thread.detach();
+  hang = true;
+}
+
+TEST_F(ServerTest, RestartMidQueueLosesNoJob) {
+  std::string a = Submit(EvalJob(1));
+  std::string b = Submit(EvalJob(1));
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  auto sa = WaitDone(a);
+  ASSERT_EQ(sa.state(), mtc::v1::JOB_STATE_SUCCEEDED);
+  members_.clear();
+  StopServer();  // job b may be queued or running
+  StartServer();
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w2");
+  auto sb = WaitDone(b);
+  EXPECT_EQ(sb.state(), mtc::v1::JOB_STATE_SUCCEEDED) << sb.reason();
+  EXPECT_EQ(Get(a).state(), mtc::v1::JOB_STATE_SUCCEEDED);
+  mtc::v1::GetResults q;
+  q.set_job_id(b);
+  mtc::v1::GetResultsReply r;
+  ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+  EXPECT_EQ(r.report().episodes_size(), 4);
+}
+
+TEST_F(ServerTest, UnknownRequestsGetErrors) {
+  mtc::v1::Heartbeat hb;  // a cluster message on the client API
+  mtc::v1::Ack ack;
+  auto st = client_->Call(hb, &ack, 2000ms);
+  EXPECT_NE(st.message().find("does not serve"), std::string::npos) << st.ToString();
+  mtc::v1::GetJob q;
+  q.set_job_id("job-404");
+  mtc::v1::JobStatus js;
+  st = client_->Call(q, &js, 2000ms);
+  EXPECT_EQ(st.code(), mtc::StatusCode::kNotFound);
+  EXPECT_NE(st.message().find("job-404"), std::string::npos);
+}
+
+}  // namespace
