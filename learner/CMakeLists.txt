@@ -1,0 +1,7 @@
+# mtc_learner: SAC, prioritized replay, samples-per-insert limiter, trainer
+# and checkpoints (pure math, no sockets), plus the socket service around it.
+add_library(mtc_learner STATIC
+  sac.cc replay.cc rate_limiter.cc trainer.cc)
+target_include_directories(mtc_learner PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mtc_learner PUBLIC mtc_nn mtc_proto mtc_common Eigen3::Eigen
+  PRIVATE mtc_warnings)

@@ -1,0 +1,3 @@
+mtc_add_gtest(test_learner
+  SOURCES sac_test.cc replay_test.cc trainer_test.cc
+  LIBS mtc_learner TIMEOUT 100)
