@@ -147,6 +147,9 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     }
     MTC_RETURN_IF_ERROR(check_pen(t.penetrations()));
     if (t.max_wall_s() < 0) return InvalidArgument("max_wall_s must not be negative");
+    if (auto sc = resolver_(t.scenarios()); !sc.ok()) {
+      return Status(sc.status().code(), "scenarios: " + sc.status().message());
+    }
     return Status::Ok();
   }
   if (submit.has_eval()) {
@@ -158,6 +161,16 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     MTC_RETURN_IF_ERROR(check_pen(e.penetrations()));
     if (e.repeats() > 100) return InvalidArgument("repeats must be at most 100");
     if (e.horizon_steps() > 1000000) return InvalidArgument("horizon_steps too large");
+    for (int i = 0; i < e.methods_size(); ++i) {
+      if (auto p = ResolvePolicy(e.methods(i)); !p.ok()) {
+        return Status(p.status().code(), "methods[" + std::to_string(i) + "]: " + p.status().message());
+      }
+    }
+    mtc::v1::ScenarioSelector sel = e.scenarios();
+    if (sel.ids_size() == 0 && sel.split().empty()) sel.set_split("test");
+    if (auto sc = resolver_(sel); !sc.ok()) {
+      return Status(sc.status().code(), "scenarios: " + sc.status().message());
+    }
     return Status::Ok();
   }
   return InvalidArgument("SubmitJob carries neither a train nor an eval spec");
@@ -664,6 +677,15 @@ void Server::Schedule() {
       if (job.state() != mtc::v1::JOB_STATE_QUEUED && job.state() != mtc::v1::JOB_STATE_RUNNING) {
         continue;
       }
+      // Jobs start, strictly oldest first, once the members they need exist:
+      // a train job a learner and a worker, an eval job a worker.
+      size_t learners = 0, workers = 0;
+      for (const auto& [id, m] : members_) {
+        if (m.assignment) continue;
+        learners += m.role == mtc::v1::MEMBER_ROLE_LEARNER;
+        workers += m.role == mtc::v1::MEMBER_ROLE_WORKER;
+      }
+      if (workers == 0 || (job.kind() == "train" && learners == 0)) break;
       auto st = StartJob(job);
       bool resumed = job.started_unix_ms() != 0;
       job.set_state(st.ok() ? mtc::v1::JOB_STATE_RUNNING : mtc::v1::JOB_STATE_FAILED);

@@ -278,15 +278,34 @@ TEST_F(ServerTest, EvalJobSplitsAcrossWorkersAndAggregates) {
   EXPECT_TRUE(dr.last());
 }
 
-TEST_F(ServerTest, MissingScenarioFailsWithThatReason) {
-  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+TEST_F(ServerTest, MissingScenarioIsRefusedAtSubmit) {
   auto s = EvalJob(1);
   s.mutable_eval()->mutable_scenarios()->add_ids("i1-1000");
   s.mutable_eval()->mutable_scenarios()->add_ids("nowhere-3000");
-  auto st = WaitDone(Submit(s));
+  mtc::v1::SubmitJobReply reply;
+  auto st = client_->Call(s, &reply, 2000ms);
+  EXPECT_EQ(st.code(), mtc::StatusCode::kNotFound);
+  EXPECT_NE(st.message().find("scenarios: "), std::string::npos) << st.ToString();
+  EXPECT_NE(st.message().find("nowhere-3000"), std::string::npos) << st.ToString();
+  auto bad_split = EvalJob(1);
+  bad_split.mutable_eval()->mutable_scenarios()->set_split("validation");
+  st = client_->Call(bad_split, &reply, 2000ms);
+  EXPECT_NE(st.message().find("split"), std::string::npos) << st.ToString();
+  auto bad_policy = EvalJob(1, {"notl", "job:job-77"});
+  st = client_->Call(bad_policy, &reply, 2000ms);
+  EXPECT_NE(st.message().find("methods[1]"), std::string::npos) << st.ToString();
+}
+
+TEST_F(ServerTest, ScenarioRemovedAfterSubmitFailsTheJobWithThatReason) {
+  auto s = EvalJob(1);
+  s.mutable_eval()->mutable_scenarios()->add_ids("r1-1000");
+  // No worker yet: the job stays queued while the catalog changes under it.
+  std::string id = Submit(s);
+  fs::remove_all(root_ / "catalog" / "scenarios" / "r1-1000");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  auto st = WaitDone(id);
   EXPECT_EQ(st.state(), mtc::v1::JOB_STATE_FAILED);
-  EXPECT_NE(st.reason().find("nowhere-3000"), std::string::npos) << st.reason();
-  EXPECT_NE(st.reason().find("not in the catalog"), std::string::npos) << st.reason();
+  EXPECT_NE(st.reason().find("r1-1000"), std::string::npos) << st.reason();
 }
 
 TEST_F(ServerTest, InvalidSpecsAreRefusedAtSubmit) {
