@@ -3,10 +3,15 @@
 //   train    episodes with the learner's policy, transitions to the learner
 #include <google/protobuf/util/json_util.h>
 
+#include <atomic>
+#include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <sstream>
 #include <memory>
 #include <string>
+#include <unistd.h>
+#include <vector>
 
 #include "common/flags.h"
 #include "common/log.h"
@@ -15,6 +20,7 @@
 #include "worker/rollout.h"
 #include "worker/scenario.h"
 #include "worker/sumo_sim.h"
+#include "worker/train_loop.h"
 
 namespace {
 
@@ -115,6 +121,117 @@ int Rollout(int argc, char** argv) {
   return 0;
 }
 
+
+std::atomic<bool> g_stop{false};
+void OnSignal(int) { g_stop = true; }
+
+std::vector<std::string> SplitList(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string item; std::getline(ss, item, ',');) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
+}
+
+// Every value of a repeatable flag (--name V, --name=V; comma lists too).
+std::vector<std::string> AllValues(int argc, char** argv, const std::string& name) {
+  std::vector<std::string> out;
+  const std::string flag = "--" + name;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    std::string v;
+    if (a == flag && i + 1 < argc) {
+      v = argv[++i];
+    } else if (a.rfind(flag + "=", 0) == 0) {
+      v = a.substr(flag.size() + 1);
+    } else {
+      continue;
+    }
+    for (auto& item : SplitList(v)) out.push_back(item);
+  }
+  return out;
+}
+
+int Train(int argc, char** argv) {
+  Flags f("mtc-worker train",
+          "mtc-worker train --scenario DIR [--scenario DIR ...] --transitions EP --weights-pub EP "
+          "--weights-snapshot EP [options]",
+          "Runs training episodes with the learner's current policy (stochastic actions) and\n"
+          "streams transitions to it. Prints its counters as JSON when done.");
+  f.Add("scenario", "", "scenario directory (repeatable, or a comma list); sampled per episode");
+  f.Add("transitions", "", "learner PULL endpoint");
+  f.Add("weights-pub", "", "learner PUB endpoint");
+  f.Add("weights-snapshot", "", "learner ROUTER snapshot endpoint");
+  f.Add("penetration", "1", "P_rv, or a comma list sampled per episode");
+  f.Add("episode-steps", "1000", "steps per episode");
+  f.Add("episodes", "-1", "episodes to run (-1: no limit)");
+  f.Add("max-wall-s", "-1", "stop after this many seconds (-1: no limit)");
+  f.Add("seed", "0", "seed (episodes, RV assignment, action sampling)");
+  f.Add("worker-id", "", "worker id carried by every batch (default worker-<pid>)");
+  f.Add("batch", "512", "transitions per TransitionBatch");
+  f.Add("send-queue", "64", "batches queued for sending at most (oldest dropped beyond)");
+  AddEnvFlags(&f);
+  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  mtc::worker::TrainConfig c;
+  for (const std::string& dir : AllValues(argc, argv, "scenario")) {
+    auto s = mtc::worker::LoadScenarioDir(dir);
+    if (!s.ok()) {
+      std::cerr << "mtc-worker train: " << s.status().ToString() << "\n";
+      return 1;
+    }
+    c.scenarios.push_back(std::move(*s));
+  }
+  c.transitions_endpoint = f.Get("transitions");
+  c.weights_pub_endpoint = f.Get("weights-pub");
+  c.weights_snapshot_endpoint = f.Get("weights-snapshot");
+  if (c.scenarios.empty() || c.transitions_endpoint.empty() || c.weights_pub_endpoint.empty() ||
+      c.weights_snapshot_endpoint.empty()) {
+    std::cerr << "mtc-worker train: --scenario, --transitions, --weights-pub and --weights-snapshot "
+                 "are required\n";
+    return 2;
+  }
+  c.penetrations.clear();
+  for (const std::string& p : SplitList(f.Get("penetration"))) {
+    char* end = nullptr;
+    const double v = std::strtod(p.c_str(), &end);
+    if (*end != '\0' || v < 0 || v > 1) {
+      std::cerr << "mtc-worker train: --penetration: '" << p << "' is not in [0, 1]\n";
+      return 2;
+    }
+    c.penetrations.push_back(v);
+  }
+  c.episode_steps = static_cast<int>(f.GetInt("episode-steps"));
+  c.max_episodes = f.GetInt("episodes");
+  c.max_wall_s = f.GetDouble("max-wall-s");
+  c.seed = static_cast<uint64_t>(f.GetInt("seed"));
+  c.worker_id = f.Get("worker-id").empty() ? "worker-" + std::to_string(getpid()) : f.Get("worker-id");
+  c.batch_transitions = static_cast<int>(f.GetInt("batch"));
+  c.send_queue_batches = static_cast<int>(f.GetInt("send-queue"));
+  c.env = EnvConfigFromFlags(f);
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  mtc::worker::LibsumoSimulator sim;
+  mtc::worker::TrainLoop loop(&sim, c);
+  const mtc::Status st = loop.Run(&g_stop);
+  const mtc::worker::TrainStats s = loop.stats();
+  std::cout << "{\"worker_id\":\"" << c.worker_id << "\",\"episodes\":" << s.episodes
+            << ",\"failed_episodes\":" << s.failed_episodes << ",\"env_steps\":" << s.env_steps
+            << ",\"transitions\":" << s.transitions << ",\"batches_sent\":" << s.batches_sent
+            << ",\"batches_dropped_queue\":" << s.batches_dropped_queue
+            << ",\"batches_dropped_socket\":" << s.batches_dropped_socket
+            << ",\"weights_applied\":" << s.weights_applied
+            << ",\"weights_rejected_invalid\":" << s.weights_rejected_invalid
+            << ",\"weights_rejected_stale\":" << s.weights_rejected_stale
+            << ",\"policy_version\":" << s.policy_version << ",\"collisions\":" << s.collisions
+            << "}" << std::endl;
+  if (!st.ok()) {
+    std::cerr << "mtc-worker train: " << st.ToString() << "\n";
+    return 1;
+  }
+  return 0;
+}
+
 int Usage(int rc) {
   (rc == 0 ? std::cout : std::cerr)
       << "usage: mtc-worker rollout|train [options]\n\n"
@@ -126,13 +243,11 @@ int Usage(int rc) {
 
 }  // namespace
 
-int TrainMain(int argc, char** argv);  // train_main.cc
-
 int main(int argc, char** argv) {
   if (argc < 2) return Usage(2);
   const std::string sub = argv[1];
   if (sub == "rollout") return Rollout(argc, argv);
-  if (sub == "train") return TrainMain(argc, argv);
+  if (sub == "train") return Train(argc, argv);
   if (sub == "--help" || sub == "-h" || sub == "--version") {
     Flags f("mtc-worker", "mtc-worker rollout|train [options]",
             "Rollout worker: one libsumo simulation per process.\n"

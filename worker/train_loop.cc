@@ -1,0 +1,260 @@
+#include "worker/train_loop.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include "common/transport.h"
+#include "mtc/v1/policy.pb.h"
+#include "nn/policy.h"
+#include "worker/actions.h"
+
+namespace mtc::worker {
+namespace {
+using Clock = std::chrono::steady_clock;
+using Millis = std::chrono::milliseconds;
+}  // namespace
+
+// Owns the sockets and runs on its own thread; talks to the simulation thread
+// through `mu` (queue, newest policy, counters) and `new_policy`.
+struct TrainLoop::Link {
+  explicit Link(const TrainConfig& c) : cfg(c) {}
+
+  const TrainConfig& cfg;
+  zmq::context_t ctx{1};
+  std::thread thread;
+  std::atomic<bool> quit{false};
+  std::atomic<bool> new_policy{false};
+  mutable std::mutex mu;
+  std::deque<mtc::v1::TransitionBatch> queue;
+  std::shared_ptr<const nn::Policy> latest;
+  TrainStats stats;
+  uint64_t held_version = 0;  // link thread only
+  bool have_weights = false;  // link thread only
+
+  void Offer(const mtc::v1::PolicyWeights& w) {
+    if (have_weights && w.version() == held_version) return;  // duplicate (snapshot + PUB)
+    if (have_weights && w.version() < held_version) {
+      std::lock_guard<std::mutex> l(mu);
+      ++stats.weights_rejected_stale;
+      return;
+    }
+    const int obs_dim = cfg.env.observation.dim();
+    std::string why;
+    if (static_cast<int>(w.obs_dim()) != obs_dim || w.act_dim() != 1) {
+      why = "obs_dim/act_dim " + std::to_string(w.obs_dim()) + "/" + std::to_string(w.act_dim()) +
+            ", want " + std::to_string(obs_dim) + "/1";
+    }
+    std::shared_ptr<const nn::Policy> policy;
+    if (why.empty()) {
+      auto p = nn::Policy::FromWeights(w);
+      if (p.ok()) {
+        policy = std::make_shared<const nn::Policy>(std::move(*p));
+      } else {
+        why = p.status().message();
+      }
+    }
+    std::lock_guard<std::mutex> l(mu);
+    if (!policy) {
+      ++stats.weights_rejected_invalid;
+      spdlog::warn("worker {}: rejected PolicyWeights v{}: {}", cfg.worker_id, w.version(), why);
+      return;
+    }
+    latest = std::move(policy);
+    held_version = w.version();
+    have_weights = true;
+    new_policy = true;
+  }
+
+  void SendQueued(transport::Pusher* push) {
+    std::deque<mtc::v1::TransitionBatch> out;
+    {
+      std::lock_guard<std::mutex> l(mu);
+      out.swap(queue);
+    }
+    uint64_t sent = 0, dropped = 0;
+    for (const auto& b : out) (push->Send(b, cfg.worker_id) ? sent : dropped)++;
+    std::lock_guard<std::mutex> l(mu);
+    stats.batches_sent += sent;
+    stats.batches_dropped_socket += dropped;
+  }
+
+  void Main() {
+    transport::Receiver sub(ctx, transport::Receiver::Kind::kSubscribe, cfg.weights_pub_endpoint,
+                            false, "weights-sub");
+    transport::Pusher push(ctx, cfg.transitions_endpoint, false,
+                           transport::OverflowPolicy::kDropAndCount, cfg.push_hwm);
+    transport::RequestClient snapshot(ctx, cfg.weights_snapshot_endpoint, cfg.worker_id);
+    if (!sub.status().ok()) spdlog::error("weights PUB: {}", sub.status().ToString());
+    if (!push.status().ok()) spdlog::error("transitions PUSH: {}", push.status().ToString());
+    auto last_weights = Clock::now();
+    auto next_snapshot = Clock::now();
+    Millis backoff(100);
+    while (!quit) {
+      SendQueued(&push);
+      const auto now = Clock::now();
+      const bool stale = now - last_weights > Millis(cfg.resync_after_ms);
+      if (now >= next_snapshot && (!have_weights || stale)) {
+        mtc::v1::WeightsRequest req;
+        req.set_have_version(held_version);
+        mtc::v1::PolicyWeights w;
+        const Status st = snapshot.Call(req, &w, Millis(cfg.snapshot_timeout_ms));
+        {
+          std::lock_guard<std::mutex> l(mu);
+          ++stats.snapshot_requests;
+          if (!st.ok()) ++stats.snapshot_failures;
+        }
+        if (st.ok()) {
+          Offer(w);
+          last_weights = Clock::now();
+          backoff = Millis(100);
+          next_snapshot = last_weights + Millis(cfg.resync_after_ms);
+        } else {
+          spdlog::debug("worker {}: weights snapshot: {}", cfg.worker_id, st.ToString());
+          next_snapshot = Clock::now() + backoff;
+          backoff = std::min(backoff * 2, Millis(cfg.backoff_max_ms));
+        }
+      }
+      for (auto env = sub.Receive(Millis(5)); env; env = sub.Receive(Millis(0))) {
+        mtc::v1::PolicyWeights w;
+        if (transport::Unpack(*env, &w).ok()) {
+          Offer(w);
+          last_weights = Clock::now();
+        } else {
+          std::lock_guard<std::mutex> l(mu);
+          ++stats.weights_rejected_invalid;
+        }
+      }
+    }
+    SendQueued(&push);
+  }
+};
+
+TrainLoop::TrainLoop(Simulator* sim, TrainConfig config) : sim_(sim), config_(std::move(config)) {}
+
+TrainLoop::~TrainLoop() {
+  if (link_ != nullptr) {
+    link_->quit = true;
+    if (link_->thread.joinable()) link_->thread.join();
+    delete link_;
+  }
+}
+
+TrainStats TrainLoop::stats() const {
+  if (link_ == nullptr) return TrainStats();
+  std::lock_guard<std::mutex> l(link_->mu);
+  return link_->stats;
+}
+
+Status TrainLoop::Run(const std::atomic<bool>* stop) {
+  if (config_.scenarios.empty()) return InvalidArgument("train: no scenarios");
+  if (config_.penetrations.empty()) return InvalidArgument("train: no penetration rates");
+  for (double p : config_.penetrations) {
+    if (p < 0 || p > 1) return InvalidArgument("train: penetration " + std::to_string(p) + " not in [0, 1]");
+  }
+  if (config_.episode_steps <= 0) return InvalidArgument("train: episode_steps must be positive");
+  MTC_CHECK(link_ == nullptr, "TrainLoop::Run called twice");
+  link_ = new Link(config_);
+  link_->thread = std::thread([this] { link_->Main(); });
+  Link& link = *link_;
+  const auto t0 = Clock::now();
+  auto out_of_time = [&] {
+    if (stop != nullptr && stop->load()) return true;
+    return config_.max_wall_s >= 0 &&
+           std::chrono::duration<double>(Clock::now() - t0).count() >= config_.max_wall_s;
+  };
+  auto finish = [&](Status st) {
+    link.quit = true;
+    link.thread.join();
+    return st;
+  };
+
+  // The first weights, before the first episode.
+  while (!link.new_policy) {
+    if (out_of_time()) return finish(Unavailable("train: no weights from " + config_.weights_snapshot_endpoint));
+    std::this_thread::sleep_for(Millis(10));
+  }
+  std::shared_ptr<const nn::Policy> first;
+  {
+    std::lock_guard<std::mutex> l(link.mu);
+    first = link.latest;
+    link.new_policy = false;
+    ++link.stats.weights_applied;
+    link.stats.policy_version = first->version();
+  }
+  PolicyActions actions(first, /*deterministic=*/false, config_.seed ^ 0x5eedull);
+  std::mt19937_64 rng(config_.seed);
+  Env env(sim_, config_.env);
+  Eigen::MatrixXf act;
+
+  auto enqueue = [&](mtc::v1::TransitionBatch* batch, uint64_t episode_id, const std::string& sid) {
+    if (batch->reward_size() == 0) return;
+    batch->set_worker_id(config_.worker_id);
+    batch->set_episode_id(episode_id);
+    batch->set_policy_version(actions.version());
+    batch->set_scenario_id(sid);
+    std::lock_guard<std::mutex> l(link.mu);
+    link.stats.transitions += batch->reward_size();
+    ++link.stats.batches_queued;
+    if (static_cast<int>(link.queue.size()) >= config_.send_queue_batches) {
+      link.queue.pop_front();
+      ++link.stats.batches_dropped_queue;
+    }
+    link.queue.push_back(std::move(*batch));
+    batch->Clear();
+  };
+
+  for (uint64_t episode_id = 1; !out_of_time(); ++episode_id) {
+    if (config_.max_episodes >= 0 && static_cast<int64_t>(episode_id) > config_.max_episodes) break;
+    const ScenarioInfo& scenario =
+        config_.scenarios[std::uniform_int_distribution<size_t>(0, config_.scenarios.size() - 1)(rng)];
+    EpisodeSpec spec;
+    spec.penetration =
+        config_.penetrations[std::uniform_int_distribution<size_t>(0, config_.penetrations.size() - 1)(rng)];
+    spec.seed = config_.seed * 1000003ull + episode_id;
+    spec.max_steps = config_.episode_steps;
+    spec.rules = TrafficRules::kNoRightOfWay;
+    const std::string& sid = scenario.scenario.id();
+    Status st = env.Reset(scenario, spec);
+    mtc::v1::TransitionBatch batch;
+    while (st.ok() && !env.episode_over() && !out_of_time()) {
+      if (link.new_policy.exchange(false)) {
+        enqueue(&batch, episode_id, sid);  // actions of the old version
+        std::lock_guard<std::mutex> l(link.mu);
+        actions.SetPolicy(link.latest);
+        ++link.stats.weights_applied;
+        link.stats.policy_version = actions.version();
+      }
+      if (env.rv_count() > 0) {
+        actions.Act(env.observations(), &act);
+      } else {
+        act.resize(1, 0);
+      }
+      if (batch.reward_size() == 0) batch.set_sim_step(static_cast<uint64_t>(env.steps()));
+      st = env.Step(act, &batch);
+      if (batch.reward_size() >= config_.batch_transitions) enqueue(&batch, episode_id, sid);
+    }
+    enqueue(&batch, episode_id, sid);
+    std::lock_guard<std::mutex> l(link.mu);
+    link.stats.env_steps += env.steps();
+    if (st.ok()) {
+      ++link.stats.episodes;
+      link.stats.last_episode_return = env.sums().return_sum;
+      link.stats.collisions += static_cast<uint32_t>(env.sums().collisions);
+    } else {
+      ++link.stats.failed_episodes;
+      link.stats.last_error = st.message();
+      spdlog::warn("worker {}: episode {} on {} failed: {}", config_.worker_id, episode_id, sid,
+                   st.message());
+    }
+  }
+  env.Close();
+  return finish(Status::Ok());
+}
+
+}  // namespace mtc::worker

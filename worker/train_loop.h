@@ -1,0 +1,86 @@
+// Training mode: episodes with the learner's current policy (stochastic
+// actions), transitions streamed to the learner.
+//
+// Two threads. The simulation thread (the caller of Run) steps the Env, runs
+// inference and batches transitions. A link thread owns every socket (zmq(7):
+// one owner per socket): it fetches weights from the snapshot ROUTER
+// (mtc.v1.WeightsRequest) until it has some, subscribes to the weights PUB,
+// validates every PolicyWeights it gets (wrong shape/invalid or a version <=
+// the one held: rejected, counted, current policy kept), and pushes the
+// queued TransitionBatches (PUSH, bounded HWM, OverflowPolicy::kDropAndCount).
+// The simulation picks newer weights up between steps without waiting, and
+// flushes the open batch first, so every batch names the version that chose
+// its actions. When the learner goes away the worker keeps its last policy;
+// the link re-requests a snapshot with exponential backoff, and the send queue
+// between the threads is bounded (oldest batch dropped and counted).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+#include "worker/env.h"
+#include "worker/scenario.h"
+#include "worker/simulator.h"
+
+namespace mtc::worker {
+
+struct TrainConfig {
+  std::vector<ScenarioInfo> scenarios;  // sampled per episode (seeded)
+  std::vector<double> penetrations = {1.0};  // sampled per episode
+  std::string transitions_endpoint;     // learner PULL
+  std::string weights_pub_endpoint;     // learner PUB
+  std::string weights_snapshot_endpoint;  // learner ROUTER
+  int episode_steps = 1000;
+  int64_t max_episodes = -1;            // <0: no limit
+  double max_wall_s = -1;               // <0: no limit
+  uint64_t seed = 0;
+  std::string worker_id = "worker";
+  int batch_transitions = 512;          // flush a batch at this many transitions
+  int send_queue_batches = 64;          // bound of the queue between the threads
+  int push_hwm = 64;                    // ZMQ high-water mark of the PUSH socket
+  int snapshot_timeout_ms = 1000;
+  int resync_after_ms = 10000;          // re-request a snapshot after this long without weights
+  int backoff_max_ms = 8000;
+  EnvConfig env;
+};
+
+struct TrainStats {
+  uint64_t episodes = 0, failed_episodes = 0, env_steps = 0, transitions = 0;
+  uint64_t batches_queued = 0, batches_sent = 0;
+  uint64_t batches_dropped_queue = 0;   // send queue full: oldest dropped
+  uint64_t batches_dropped_socket = 0;  // PUSH HWM reached (kDropAndCount)
+  uint64_t weights_applied = 0, weights_rejected_invalid = 0, weights_rejected_stale = 0;
+  uint64_t snapshot_requests = 0, snapshot_failures = 0;
+  uint64_t policy_version = 0;
+  double last_episode_return = 0;
+  uint32_t collisions = 0;
+  std::string last_error;
+};
+
+class TrainLoop {
+ public:
+  // `sim` must outlive the loop.
+  TrainLoop(Simulator* sim, TrainConfig config);
+  ~TrainLoop();
+  TrainLoop(const TrainLoop&) = delete;
+  TrainLoop& operator=(const TrainLoop&) = delete;
+
+  // Blocks: waits for the first weights, then runs episodes until
+  // max_episodes, max_wall_s or *stop (checked between steps). Unavailable
+  // when it stops before any weights arrived; InvalidArgument for a bad
+  // config. Failed episodes (SUMO errors) are counted and skipped.
+  Status Run(const std::atomic<bool>* stop);
+  // Snapshot of the counters; thread-safe.
+  TrainStats stats() const;
+
+ private:
+  struct Link;
+  Simulator* sim_;
+  TrainConfig config_;
+  Link* link_ = nullptr;
+};
+
+}  // namespace mtc::worker
