@@ -35,7 +35,8 @@ const char* kUsage =
     "  watch JOB                  follow a job's progress until it ends\n"
     "  cancel JOB                 cancel a queued or running job\n"
     "  results JOB [--format md|csv|json] [--per-scenario]   evaluation tables\n"
-    "  download JOB NAME [--out FILE]   fetch an artifact: policy, checkpoint, report";
+    "  download JOB NAME [--out FILE]   fetch an artifact: policy, checkpoint, report\n"
+    "  events JOB                 a job's progress events as CSV (for learning curves)";
 
 std::string DefaultServer() {
   if (const char* s = std::getenv("MTC_SERVER")) return s;
@@ -301,6 +302,33 @@ int Results(Client& client, const std::string& job_id, const std::string& format
   return 0;
 }
 
+// All events of a job as CSV: one line per event, oldest first.
+int Events(Client& client, const std::string& job_id) {
+  std::cout << "seq,unix_ms,state,updates,env_steps,episode_return,collisions,updates_per_s,"
+               "progress,message\n";
+  uint64_t after = 0;
+  while (true) {
+    mtc::v1::WatchJob q;
+    q.set_job_id(job_id);
+    q.set_after_seq(after);
+    mtc::v1::WatchJobReply reply;
+    auto st = client.Call(q, &reply, 10s);
+    if (!st.ok()) return ExitFor(st);
+    if (reply.events().empty()) return 0;
+    for (const auto& e : reply.events()) {
+      std::string msg = e.message();
+      for (auto& c : msg) {
+        if (c == '"') c = '\'';
+      }
+      std::cout << e.seq() << "," << e.unix_ms() << "," << StateName(e.state()) << ","
+                << e.updates() << "," << e.env_steps() << "," << e.episode_return() << ","
+                << e.collisions() << "," << e.updates_per_s() << "," << e.progress() << ",\""
+                << msg << "\"\n";
+      after = e.seq();
+    }
+  }
+}
+
 int Download(Client& client, const std::string& job_id, const std::string& name,
              const std::string& out) {
   std::string data;
@@ -393,6 +421,10 @@ int main(int argc, char** argv) {
   if (cmd == "results") {
     if (!need_job(1)) return kExitUsage;
     return Results(client, pos[0], f.Get("format"), f.GetBool("per-scenario"));
+  }
+  if (cmd == "events") {
+    if (!need_job(1)) return kExitUsage;
+    return Events(client, pos[0]);
   }
   if (cmd == "download") {
     if (!need_job(2)) return kExitUsage;
