@@ -409,6 +409,9 @@ void Server::HandleCluster(const transport::Request& req) {
     if (!m) return bad(NotFound("unknown member " + p.member_id()));
     if (current(p.job_id()) && run_->is_train) {
       m->env_steps = p.env_steps();
+      // Periodic reports only move the step count; an event per finished episode.
+      if (p.episodes() == m->episodes) return cluster_->Reply(req, ack);
+      m->episodes = p.episodes();
       mtc::v1::JobEvent e;
       e.set_env_steps(JobEnvSteps());
       e.set_updates(run_->updates);
@@ -772,6 +775,7 @@ void Server::ScheduleTrain() {
     tw->set_seed(spec.seed() * 1000003ULL + (++run_->worker_seq));
     m.assignment = a;
     m.env_steps = 0;
+    m.episodes = 0;
     ++have;
     Event(run_->job_id, "worker " + id + " assigned " + std::to_string(run_->scenarios.size()) +
                             " scenarios");

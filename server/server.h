@@ -75,6 +75,7 @@ class Server {
     std::chrono::steady_clock::time_point last_seen;
     std::optional<mtc::v1::Assignment> assignment;
     uint64_t env_steps = 0;  // reported by a training worker for its assignment
+    uint64_t episodes = 0;   // episodes finished in that assignment
   };
   struct EvalTaskState {
     mtc::v1::EvalTask task;
