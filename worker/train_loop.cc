@@ -132,6 +132,10 @@ struct TrainLoop::Link {
       }
     }
     SendQueued(&push);
+    // The sockets close with ZMQ_LINGER 0 (transport defaults), which would
+    // discard what is still in the PUSH queue: give ZeroMQ a bounded grace to
+    // hand the last batches to a connected learner.
+    std::this_thread::sleep_for(Millis(cfg.shutdown_grace_ms));
   }
 };
 

@@ -44,6 +44,7 @@ struct TrainConfig {
   int snapshot_timeout_ms = 1000;
   int resync_after_ms = 10000;          // re-request a snapshot after this long without weights
   int backoff_max_ms = 8000;
+  int shutdown_grace_ms = 300;          // for ZeroMQ to flush the last batches at exit
   EnvConfig env;
 };
 
