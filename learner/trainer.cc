@@ -104,7 +104,8 @@ Status Trainer::Validate(const mtc::v1::TransitionBatch& b) const {
   return Status::Ok();
 }
 
-Status Trainer::Insert(const mtc::v1::TransitionBatch& b, uint64_t current_version) {
+Status Trainer::Insert(const mtc::v1::TransitionBatch& b, uint64_t current_version,
+                       bool admit_whole) {
   Status st = Validate(b);
   if (!st.ok()) {
     counters_.rejected += static_cast<uint64_t>(std::max(1, b.reward_size()));
@@ -112,7 +113,8 @@ Status Trainer::Insert(const mtc::v1::TransitionBatch& b, uint64_t current_versi
     return st;
   }
   const uint64_t n = static_cast<uint64_t>(b.reward_size());
-  const uint64_t take = limiter_.InsertAllowance(n);
+  uint64_t take = limiter_.InsertAllowance(n);
+  if (admit_whole && take > 0) take = n;
   const int od = static_cast<int>(config().obs_dim()), ad = static_cast<int>(config().act_dim());
   for (uint64_t i = 0; i < take; ++i) {
     // done = terminal (no bootstrap); a time-limit end (truncated) bootstraps.

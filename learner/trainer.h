@@ -51,8 +51,11 @@ class Trainer {
   // are dropped and counted in dropped. A bad batch is rejected as a whole
   // (InvalidArgument naming the field; counted in rejected) and never
   // touches the replay. `current_version` is the learner's published
-  // version, for the policy-lag metric.
-  Status Insert(const mtc::v1::TransitionBatch& batch, uint64_t current_version);
+  // version, for the policy-lag metric. admit_whole: when the limiter has
+  // any room, insert the whole batch (the "block" flood policy: the caller
+  // stops reading instead of dropping).
+  Status Insert(const mtc::v1::TransitionBatch& batch, uint64_t current_version,
+                bool admit_whole = false);
   // Transitions the limiter accepts now (0 when flooded).
   uint64_t InsertAllowance() const;
   // True when the replay holds min_replay transitions and the limiter allows a batch.
