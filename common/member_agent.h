@@ -31,8 +31,9 @@ struct MemberOptions {
 
 class MemberAgent;
 
-// Handed to the work function for one assignment. Not thread-safe: use from
-// the thread that called MemberAgent::Run.
+// Handed to the work function for one assignment. Report() must be called
+// from the thread that called MemberAgent::Run (it uses that thread's
+// socket); cancelled() is thread-safe.
 class WorkContext {
  public:
   // True once the server withdrew or replaced this assignment, or the agent

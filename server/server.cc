@@ -742,6 +742,7 @@ void Server::ScheduleTrain() {
       auto* learn = a.mutable_learn();
       *learn->mutable_spec() = spec;
       learn->set_artifact_dir(ArtifactDir(run_->job_id));
+      if (spec.max_wall_s() > 0) learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
       if (auto ckpt = store_->GetArtifact(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {
         learn->set_checkpoint_path(*ckpt);
       }

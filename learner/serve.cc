@@ -1,0 +1,125 @@
+#include "learner/serve.h"
+
+#include <spdlog/spdlog.h>
+
+#include <csignal>
+#include <filesystem>
+#include <iostream>
+#include <thread>
+
+#include "common/flags.h"
+#include "common/member_agent.h"
+#include "learner/learner_service.h"
+
+namespace mtc::learner {
+namespace {
+
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+
+std::atomic<bool> g_stop{false};
+void OnSignal(int) { g_stop = true; }
+
+Status RunLearn(zmq::context_t& zctx, const std::string& bind_host,
+                const mtc::v1::Assignment& a, cluster::WorkContext& ctx) {
+  const auto& work = a.learn();
+  const auto& spec = work.spec();
+  LearnerServiceOptions opt;
+  opt.bind_host = bind_host;
+  opt.config = spec.sac();
+  if (spec.checkpoint_every() > 0) opt.config.set_checkpoint_every(spec.checkpoint_every());
+  if (opt.config.seed() == 0) opt.config.set_seed(spec.seed());
+  opt.job_id = a.job_id();
+  opt.member_id = ctx.member_id();
+  opt.max_updates = spec.max_updates();
+  opt.max_wall_s = work.max_wall_s_left() > 0 ? work.max_wall_s_left() : spec.max_wall_s();
+  opt.checkpoint_dir = (fs::path(work.artifact_dir()) / "checkpoints").string();
+  opt.policy_out = (fs::path(work.artifact_dir()) / "policy.pb").string();
+  opt.metrics_every_s = 2;
+  if (!work.checkpoint_path().empty()) {
+    auto cp = LoadCheckpoint(work.checkpoint_path());
+    if (!cp.ok()) {
+      // The newest checkpoint is unusable: fall back to the newest valid one.
+      spdlog::warn("cannot resume from {}: {}", work.checkpoint_path(), cp.status().ToString());
+      cp = LoadLatestCheckpoint(opt.checkpoint_dir);
+    }
+    if (cp.ok()) {
+      spdlog::info("resuming job {} from update {}", a.job_id(), cp->updates());
+      opt.resume = std::move(cp).value();
+    }
+  }
+  auto svc = LearnerService::Create(zctx, opt);
+  if (!svc.ok()) return svc.status();
+  MTC_RETURN_IF_ERROR((*svc)->Bind());
+  mtc::v1::LearnerReady ready;
+  ready.set_member_id(ctx.member_id());
+  ready.set_job_id(a.job_id());
+  *ready.mutable_endpoints() = (*svc)->endpoints();
+  MTC_RETURN_IF_ERROR(ctx.Report(ready));
+
+  LearnerService* service = svc->get();
+  auto report = [&](const mtc::v1::LearnerMetrics& m, bool final_report) {
+    mtc::v1::LearnerProgress p;
+    p.set_member_id(ctx.member_id());
+    p.set_job_id(a.job_id());
+    *p.mutable_metrics() = m;
+    p.set_checkpoint_path(service->last_checkpoint_path());
+    if (final_report && fs::exists(opt.policy_out)) p.set_policy_path(opt.policy_out);
+    (void)ctx.Report(p);  // best effort: the server may be restarting
+  };
+  // Runs on this thread (inside Run), so the cluster socket keeps one owner.
+  service->on_metrics = [&](const mtc::v1::LearnerMetrics& m) { report(m, false); };
+  // The service loop blocks this thread; a watcher turns a withdrawn
+  // assignment (job cancelled, budget reached on the server) into a stop.
+  std::atomic<bool> stop{false}, done{false};
+  std::thread watcher([&] {
+    while (!done) {
+      if (ctx.cancelled()) stop = true;
+      std::this_thread::sleep_for(50ms);
+    }
+  });
+  Status st = service->Run(&stop);
+  done = true;
+  watcher.join();
+  if (!st.ok()) return st;
+  report(service->TakeMetrics(), true);
+  spdlog::info("learner for {} finished after {} updates", a.job_id(),
+               service->trainer().sac().updates());
+  return Status::Ok();
+}
+
+}  // namespace
+
+int ServeMain(int argc, char** argv) {
+  Flags f("mtc-learner serve", "mtc-learner serve --server ENDPOINT [--member-id ID]",
+          "Joins an mtc-server cluster as a learner and runs its training jobs until "
+          "SIGINT/SIGTERM.");
+  f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
+  f.Add("member-id", "", "member id (default host:pid:learner)");
+  f.Add("bind-host", "127.0.0.1", "interface the data sockets bind (advertised to workers)");
+  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  zmq::context_t ctx;
+  cluster::MemberOptions opt;
+  opt.server = f.Get("server");
+  opt.role = mtc::v1::MEMBER_ROLE_LEARNER;
+  opt.member_id = f.Get("member-id");
+  cluster::MemberAgent agent(ctx, opt);
+  const std::string bind_host = f.Get("bind-host");
+  auto st = agent.Run(
+      [&](const mtc::v1::Assignment& a, cluster::WorkContext& wc) -> Status {
+        if (!a.has_learn()) {
+          return InvalidArgument("a learner cannot run assignment " + a.assignment_id());
+        }
+        return RunLearn(ctx, bind_host, a, wc);
+      },
+      &g_stop);
+  if (!st.ok()) {
+    std::cerr << "mtc-learner serve: " << st.ToString() << "\n";
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace mtc::learner
