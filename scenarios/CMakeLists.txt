@@ -1,0 +1,36 @@
+# mtc_scenarios: the benchmark pipeline (OSM -> SUMO network -> demands ->
+# catalog) as a library for the server, and the mtc-scenarios CLI. Runs the
+# SUMO tools (netconvert, duarouter, randomTrips.py, sumo) as subprocesses;
+# never links libsumo.
+find_package(pugixml REQUIRED)
+
+add_library(mtc_scenarios STATIC
+  build.cc
+  catalog.cc
+  demand.cc
+  download.cc
+  geo.cc
+  import.cc
+  manifest.cc
+  net_reader.cc
+  report.cc
+  sha256.cc
+  subprocess.cc
+  sumo_check.cc
+  synthetic.cc
+  tools.cc
+  topology.cc)
+target_include_directories(mtc_scenarios PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mtc_scenarios
+  PUBLIC mtc_common mtc_proto
+  PRIVATE pugixml::pugixml Threads::Threads mtc_warnings)
+# Build-time defaults for the SUMO tools; every one can be overridden at run
+# time (SUMO_HOME, PATH, MTC_NETCONVERT, ...), see tools.h.
+target_compile_definitions(mtc_scenarios PRIVATE
+  MTC_SUMO_BINARY="${SUMO_BINARY}"
+  MTC_SUMO_NETCONVERT="${SUMO_NETCONVERT}"
+  MTC_SUMO_DUAROUTER="${SUMO_DUAROUTER}"
+  MTC_SUMO_HOME="${SUMO_HOME_DIR}")
+
+add_executable(mtc-scenarios main.cc)
+target_link_libraries(mtc-scenarios PRIVATE mtc_scenarios mtc_common mtc_warnings)

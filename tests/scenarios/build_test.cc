@@ -1,0 +1,253 @@
+// The build pipeline end to end with the real SUMO tools: synthetic sets,
+// small real maps, incremental rebuilds, atomic failure, bad inputs, and the
+// 300-step load check in sumo.
+#include "scenarios/build.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "scenarios/catalog.h"
+#include "scenarios/demand.h"
+#include "scenarios/sha256.h"
+#include "scenarios/sumo_check.h"
+#include "scenarios/synthetic.h"
+#include "tests/scenarios/test_util.h"
+
+namespace mtc::scenarios {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::TempDir;
+
+std::vector<SyntheticSpec> TwoSpecs() {
+  SyntheticSpec a;  // 4-leg intersection, train
+  SyntheticSpec b;
+  b.category = mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT;
+  b.split = mtc::v1::SPLIT_TEST;
+  return {a, b};
+}
+
+BuildOptions Options(const std::string& out, std::vector<uint32_t> demands = {1000, 3000}) {
+  BuildOptions o;
+  o.out_dir = out;
+  o.demands = std::move(demands);
+  o.jobs = 2;
+  return o;
+}
+
+// No temporary directory is left in `out`.
+void ExpectNoTemporaries(const std::string& out) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    EXPECT_NE(e.path().filename().string().rfind(".tmp-", 0), 0u) << e.path();
+  }
+}
+
+TEST(Build, SyntheticSetHasTheContractLayout) {
+  TempDir out;
+  auto summary = BuildSynthetic(TwoSpecs(), Options(out.path()));
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_EQ(summary->built, 2u);
+  EXPECT_EQ(summary->scenarios, 4u);
+  EXPECT_TRUE(summary->rejections.empty());
+  EXPECT_EQ(summary->train_scenarios, 2u);
+  EXPECT_EQ(summary->test_scenarios, 2u);
+  ExpectNoTemporaries(out.path());
+
+  auto catalog = LoadCatalog(out.path());
+  ASSERT_TRUE(catalog.ok()) << catalog.status().ToString();
+  ASSERT_EQ(catalog->scenarios_size(), 4);
+  EXPECT_NE(catalog->built_with().find("SUMO 1."), std::string::npos);
+  for (const auto& s : catalog->scenarios()) {
+    EXPECT_EQ(s.id(), s.topology_id() + "-" + std::to_string(s.demand_veh_h()));
+    EXPECT_EQ(s.dir(), "scenarios/" + s.id());
+    EXPECT_EQ(s.net_path(), "../../topologies/" + s.topology_id() + "/net.net.xml");
+    EXPECT_EQ(s.route_path(), "routes.rou.xml");
+    // scenario.json in its own directory equals the catalog entry.
+    mtc::v1::Scenario own;
+    ASSERT_TRUE(ReadJsonFile(ScenarioDir(out.path(), s) + "/scenario.json", &own).ok());
+    EXPECT_EQ(own.SerializeAsString(), s.SerializeAsString()) << s.id();
+    // Content hashes are the files' sha256.
+    EXPECT_EQ(*Sha256File(NetPath(out.path(), s)), s.net_sha256());
+    EXPECT_EQ(*Sha256File(RoutePath(out.path(), s)), s.route_sha256());
+    // Realized demand: within 5 % of the level, and it is what the file holds.
+    EXPECT_NEAR(s.realized_veh_h(), s.demand_veh_h(), 0.05 * s.demand_veh_h()) << s.id();
+    EXPECT_EQ(static_cast<double>(*CountVehicles(RoutePath(out.path(), s))), s.realized_veh_h());
+    EXPECT_EQ(s.seed(), ScenarioSeed(s.id()));
+    EXPECT_NE(s.netconvert_options().find("--roundabouts.guess"), std::string::npos);
+    EXPECT_FALSE(s.sumo_version().empty());
+    EXPECT_GT(s.stats().junction_ids_size(), 0);
+  }
+  // Each topology records how it was built.
+  std::string log = testing::ReadText(out / "topologies/synth-roundabout-4leg/build.log");
+  EXPECT_NE(log.find("netconvert"), std::string::npos);
+  EXPECT_NE(log.find("SUMO 1."), std::string::npos);
+  mtc::v1::TopologyBuild topo;
+  ASSERT_TRUE(ReadJsonFile(out / "topologies/synth-roundabout-4leg/topology.json", &topo).ok());
+  EXPECT_EQ(topo.stats().category(), mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
+  EXPECT_EQ(topo.scenarios_size(), 2);
+}
+
+TEST(Build, IncrementalRebuildSkipsUnchangedInputs) {
+  TempDir out;
+  auto specs = TwoSpecs();
+  auto first = BuildSynthetic(specs, Options(out.path(), {1000}));
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  EXPECT_EQ(first->built, 2u);
+  auto route = out / "scenarios/synth-intersection-4leg-1000/routes.rou.xml";
+  auto before = fs::last_write_time(route);
+  auto second = BuildSynthetic(specs, Options(out.path(), {1000}));
+  ASSERT_TRUE(second.ok());
+  EXPECT_EQ(second->built, 0u);
+  EXPECT_EQ(second->reused, 2u);
+  EXPECT_EQ(fs::last_write_time(route), before);
+  // A changed input (here: a lane more) rebuilds that topology only.
+  specs[1].lanes = 2;
+  auto third = BuildSynthetic(specs, Options(out.path(), {1000}));
+  ASSERT_TRUE(third.ok());
+  EXPECT_EQ(third->built, 1u);
+  EXPECT_EQ(third->reused, 1u);
+  // Forced: everything again.
+  auto opts = Options(out.path(), {1000});
+  opts.force = true;
+  auto fourth = BuildSynthetic(specs, opts);
+  ASSERT_TRUE(fourth.ok());
+  EXPECT_EQ(fourth->built, 2u);
+}
+
+TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
+  TempDir maps, out;
+  testing::WriteText(maps / "empty.osm", "");
+  testing::WriteText(maps / "nonroad.osm",
+                     "<osm version='0.6'><node id='1' lat='48' lon='2'/><node id='2' lat='48.001' lon='2'/>"
+                     "<way id='3'><nd ref='1'/><nd ref='2'/><tag k='waterway' v='river'/></way></osm>");
+  testing::WriteText(maps / "single-road.osm",
+                     "<osm version='0.6'><node id='1' lat='48' lon='2'/><node id='2' lat='48.002' lon='2'/>"
+                     "<way id='3'><nd ref='1'/><nd ref='2'/><tag k='highway' v='primary'/></way></osm>");
+  std::vector<TopologyInput> inputs;
+  for (const char* id : {"empty", "nonroad", "single-road", "missing"}) {
+    TopologyInput in;
+    in.id = id;
+    in.source = {SourceKind::kOsm, {maps / (std::string(id) + ".osm")}};
+    inputs.push_back(in);
+  }
+  if (testing::HaveBenchmark()) {
+    TopologyInput in;
+    in.id = "truncated-train-intersection-map_81";
+    in.source = {SourceKind::kOsm, {testing::BenchmarkDir() + "/bad-input/" + in.id + ".osm"}};
+    inputs.push_back(in);
+  }
+  auto summary = BuildTopologies(inputs, Options(out.path(), {400}));
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  EXPECT_EQ(summary->built, 0u);
+  ASSERT_EQ(summary->rejections.size(), inputs.size());
+  std::map<std::string, std::string> reason;
+  for (const auto& r : summary->rejections) reason[r.topology_id] = r.reason;
+  EXPECT_NE(reason["empty"].find("empty.osm: empty file"), std::string::npos) << reason["empty"];
+  EXPECT_NE(reason["nonroad"].find("nonroad.osm: no drivable roads"), std::string::npos) << reason["nonroad"];
+  EXPECT_NE(reason["single-road"].find("single-road.osm: network has no junction"), std::string::npos)
+      << reason["single-road"];
+  EXPECT_NE(reason["missing"].find("missing.osm: no such file"), std::string::npos) << reason["missing"];
+  if (testing::HaveBenchmark()) {
+    const std::string& r = reason["truncated-train-intersection-map_81"];
+    EXPECT_NE(r.find("truncated-train-intersection-map_81.osm: not well-formed XML"), std::string::npos) << r;
+    EXPECT_NE(r.find("line "), std::string::npos) << r;
+  }
+  // Nothing half-built: no topology, no scenario, no temporary directory.
+  EXPECT_EQ(testing::ListDir(out.path()), "catalog.json");
+  auto catalog = LoadCatalog(out.path());
+  ASSERT_TRUE(catalog.ok());
+  EXPECT_EQ(catalog->scenarios_size(), 0);
+}
+
+TEST(Build, ManifestChecksumMismatchIsRejected) {
+  TempDir out;
+  auto in = WriteSyntheticSource(SyntheticSpec{}, out / "src");
+  ASSERT_TRUE(in.ok());
+  in->expected_sha256 = std::string(64, '0');
+  auto summary = BuildTopologies({*in}, Options(out / "cat", {400}));
+  ASSERT_TRUE(summary.ok());
+  ASSERT_EQ(summary->rejections.size(), 1u);
+  EXPECT_NE(summary->rejections[0].reason.find("differs from the manifest"), std::string::npos);
+}
+
+TEST(Build, RealMapsFromTheManifest) {
+  if (!testing::HaveBenchmark()) GTEST_SKIP() << "no benchmark";
+  TempDir out;
+  BenchmarkOptions o;
+  o.manifest_path = testing::BenchmarkDir() + "/MANIFEST.csv";
+  o.osm_dir = testing::BenchmarkDir() + "/osm";
+  o.only_regex = "^(train-intersection-map_47|test-roundabout-map-19-new)$";
+  o.build = Options(out.path(), {400, 1000, 3000, 5000});
+  auto summary = BuildBenchmark(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  ASSERT_TRUE(summary->rejections.empty()) << summary->rejections[0].reason;
+  EXPECT_EQ(summary->scenarios, 8u);
+  auto catalog = LoadCatalog(out.path());
+  ASSERT_TRUE(catalog.ok()) << catalog.status().ToString();
+  for (const auto& s : catalog->scenarios()) {
+    // The manifest's split, country and bounds; computed category.
+    EXPECT_EQ(s.split(), s.id().rfind("test-", 0) == 0 ? mtc::v1::SPLIT_TEST : mtc::v1::SPLIT_TRAIN);
+    EXPECT_EQ(s.stats().country(), s.id().rfind("test-", 0) == 0 ? "PK" : "FR") << s.id();
+    EXPECT_NE(s.stats().bounds().max_lat(), 0.0);
+    EXPECT_NEAR(s.realized_veh_h(), s.demand_veh_h(), 0.05 * s.demand_veh_h()) << s.id();
+    EXPECT_GE(s.stats().legs(), 3u);
+  }
+  // A subset selection keeps ids stable: --limit 1 builds the first by id.
+  o.only_regex = "";
+  o.limit = 1;
+  auto inputs = BenchmarkInputs(o);
+  ASSERT_TRUE(inputs.ok());
+  ASSERT_EQ(inputs->size(), 1u);
+  EXPECT_EQ((*inputs)[0].id, "test-intersection-map-10");
+  o.only_regex = "(";
+  EXPECT_NE(BenchmarkInputs(o).status().message().find("--only"), std::string::npos);
+}
+
+// Every scenario of a sample loads in SUMO and runs 300 steps with vehicles
+// entering and leaving (the full sweep is `mtc-scenarios check`).
+TEST(Build, SampleRunsThreeHundredStepsInSumo) {
+  TempDir out;
+  std::vector<SyntheticSpec> specs = TwoSpecs();
+  specs.push_back(SyntheticSpec{});
+  specs.back().legs = 3;
+  specs.back().signals = true;
+  auto summary = BuildSynthetic(specs, Options(out.path(), {400, 5000}));
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  std::vector<mtc::v1::Scenario> sample;
+  auto catalog = LoadCatalog(out.path());
+  ASSERT_TRUE(catalog.ok());
+  for (const auto& s : catalog->scenarios()) sample.push_back(s);
+  if (testing::HaveBenchmark()) {
+    TempDir real;
+    BenchmarkOptions o;
+    o.manifest_path = testing::BenchmarkDir() + "/MANIFEST.csv";
+    o.osm_dir = testing::BenchmarkDir() + "/osm";
+    o.only_regex = "^test-roundabout-map-19-new$";
+    o.build = Options(real.path(), {3000});
+    auto rs = BuildBenchmark(o);
+    ASSERT_TRUE(rs.ok()) << rs.status().ToString();
+    ASSERT_TRUE(rs->rejections.empty()) << rs->rejections[0].reason;
+    auto rc = LoadCatalog(real.path());
+    ASSERT_TRUE(rc.ok());
+    for (const auto& s : rc->scenarios()) {
+      auto tools = FindSumoTools();
+      ASSERT_TRUE(tools.ok());
+      auto r = CheckScenario(*tools, real.path(), s, 300, real.path());
+      ASSERT_TRUE(r.ok()) << r.status().ToString();
+    }
+  }
+  auto tools = FindSumoTools();
+  ASSERT_TRUE(tools.ok()) << tools.status().ToString();
+  for (const auto& s : sample) {
+    auto r = CheckScenario(*tools, out.path(), s, 300, out.path());
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_GT(r->inserted, 0u) << s.id();
+    EXPECT_GT(r->arrived, 0u) << s.id();
+    EXPECT_EQ(r->collisions, 0u) << s.id();
+  }
+}
+
+}  // namespace
+}  // namespace mtc::scenarios
