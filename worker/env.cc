@@ -1,6 +1,7 @@
 #include "worker/env.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <utility>
 
@@ -9,6 +10,19 @@ namespace {
 constexpr const char* kHvType = "mtc_hv";
 constexpr const char* kRvType = "mtc_rv";
 constexpr int kDefaultSpeedMode = 31;  // SUMO's default: all checks on
+
+// Adds the time since the last call to *slot.
+class PhaseTimer {
+ public:
+  void Lap(double* slot) {
+    const auto now = std::chrono::steady_clock::now();
+    *slot += std::chrono::duration<double>(now - last_).count();
+    last_ = now;
+  }
+
+ private:
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+};
 }  // namespace
 
 Env::Env(Simulator* sim, EnvConfig config)
@@ -41,6 +55,7 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   rv_ids_.clear();
   obs_.resize(oc.dim(), 0);
   sums_ = MetricSums();
+  profile_ = StepProfile();
   last_reward_ = RewardTerms();
 
   SimLaunch launch;
@@ -69,6 +84,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   MTC_CHECK(actions.rows() == 1 && actions.cols() == rv_count(),
             "actions must be 1 x rv_count()");
   const double dt = config_.step_length_s;
+  PhaseTimer timer;
 
   // 1. Speed commands for the current RVs.
   for (int j = 0; j < rv_count(); ++j) {
@@ -81,9 +97,11 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     MTC_RETURN_IF_ERROR(sim_->SetSpeed(v.id, std::clamp(v.speed + acc * dt, 0.0, *allowed)));
   }
 
+  timer.Lap(&profile_.commands_s);
   // 2. Advance.
   MTC_RETURN_IF_ERROR(sim_->Step(&events_));
   ++sums_.steps;
+  timer.Lap(&profile_.sim_step_s);
 
   // 3. New vehicles: RV with probability P_rv.
   std::uniform_real_distribution<double> uniform(0.0, 1.0);
@@ -99,6 +117,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     }
     if (mode != kDefaultSpeedMode) MTC_RETURN_IF_ERROR(sim_->SetSpeedMode(id, mode));
   }
+  timer.Lap(&profile_.commands_s);
 
   // 4. Collisions.
   int collided_now = 0;
@@ -132,8 +151,10 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   }
   sums_.arrived += arrived_now;
 
+  timer.Lap(&profile_.bookkeeping_s);
   // 6. State of the network.
   MTC_RETURN_IF_ERROR(sim_->GetVehicles(&states_));
+  timer.Lap(&profile_.fetch_s);
   kin_.resize(states_.size());
   rv_index_.clear();
   double wait_sum = 0;
@@ -157,6 +178,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   }
   last_reward_ = ComputeReward(config_.reward, passed, collided_now, mean_wait);
   sums_.return_sum += last_reward_.total;
+  timer.Lap(&profile_.bookkeeping_s);
 
   // 7. Next observations.
   Eigen::MatrixXf prev_obs;
@@ -166,6 +188,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   rv_ids_.reserve(rv_index_.size());
   for (int i : rv_index_) rv_ids_.push_back(states_[i].id);
   builder_.Build(kin_, rv_index_, &obs_);
+  timer.Lap(&profile_.observe_s);
 
   // 8. Transitions of the previous step's RVs.
   if (out != nullptr && !prev_ids.empty()) {
@@ -194,6 +217,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
       out->add_truncated(!left && (time_limit || it == rv_col_.end()));
     }
   }
+  timer.Lap(&profile_.transitions_s);
   return Status::Ok();
 }
 

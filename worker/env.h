@@ -69,6 +69,16 @@ struct MetricSums {
   double return_sum = 0;      // sum of the global reward over steps
 };
 
+// Wall time spent in each phase of Env::Step, summed over the episode (s).
+struct StepProfile {
+  double commands_s = 0;     // speed commands, vType/speed mode of new vehicles
+  double sim_step_s = 0;     // SUMO's step and its event lists
+  double fetch_s = 0;        // vehicle state
+  double bookkeeping_s = 0;  // records, metrics, reward
+  double observe_s = 0;      // neighbour search and observations
+  double transitions_s = 0;  // transition assembly
+};
+
 class Env {
  public:
   // `sim` must outlive the Env.
@@ -98,6 +108,7 @@ class Env {
   int vehicles_in_network() const { return static_cast<int>(states_.size()); }
   const MetricSums& sums() const { return sums_; }
   const EnvConfig& config() const { return config_; }
+  const StepProfile& profile() const { return profile_; }
 
   // Metrics of the episode so far:
   //  avg_wait_s: mean over steps of the mean current waiting time of the
@@ -140,6 +151,7 @@ class Env {
   StepEvents events_;
   RewardTerms last_reward_;
   MetricSums sums_;
+  StepProfile profile_;
 };
 
 }  // namespace mtc::worker

@@ -36,7 +36,7 @@ std::vector<std::string> LibsumoSimulator::CommandLine(const SimLaunch& launch) 
               Num(launch.collision_stoptime_s), "--time-to-teleport",
               Num(launch.time_to_teleport_s), "--default.carfollowmodel", launch.car_follow_model,
               "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
-              "--verbose", "false"});
+              "--verbose", "false", "--xml-validation", "never"});
   if (launch.collision_check_junctions) cmd.insert(cmd.end(), {"--collision.check-junctions", "true"});
   cmd.insert(cmd.end(), launch.extra_args.begin(), launch.extra_args.end());
   return cmd;
