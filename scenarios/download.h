@@ -1,7 +1,8 @@
 // Download of the benchmark maps from their public source: each manifest
 // row's `upstream_path` under a base URL (the upstream repository at the
 // commit the benchmark README names), verified against the row's sha256.
-// Uses the `curl` binary (http and https).
+// http:// URLs are fetched over a plain socket (HTTP/1.0); https:// ones
+// with the `curl` binary.
 #pragma once
 
 #include <string>

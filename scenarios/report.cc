@@ -25,6 +25,10 @@ std::string Percent(size_t part, size_t whole) {
 
 const char* kCategories[] = {"intersection", "roundabout"};
 
+// The maps' licence asks for this wherever data derived from them is shown.
+constexpr const char* kAttribution =
+    "Map data \u00a9 OpenStreetMap contributors, Open Database License 1.0.";
+
 std::string Histogram(const BenchmarkFigures& f,
                       const std::map<std::string, std::map<uint32_t, size_t>>& h,
                       const std::string& what) {
@@ -117,12 +121,15 @@ std::string FiguresMarkdown(const BenchmarkFigures& f, const std::string& name) 
   md += "\n## Distribution (Fig. 4): topologies by incoming lanes\n\n" + Histogram(f, f.incoming, "incoming lanes");
   md += "\n## Distribution (Fig. 4): topologies by outgoing lanes\n\n" + Histogram(f, f.outgoing, "outgoing lanes");
   md += "\n## Computed category differs from the label\n\n";
+  md += "Category computed from the network (roundabout elements, one-way rings); the label is "
+        "upstream's.\n\n";
   if (f.disagreements.empty()) {
     md += "None.\n";
   } else {
     md += "| topology | computed | label |\n| --- | --- | --- |\n";
     for (const auto& [id, p] : f.disagreements) md += "| " + id + " | " + p.first + " | " + p.second + " |\n";
   }
+  if (f.real_world_topologies > 0) md += "\n" + std::string(kAttribution) + "\n";
   return md;
 }
 
@@ -142,8 +149,9 @@ Status PlotFigures(const BenchmarkFigures& f, const std::string& png_path) {
       "# Fig. 4-style distribution of the benchmark, written by mtc-scenarios stats\n"
       "set terminal pngcairo size 1500,480 font 'Sans,11'\n"
       "set output '" + png.string() + "'\n"
-      "set multiplot layout 1,3 title 'Benchmark topologies by legs and lanes (" +
-      std::to_string(f.topologies) + " topologies)'\n"
+      "set multiplot layout 1,3 title \"Benchmark topologies by legs and lanes (" +
+      std::to_string(f.topologies) + " topologies)" +
+      (f.real_world_topologies > 0 ? std::string("\\n") + kAttribution : std::string()) + "\"\n"
       "set style data histograms\nset style histogram rowstacked\nset style fill solid 0.85 border -1\n"
       "set boxwidth 0.8\nset ylabel 'topologies'\nset key top right\nset grid ytics\nset yrange [0:*]\n";
   for (const Panel& p : panels) {
