@@ -182,19 +182,21 @@ double Sac::CriticLoss(const Batch& batch, const Eigen::MatrixXf& next_noise, fl
   const int n = batch.size();
   const float alpha = this->alpha();
   // Soft target y = r + gamma * (1 - done) * (min Q'(s', a') - alpha * log pi(a'|s')).
-  Eigen::MatrixXf out_next, x, q1t, q2t, q1, q2;
-  actor_.Forward(batch.next_obs, &out_next);
+  Workspace& ws = ws_;  // persistent buffers: no allocation per update after the first
+  Eigen::MatrixXf &out_next = ws.out_next, &x = ws.x, &q1t = ws.q1t, &q2t = ws.q2t, &q1 = ws.q1,
+                  &q2 = ws.q2;
+  actor_.ForwardTrain(batch.next_obs, &ws.actor_next, &out_next);
   Squashed next;
   Squash(out_next, next_noise, act_dim_, &next);
   CriticInput(batch.next_obs, next.a.matrix(), &x);
-  target1_.Forward(x, &q1t);
-  target2_.Forward(x, &q2t);
+  target1_.ForwardTrain(x, &ws.target1, &q1t);
+  target2_.ForwardTrain(x, &ws.target2, &q2t);
   Eigen::RowVectorXf v = q1t.cwiseMin(q2t) - alpha * next.logp;
   Eigen::RowVectorXf y =
       batch.reward.array() + config_.gamma() * (1.0f - batch.done.array()) * v.array();
 
   CriticInput(batch.obs, batch.action / scale_, &x);
-  nn::MlpCache c1, c2;
+  nn::MlpCache &c1 = ws.critic1, &c2 = ws.critic2;
   critic1_.ForwardTrain(x, &c1, &q1);
   critic2_.ForwardTrain(x, &c2, &q2);
   Eigen::RowVectorXf d1 = q1 - y, d2 = q2 - y;
@@ -213,8 +215,9 @@ double Sac::ActorLoss(const Batch& batch, const Eigen::MatrixXf& noise, float* g
                       Eigen::MatrixXf* actions, Eigen::VectorXf* logp) const {
   const int n = batch.size();
   const float alpha = this->alpha();
-  nn::MlpCache ca, c1, c2;
-  Eigen::MatrixXf out, x, q1, q2;
+  Workspace& w = ws_;
+  nn::MlpCache &ca = w.actor, &c1 = w.critic1_pi, &c2 = w.critic2_pi;
+  Eigen::MatrixXf &out = w.out, &x = w.xa, &q1 = w.q1a, &q2 = w.q2a;
   actor_.ForwardTrain(batch.obs, &ca, &out);
   Squashed s;
   Squash(out, noise, act_dim_, &s);
@@ -230,13 +233,14 @@ double Sac::ActorLoss(const Batch& batch, const Eigen::MatrixXf& noise, float* g
   // d min(Q1, Q2) / d a through whichever critic is smaller (critic 1 on ties).
   Eigen::RowVectorXf pick1 = (q1.array() <= q2.array()).cast<float>().matrix();
   Eigen::RowVectorXf pick2 = Eigen::RowVectorXf::Ones(n) - pick1;
-  Eigen::MatrixXf dx1, dx2;
+  Eigen::MatrixXf &dx1 = w.dx1, &dx2 = w.dx2;
   critic1_.Backward(c1, pick1, nullptr, &dx1);
   critic2_.Backward(c2, pick2, nullptr, &dx2);
   Eigen::ArrayXXf dq_da = (dx1.bottomRows(act_dim_) + dx2.bottomRows(act_dim_)).array();
   // log pi: d/du (-log(1 - tanh^2 u)) = 2 tanh u; u = mean + std * eps.
   Eigen::ArrayXXf dl_du = (alpha * 2.0f * s.a - dq_da * (1.0f - s.a.square())) / n;
-  Eigen::MatrixXf dout(2 * act_dim_, n);
+  Eigen::MatrixXf& dout = w.dout;
+  dout.resize(2 * act_dim_, n);
   dout.topRows(act_dim_) = dl_du.matrix();
   dout.bottomRows(act_dim_) =
       ((-alpha / n + dl_du * s.std_dev * noise.array()) * s.in_range).matrix();

@@ -63,8 +63,8 @@ class Sac {
 
   // The losses with their gradients, for fixed noise (act_dim x B), exposed
   // for gradient checks. grad pointers (NumParams of the matching network)
-  // may be null. CriticLoss: weighted MSE of both critics against the target
-  // computed with the target critics and the actor at next_obs.
+  // may be null. Not thread-safe (they share a workspace). CriticLoss: weighted MSE of both critics
+  // against the target computed with the target critics and the actor at next_obs.
   double CriticLoss(const Batch& batch, const Eigen::MatrixXf& next_noise, float* grad1,
                     float* grad2, Eigen::VectorXf* td_abs, double* mean_q) const;
   // ActorLoss: mean(alpha * log pi(a|s) - min(Q1, Q2)(s, a)), a from the actor
@@ -108,6 +108,13 @@ class Sac {
   uint64_t updates_ = 0;
   // Gradient buffers, reused across updates.
   std::vector<float> g_actor_, g_critic1_, g_critic2_;
+  // Activations and temporaries of the losses, reused across calls (so the
+  // const loss functions are not thread-safe either).
+  struct Workspace {
+    nn::MlpCache actor_next, target1, target2, critic1, critic2, actor, critic1_pi, critic2_pi;
+    Eigen::MatrixXf out_next, x, q1t, q2t, q1, q2, out, xa, q1a, q2a, dx1, dx2, dout;
+  };
+  mutable Workspace ws_;
 };
 
 }  // namespace mtc::learner

@@ -4,8 +4,17 @@
 #include <string>
 
 #include "common/status.h"
+#include "nn/gemm.h"
 
 namespace mtc::nn {
+
+namespace {
+// g[i] = 0 where the ReLU output a[i] is 0. Branch-free so that it
+// vectorizes (a branch on random signs mispredicts half the time).
+void ReluMask(const float* __restrict a, float* __restrict g, Eigen::Index n) {
+  for (Eigen::Index i = 0; i < n; ++i) g[i] = a[i] > 0.0f ? g[i] : 0.0f;
+}
+}  // namespace
 
 Mlp::Mlp(std::vector<int> sizes) : sizes_(std::move(sizes)) {
   MTC_CHECK(sizes_.size() >= 2, "Mlp needs at least an input and an output size");
@@ -30,6 +39,13 @@ Eigen::Map<const Eigen::VectorXf> Mlp::B(int l) const {
   return {params_.data() + BiasOffset(l), sizes_[l + 1]};
 }
 
+void Mlp::Product(int l, const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const {
+  // y = W(l) * x
+  Gemm(false, false, sizes_[l + 1], static_cast<int>(x.cols()), sizes_[l], 1.0f,
+       params_.data() + offsets_[l], sizes_[l + 1], x.data(), sizes_[l], 0.0f, y->data(),
+       sizes_[l + 1]);
+}
+
 void Mlp::InitUniform(std::mt19937_64* rng) {
   for (int l = 0; l < num_layers(); ++l) {
     float bound = 1.0f / std::sqrt(static_cast<float>(sizes_[l]));
@@ -45,7 +61,7 @@ void Mlp::Forward(const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const {
   Eigen::MatrixXf h = x, next;
   for (int l = 0; l < num_layers(); ++l) {
     next.resize(sizes_[l + 1], h.cols());
-    next.noalias() = W(l) * h;
+    Product(l, h, &next);
     next.colwise() += B(l);
     if (l + 1 < num_layers()) next = next.cwiseMax(0.0f);
     h.swap(next);
@@ -61,7 +77,7 @@ void Mlp::ForwardTrain(const Eigen::MatrixXf& x, MlpCache* cache, Eigen::MatrixX
   for (int l = 0; l < num_layers(); ++l) {
     Eigen::MatrixXf& out = (l + 1 < num_layers()) ? cache->inputs[l + 1] : *y;
     out.resize(sizes_[l + 1], x.cols());
-    out.noalias() = W(l) * cache->inputs[l];
+    Product(l, cache->inputs[l], &out);
     out.colwise() += B(l);
     if (l + 1 < num_layers()) out = out.cwiseMax(0.0f);
   }
@@ -73,22 +89,30 @@ void Mlp::Backward(const MlpCache& cache, const Eigen::MatrixXf& dy, float* grad
             "Mlp::Backward without a matching ForwardTrain");
   MTC_CHECK(dy.rows() == output_dim() && dy.cols() == cache.inputs[0].cols(),
             "Mlp::Backward: dy shape does not match the cached batch");
-  Eigen::MatrixXf delta = dy, prev;
+  Eigen::MatrixXf& delta = cache.delta;
+  Eigen::MatrixXf& prev = cache.prev;
+  delta = dy;
   for (int l = num_layers() - 1; l >= 0; --l) {
     const Eigen::MatrixXf& in = cache.inputs[static_cast<size_t>(l)];
     if (grad != nullptr) {
       Eigen::Map<Eigen::MatrixXf> gw(grad + offsets_[l], sizes_[l + 1], sizes_[l]);
       Eigen::Map<Eigen::VectorXf> gb(grad + BiasOffset(l), sizes_[l + 1]);
-      gw.noalias() = delta * in.transpose();
-      gb = delta.rowwise().sum();
+      // gw = delta * in^T
+      Gemm(false, true, sizes_[l + 1], sizes_[l], static_cast<int>(delta.cols()), 1.0f,
+           delta.data(), sizes_[l + 1], in.data(), sizes_[l], 0.0f, gw.data(), sizes_[l + 1]);
+      gb = delta.col(0);
+      for (Eigen::Index j = 1; j < delta.cols(); ++j) gb += delta.col(j);
     }
     if (l == 0 && dx == nullptr) break;
     prev.resize(sizes_[l], delta.cols());
-    prev.noalias() = W(l).transpose() * delta;
-    if (l > 0) prev = (in.array() > 0.0f).select(prev, 0.0f);
+    // prev = W^T * delta
+    Gemm(true, false, sizes_[l], static_cast<int>(delta.cols()), sizes_[l + 1], 1.0f,
+         params_.data() + offsets_[l], sizes_[l + 1], delta.data(), sizes_[l + 1], 0.0f,
+         prev.data(), sizes_[l]);
+    if (l > 0) ReluMask(in.data(), prev.data(), prev.size());
     delta.swap(prev);
   }
-  if (dx != nullptr) dx->swap(delta);
+  if (dx != nullptr) *dx = delta;
 }
 
 void Mlp::GetParams(float* out) const {

@@ -16,8 +16,11 @@ namespace mtc::nn {
 
 // Activations kept by ForwardTrain for Backward: inputs[l] is the input of
 // layer l (inputs[0] is x, inputs[l>0] are post-ReLU hidden activations).
+// Backward's scratch lives here too, so that a cache reused across batches of
+// one size allocates nothing after the first use.
 struct MlpCache {
   std::vector<Eigen::MatrixXf> inputs;
+  mutable Eigen::MatrixXf delta, prev;  // Backward scratch
 };
 
 class Mlp {
@@ -55,6 +58,8 @@ class Mlp {
   size_t BiasOffset(int layer) const;
 
  private:
+  // *y (already sized out x n) = W(l) * x, through the dispatched Gemm.
+  void Product(int l, const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const;
   Eigen::Map<const Eigen::MatrixXf> W(int l) const;
   Eigen::Map<const Eigen::VectorXf> B(int l) const;
 

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "common/crc32.h"
+#include "nn/gemm.h"
 #include "nn/mlp.h"
 #include "nn/policy.h"
 
@@ -99,6 +100,69 @@ void CheckGradients(const std::vector<int>& sizes, uint64_t seed) {
   }
   EXPECT_EQ(checked + skipped, static_cast<int>(p.size() + x.size()));
   EXPECT_LE(skipped, (checked + skipped) / 10) << "too many coordinates at a ReLU kink";
+}
+
+// Every kernel of this build that runs on this CPU against a naive product,
+// for all transpose combinations, odd shapes, padded leading dimensions and
+// alpha/beta (beta = 0 must ignore NaNs already in C).
+TEST(GemmTest, EveryAvailableKernelMatchesNaiveProduct) {
+  std::mt19937_64 rng(42);
+  std::normal_distribution<float> normal;
+  int kernels = 0;
+  for (const char* isa : {"generic", "avx2", "avx512"}) {
+    if (!GemmIsaAvailable(isa)) {
+      std::printf("GEMM kernel %s: not available here\n", isa);
+      continue;
+    }
+    ++kernels;
+    for (auto [m, n, k] : {std::tuple{1, 1, 1},
+                           {7, 5, 3},
+                           {61, 256, 256},
+                           {256, 33, 61},
+                           {2, 300, 17},
+                           {256, 256, 256}}) {
+      for (int t = 0; t < 4; ++t) {
+        const bool ta = t & 1, tb = t & 2;
+        const int ar = ta ? k : m, ac = ta ? m : k, br = tb ? n : k, bc = tb ? k : n;
+        const int lda = ar + 3, ldb = br + 1, ldc = m + 2;
+        std::vector<float> a(static_cast<size_t>(lda) * ac), b(static_cast<size_t>(ldb) * bc);
+        for (float& v : a) v = normal(rng);
+        for (float& v : b) v = normal(rng);
+        for (float beta : {0.0f, 0.5f}) {
+          std::vector<float> c(static_cast<size_t>(ldc) * n);
+          for (float& v : c) v = beta == 0.0f ? std::nanf("") : normal(rng);
+          std::vector<float> ref = c;
+          for (int j = 0; j < n; ++j) {
+            for (int i = 0; i < m; ++i) {
+              double acc = 0;
+              for (int p = 0; p < k; ++p) {
+                double x =
+                    ta ? a[p + static_cast<size_t>(i) * lda] : a[i + static_cast<size_t>(p) * lda];
+                double y =
+                    tb ? b[j + static_cast<size_t>(p) * ldb] : b[p + static_cast<size_t>(j) * ldb];
+                acc += x * y;
+              }
+              float& r = ref[i + static_cast<size_t>(j) * ldc];
+              r = static_cast<float>(1.5 * acc + (beta == 0.0f ? 0.0 : beta * r));
+            }
+          }
+          GemmWith(isa, ta, tb, m, n, k, 1.5f, a.data(), lda, b.data(), ldb, beta, c.data(), ldc);
+          for (int j = 0; j < n; ++j) {
+            for (int i = 0; i < m; ++i) {
+              const size_t idx = i + static_cast<size_t>(j) * ldc;
+              ASSERT_NEAR(c[idx], ref[idx], 1e-4 * (std::abs(ref[idx]) + std::sqrt(k)))
+                  << isa << " m" << m << " n" << n << " k" << k << " ta" << ta << " tb" << tb
+                  << " beta" << beta << " at " << i << "," << j;
+            }
+          }
+          // Padding between columns is left alone.
+          if (ldc > m) ASSERT_EQ(std::isnan(c[m]), std::isnan(ref[m]));
+        }
+      }
+    }
+  }
+  EXPECT_GE(kernels, 1);
+  std::printf("GEMM kernel in use: %s\n", GemmIsa());
 }
 
 TEST(MlpTest, GradientCheckSingleLinearLayer) { CheckGradients({4, 3}, 1); }

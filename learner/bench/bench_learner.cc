@@ -1,0 +1,350 @@
+// mtc-bench-learner: SAC updates per second at the paper's sizes, single
+// thread, beside PyTorch running the same update (sac_torch_reference.py),
+// and the ingest rate of transitions over loopback TCP while training.
+// Prints medians beside their references; not a test.
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <thread>
+
+#include "common/flags.h"
+#include "common/log.h"
+#include "common/transport.h"
+#include "learner/learner_service.h"
+#include "learner/trainer.h"
+#include "nn/gemm.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+std::string Join(const std::vector<double>& v, const char* fmt) {
+  std::string s;
+  char buf[64];
+  for (double x : v) {
+    std::snprintf(buf, sizeof(buf), fmt, x);
+    if (!s.empty()) s += " ";
+    s += buf;
+  }
+  return s;
+}
+
+// FLOPs of one SAC update (matrix products only; 2 per multiply-add).
+double UpdateFlops(const mtc::v1::SacConfig& c) {
+  const double b = c.batch_size();
+  auto layers = [&](int in, int out) {
+    std::vector<std::pair<double, double>> l;
+    int last = in;
+    for (uint32_t h : c.hidden()) {
+      l.push_back({static_cast<double>(last), static_cast<double>(h)});
+      last = static_cast<int>(h);
+    }
+    l.push_back({static_cast<double>(last), static_cast<double>(out)});
+    return l;
+  };
+  auto fwd = [&](const auto& l) {
+    double f = 0;
+    for (auto [i, o] : l) f += 2 * i * o * b;
+    return f;
+  };
+  auto dx_hidden = [&](const auto& l) {  // dX of every layer but the first
+    double f = 0;
+    for (size_t k = 1; k < l.size(); ++k) f += 2 * l[k].first * l[k].second * b;
+    return f;
+  };
+  const auto actor = layers(static_cast<int>(c.obs_dim()), 2 * static_cast<int>(c.act_dim()));
+  const auto critic = layers(static_cast<int>(c.obs_dim() + c.act_dim()), 1);
+  const double critic_step = fwd(actor) + 2 * fwd(critic)              // target
+                             + 2 * fwd(critic)                         // Q(s, a)
+                             + 2 * (fwd(critic) + dx_hidden(critic));  // dW + dX
+  const double actor_step = fwd(actor) + 2 * fwd(critic)               // Q(s, pi(s))
+                            + 2 * fwd(critic)                 // dQ/da: dX through every layer
+                            + fwd(actor) + dx_hidden(actor);  // actor dW + dX
+  return critic_step + actor_step;
+}
+
+// Nominal clock from /proc/cpuinfo (the peak figures below use it).
+double CpuMhz() {
+  std::ifstream in("/proc/cpuinfo");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("cpu MHz", 0) == 0) return std::stod(line.substr(line.find(':') + 1));
+  }
+  return 0;
+}
+
+mtc::learner::Batch RandomBatch(const mtc::v1::SacConfig& c, std::mt19937_64* rng) {
+  std::uniform_real_distribution<float> u(-1, 1);
+  mtc::learner::Batch b;
+  const int n = static_cast<int>(c.batch_size());
+  auto fill = [&](Eigen::MatrixXf* m, int rows, float scale) {
+    m->resize(rows, n);
+    for (Eigen::Index i = 0; i < m->size(); ++i) m->data()[i] = scale * u(*rng);
+  };
+  fill(&b.obs, static_cast<int>(c.obs_dim()), 1);
+  fill(&b.next_obs, static_cast<int>(c.obs_dim()), 1);
+  fill(&b.action, static_cast<int>(c.act_dim()), c.action_scale());
+  b.reward = Eigen::RowVectorXf::NullaryExpr(n, [&] { return u(*rng); });
+  b.done = Eigen::RowVectorXf::NullaryExpr(n, [&] { return u(*rng) > 0.9f ? 1.0f : 0.0f; });
+  b.weight = Eigen::RowVectorXf::NullaryExpr(n, [&] { return 0.75f + 0.25f * u(*rng); });
+  return b;
+}
+
+mtc::v1::TransitionBatch RandomTransitions(const mtc::v1::SacConfig& c, int n, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<float> u(-1, 1);
+  mtc::v1::TransitionBatch b;
+  b.set_worker_id("bench");
+  b.set_policy_version(1);
+  b.set_obs_dim(c.obs_dim());
+  b.set_act_dim(c.act_dim());
+  const int od = static_cast<int>(c.obs_dim());
+  b.mutable_obs()->Resize(n * od, 0);
+  b.mutable_next_obs()->Resize(n * od, 0);
+  for (int i = 0; i < n * od; ++i) {
+    b.set_obs(i, u(rng));
+    b.set_next_obs(i, u(rng));
+  }
+  for (int i = 0; i < n; ++i) {
+    b.add_action(c.action_scale() * u(rng));
+    b.add_reward(u(rng));
+    b.add_done(false);
+  }
+  return b;
+}
+
+// Runs the reference script; returns its JSON line or an explanation.
+bool RunTorch(const std::string& python, const std::string& script, const mtc::v1::SacConfig& c,
+              int rounds, int per_round, std::string* out) {
+  std::string hidden;
+  for (uint32_t h : c.hidden()) {
+    if (!hidden.empty()) hidden += ',';
+    hidden += std::to_string(h);
+  }
+  const std::string cmd = python + " " + script + " --obs " + std::to_string(c.obs_dim()) +
+                          " --act " + std::to_string(c.act_dim()) + " --batch " +
+                          std::to_string(c.batch_size()) + " --hidden " + hidden + " --rounds " +
+                          std::to_string(rounds) + " --updates-per-round " +
+                          std::to_string(per_round) + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (p == nullptr) {
+    *out = "cannot run " + cmd;
+    return false;
+  }
+  char buf[4096];
+  std::string text;
+  while (fgets(buf, sizeof(buf), p) != nullptr) text += buf;
+  const int rc = pclose(p);
+  *out = text;
+  return rc == 0 && text.find("\"median\"") != std::string::npos;
+}
+
+std::vector<double> JsonArray(const std::string& json, const std::string& key) {
+  std::vector<double> v;
+  std::smatch m;
+  std::regex re("\"" + key + "\": \\[([^\\]]*)\\]");
+  if (std::regex_search(json, m, re)) {
+    std::stringstream ss(m[1].str());
+    std::string item;
+    while (std::getline(ss, item, ',')) v.push_back(std::stod(item));
+  }
+  return v;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  mtc::Flags flags("mtc-bench-learner", "mtc-bench-learner [options]",
+                   "SAC update rate (single thread) beside PyTorch's, and ingest rate over\n"
+                   "loopback TCP while training. Prints medians beside their references.");
+  flags.Add("rounds", "7", "timed rounds per measurement (the median is reported)");
+  flags.Add("updates-per-round", "50", "SAC updates per timed round");
+  flags.Add("python", "/usr/bin/python3", "interpreter for the PyTorch reference");
+  flags.Add("torch-script", "",
+            "reference script (default: learner/bench/sac_torch_reference.py "
+            "under $MTC_SOURCE_DIR or the working directory)");
+  flags.AddBool("torch", true, "run the PyTorch reference");
+  flags.AddBool("ingest", true, "run the ingest benchmark");
+  flags.Add("ingest-seconds", "3", "length of one ingest round");
+  flags.Add("ingest-rounds", "3", "ingest rounds (the median is reported)");
+  flags.Add("ingest-batch", "256", "transitions per TransitionBatch message");
+  flags.Add("hidden", "256,256", "hidden sizes");
+  flags.Add("batch-size", "256", "SAC minibatch");
+  flags.Add("obs-dim", "60", "observation size");
+  flags.Add("act-dim", "1", "action size");
+  if (auto rc = flags.Parse(argc, argv)) return *rc;
+
+  mtc::v1::SacConfig c;
+  {
+    std::stringstream ss(flags.Get("hidden"));
+    std::string item;
+    while (std::getline(ss, item, ',')) c.add_hidden(static_cast<uint32_t>(std::stoul(item)));
+  }
+  c.set_batch_size(static_cast<uint32_t>(flags.GetInt("batch-size")));
+  c.set_obs_dim(static_cast<uint32_t>(flags.GetInt("obs-dim")));
+  c.set_act_dim(static_cast<uint32_t>(flags.GetInt("act-dim")));
+  c = mtc::learner::WithSacDefaults(c);
+  const int rounds = static_cast<int>(flags.GetInt("rounds"));
+  const int per_round = static_cast<int>(flags.GetInt("updates-per-round"));
+
+  Eigen::setNbThreads(1);
+  std::printf("mtc-bench-learner: obs %u, act %u, batch %u, hidden", c.obs_dim(), c.act_dim(),
+              c.batch_size());
+  for (uint32_t h : c.hidden()) std::printf(" %u", h);
+  std::printf("; single thread; GEMM kernel: %s\n", mtc::nn::GemmIsa());
+
+  // Torch first and last (the machine may be shared: bracket our rounds).
+  std::string script = flags.Get("torch-script");
+  if (script.empty()) {
+    const char* src = std::getenv("MTC_SOURCE_DIR");
+    script = std::string(src ? src : ".") + "/learner/bench/sac_torch_reference.py";
+  }
+  std::vector<double> torch_rates;
+  std::string torch_json, torch_info;
+  bool torch_ok = false;
+  const bool want_torch = flags.GetBool("torch");
+  auto run_torch = [&] {
+    if (!want_torch) return;
+    std::string out;
+    if (RunTorch(flags.Get("python"), script, c, (rounds + 1) / 2, per_round, &out)) {
+      torch_ok = true;
+      auto r = JsonArray(out, "updates_per_s");
+      torch_rates.insert(torch_rates.end(), r.begin(), r.end());
+      torch_json = out;
+    } else {
+      torch_info = out;
+    }
+  };
+  run_torch();
+
+  // 1. Sac::Update on a fixed batch.
+  std::mt19937_64 rng(1);
+  mtc::learner::Sac sac(c);
+  mtc::learner::Batch batch = RandomBatch(sac.config(), &rng);
+  Eigen::VectorXf td;
+  for (int i = 0; i < 5; ++i) sac.Update(batch, &rng, &td);
+  std::vector<double> sac_rates;
+  for (int r = 0; r < rounds; ++r) {
+    auto t0 = Clock::now();
+    for (int i = 0; i < per_round; ++i) sac.Update(batch, &rng, &td);
+    sac_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t0).count());
+  }
+
+  // 2. Trainer::Update: PER sample from a full 5e4 replay + update + priorities.
+  auto tc = c;
+  tc.set_samples_per_insert(-1);
+  auto trainer = mtc::learner::Trainer::Create(tc);
+  MTC_CHECK(trainer.ok(), trainer.status().ToString());
+  for (int k = 0; k < 200; ++k) {
+    MTC_CHECK((*trainer)->Insert(RandomTransitions(c, 256, k), 1).ok(), "insert");
+  }
+  for (int i = 0; i < 5; ++i) (*trainer)->Update();
+  std::vector<double> trainer_rates;
+  for (int r = 0; r < rounds; ++r) {
+    auto t0 = Clock::now();
+    for (int i = 0; i < per_round; ++i) (*trainer)->Update();
+    trainer_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t0).count());
+  }
+  run_torch();
+
+  const double flops = UpdateFlops(sac.config());
+  const double med = Median(sac_rates), med_tr = Median(trainer_rates);
+  const double mhz = CpuMhz();
+  std::printf("\nSAC update (Sac::Update, fixed batch)     median %8.1f updates/s   rounds: %s\n",
+              med, Join(sac_rates, "%.1f").c_str());
+  std::printf("trainer step (PER 5e4 sample+update+prio) median %8.1f updates/s   rounds: %s\n",
+              med_tr, Join(trainer_rates, "%.1f").c_str());
+  std::printf("matrix-product work: %.0f MFLOP/update -> %.1f GFLOP/s at the median\n", flops / 1e6,
+              flops * med / 1e9);
+  if (mhz > 0) {
+    const double ghz = mhz / 1000;
+    std::printf(
+        "core peak FP32 at the reported %.0f MHz: AVX-512 2xFMA %.0f GFLOP/s, AVX2 2xFMA "
+        "%.0f, SSE2 (2 mul + 2 add) %.0f; reached %.0f%% of the %s peak\n",
+        mhz, 64 * ghz, 32 * ghz, 16 * ghz,
+        100 * flops * med / 1e9 /
+            ((std::string(mtc::nn::GemmIsa()) == "avx512" ? 64
+              : std::string(mtc::nn::GemmIsa()) == "avx2" ? 32
+                                                          : 16) *
+             ghz),
+        mtc::nn::GemmIsa());
+  }
+  if (torch_ok) {
+    const double tmed = Median(torch_rates);
+    std::printf("PyTorch reference (same update, 1 thread) median %8.1f updates/s   rounds: %s\n",
+                tmed, Join(torch_rates, "%.1f").c_str());
+    std::printf(
+        "ratio mtc / PyTorch: %.2fx   (target >= 1.30x; issue's reference: ~90 updates/s "
+        "with OpenBLAS)\n",
+        med / tmed);
+    std::smatch m;
+    std::regex re("\"torch\": \"([^\"]*)\".*\"blas\": (\\[[^\\]]*\\])");
+    if (std::regex_search(torch_json, m, re)) {
+      std::printf("  torch %s, BLAS loaded: %s\n", m[1].str().c_str(), m[2].str().c_str());
+    }
+  } else if (want_torch) {
+    std::printf("PyTorch reference unavailable: %s\n", torch_info.c_str());
+  }
+
+  // 3. Ingest over loopback TCP while training at the paper's sizes.
+  if (flags.GetBool("ingest")) {
+    zmq::context_t ctx(1);
+    mtc::learner::LearnerServiceOptions opt;
+    opt.config = c;
+    opt.config.set_samples_per_insert(-1);  // measure raw ingest: the limiter is off
+    opt.config.set_min_replay(c.batch_size());
+    opt.config.set_publish_every(1000000);
+    opt.metrics_every_s = 0;
+    opt.max_drain_batches = 100000;
+    auto svc = mtc::learner::LearnerService::Create(ctx, opt);
+    MTC_CHECK(svc.ok(), svc.status().ToString());
+    MTC_CHECK((*svc)->Bind().ok(), "bind");
+    const std::string ep = (*svc)->endpoints().transitions();
+    const int per_msg = static_cast<int>(flags.GetInt("ingest-batch"));
+    std::atomic<bool> stop{false};
+    std::thread pusher([&] {
+      mtc::transport::Pusher push(ctx, ep, false, mtc::transport::OverflowPolicy::kBlock);
+      std::vector<mtc::v1::TransitionBatch> msgs;
+      for (int k = 0; k < 8; ++k) msgs.push_back(RandomTransitions(c, per_msg, 100 + k));
+      uint64_t k = 0;
+      while (!stop.load()) push.Send(msgs[k++ % msgs.size()]);
+    });
+    std::vector<double> ingest, train;
+    const double secs = flags.GetDouble("ingest-seconds");
+    for (int r = 0; r < flags.GetInt("ingest-rounds") + 1; ++r) {  // first round: warm-up
+      const uint64_t i0 = (*svc)->trainer().counters().inserted_total;
+      const uint64_t u0 = (*svc)->trainer().sac().updates();
+      auto t0 = Clock::now();
+      while (std::chrono::duration<double>(Clock::now() - t0).count() < secs) {
+        (*svc)->Step(std::chrono::milliseconds(1));
+      }
+      const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+      if (r == 0) continue;
+      ingest.push_back(((*svc)->trainer().counters().inserted_total - i0) / dt);
+      train.push_back(((*svc)->trainer().sac().updates() - u0) / dt);
+    }
+    stop.store(true);
+    ctx.shutdown();
+    pusher.join();
+    std::printf("\ningest over tcp loopback while training (%d transitions/message, limiter off)\n",
+                per_msg);
+    std::printf("  ingest median %10.0f transitions/s   rounds: %s   (target >= 300000)\n",
+                Median(ingest), Join(ingest, "%.0f").c_str());
+    std::printf("  training meanwhile: median %.1f updates/s   rounds: %s\n", Median(train),
+                Join(train, "%.1f").c_str());
+  }
+  return 0;
+}
