@@ -311,6 +311,7 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   if (!version.ok()) return version.status();
   ctx.sumo_version = *version;
   std::error_code ec;
+  const bool out_existed = fs::exists(options.out_dir, ec);
   fs::create_directories(options.out_dir, ec);
   if (ec) return Unavailable("cannot create " + options.out_dir + ": " + ec.message());
   RemoveStaleTemporaries(options.out_dir);
@@ -374,9 +375,14 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   catalog.set_built_unix_ms(std::chrono::duration_cast<std::chrono::milliseconds>(
                                 std::chrono::system_clock::now().time_since_epoch())
                                 .count());
-  MTC_RETURN_IF_ERROR(WriteCatalog(options.out_dir, catalog));
   summary.scenarios = static_cast<size_t>(catalog.scenarios_size());
-  summary.catalog_path = (fs::path(options.out_dir) / kCatalogFile).string();
+  const fs::path catalog_path = fs::path(options.out_dir) / kCatalogFile;
+  if (catalog.scenarios_size() > 0 || fs::exists(catalog_path, ec)) {
+    MTC_RETURN_IF_ERROR(WriteCatalog(options.out_dir, catalog));
+    summary.catalog_path = catalog_path.string();
+  } else if (!out_existed) {
+    fs::remove(options.out_dir, ec);  // nothing was built: leave nothing behind
+  }
   summary.wall_s = Seconds(start);
   return summary;
 }
@@ -455,7 +461,7 @@ std::string FormatSummary(const BuildSummary& s) {
                 "%zu topologies: %zu built, %zu unchanged, %zu rejected; %zu scenarios (%zu train, "
                 "%zu test) in %.1f s\ncatalog: %s\n",
                 s.topologies, s.built, s.reused, s.rejections.size(), s.scenarios, s.train_scenarios,
-                s.test_scenarios, s.wall_s, s.catalog_path.c_str());
+                s.test_scenarios, s.wall_s, s.catalog_path.empty() ? "(none written)" : s.catalog_path.c_str());
   std::string out = buf;
   for (const auto& r : s.rejections) out += "rejected " + r.topology_id + ": " + r.reason + "\n";
   return out;

@@ -57,11 +57,12 @@ struct BuildSummary {
   std::vector<Rejection> rejections;
   size_t scenarios = 0, train_scenarios = 0, test_scenarios = 0;
   double wall_s = 0;
-  std::string catalog_path;
+  std::string catalog_path;        // empty when no catalog was written (nothing built)
 };
 
 // Builds `inputs` into options.out_dir and writes its catalog.json with the
-// scenarios of every input that succeeded. A failing input is rejected (in
+// scenarios of every input that succeeded (none when nothing was built and
+// there was no catalog; an out_dir it created stays only if used). A failing input is rejected (in
 // the summary, nothing left behind); a non-OK status only when nothing can be
 // built (tools missing, out_dir not writable, duplicate ids). Blocking.
 StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,

@@ -57,9 +57,11 @@ StatusOr<std::optional<mtc::v1::Bounds>> ValidateOsm(const std::string& path) {
   pugi::xml_document doc;
   pugi::xml_parse_result parsed = doc.load_buffer(text->data(), text->size());
   if (!parsed) {
+    const bool at_end = static_cast<size_t>(parsed.offset) + 1 >= text->size();
     return DataLoss(path + ": not well-formed XML at byte " + std::to_string(parsed.offset) +
                     " (line " + std::to_string(LineOf(*text, static_cast<size_t>(parsed.offset))) +
-                    "): " + parsed.description());
+                    "): " + parsed.description() +
+                    (at_end ? " (unexpected end of file: truncated?)" : ""));
   }
   pugi::xml_node osm = doc.child("osm");
   if (!osm) {

@@ -152,13 +152,16 @@ TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
   if (testing::HaveBenchmark()) {
     const std::string& r = reason["truncated-train-intersection-map_81"];
     EXPECT_NE(r.find("truncated-train-intersection-map_81.osm: not well-formed XML"), std::string::npos) << r;
+    EXPECT_NE(r.find("truncated?"), std::string::npos) << r;
     EXPECT_NE(r.find("line "), std::string::npos) << r;
   }
   // Nothing half-built: no topology, no scenario, no temporary directory.
-  EXPECT_EQ(testing::ListDir(out.path()), "catalog.json");
-  auto catalog = LoadCatalog(out.path());
-  ASSERT_TRUE(catalog.ok());
-  EXPECT_EQ(catalog->scenarios_size(), 0);
+  EXPECT_EQ(testing::ListDir(out.path()), "");
+  EXPECT_EQ(summary->catalog_path, "");
+  // Into a directory that does not exist yet: it is not left behind either.
+  auto fresh = BuildTopologies({inputs[0]}, Options(out / "new", {400}));
+  ASSERT_TRUE(fresh.ok());
+  EXPECT_FALSE(fs::exists(out / "new"));
 }
 
 TEST(Build, ManifestChecksumMismatchIsRejected) {
