@@ -97,6 +97,12 @@ int Rollout(int argc, char** argv) {
       std::cerr << "mtc-worker rollout: " << policy << ": " << p.status().ToString() << "\n";
       return 1;
     }
+    const int obs_dim = mtc::worker::EnvConfig().observation.dim();
+    if (p->obs_dim() != obs_dim || p->act_dim() != 1) {
+      std::cerr << "mtc-worker rollout: " << policy << ": policy maps " << p->obs_dim() << " -> "
+                << p->act_dim() << ", the environment needs " << obs_dim << " -> 1\n";
+      return 1;
+    }
     req.policy_ref = policy + "@v" + std::to_string(p->version());
     actions = std::make_unique<mtc::worker::PolicyActions>(
         std::make_shared<const mtc::nn::Policy>(std::move(*p)), !f.GetBool("stochastic"), req.seed);

@@ -1,6 +1,10 @@
 // Real SUMO (libsumo) on networks the tests build with netconvert.
+#include <google/protobuf/util/json_util.h>
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <memory>
 
@@ -222,6 +226,60 @@ TEST_F(SumoTest, SumoErrorMidEpisodeIsReportedAndTheNextEpisodeRuns) {
   auto next = RunEvalEpisode(&sim_, EnvConfig(), Cross(), Req("notl", 0, 1, 50), nullptr);
   EXPECT_FALSE(next.failed()) << next.error();
   EXPECT_EQ(next.steps(), 50u);
+}
+
+}  // namespace
+}  // namespace mtc::worker
+
+namespace mtc::worker {
+namespace {
+
+// Runs `mtc-worker rollout ARGS` and returns (exit code, stdout).
+std::pair<int, std::string> RunCli(const std::string& args) {
+  const char* bin = std::getenv("MTC_BINARY_DIR");
+  const std::string exe = std::string(bin ? bin : "build") + "/bin/mtc-worker";
+  const std::string cmd = exe + " rollout " + args + " 2>/dev/null";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof(buf), p)) out.append(buf, n);
+  const int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+TEST(CliTest, RolloutWithAPolicyFilePrintsMetricsJson) {
+  if (std::getenv("MTC_BINARY_DIR") == nullptr) GTEST_SKIP() << "run through ctest";
+  TempDir dir;
+  MakeCross(dir.path(), 400);
+  nn::Mlp actor({60, 16, 2});
+  std::mt19937_64 rng(1);
+  actor.InitUniform(&rng);
+  const std::string policy = (dir.path() / "policy.pb").string();
+  ASSERT_TRUE(nn::SavePolicyFile(policy, nn::ToPolicyWeights(actor, 7, 10.0f, 60, 1)).ok());
+  const std::string common = " --scenario " + dir.path().string() + " --steps 200 --seed 2 --penetration 0.8";
+  auto [rc, out] = RunCli("--policy " + policy + common);
+  ASSERT_EQ(rc, 0) << out;
+  mtc::v1::EpisodeMetrics m;
+  ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(out, &m).ok()) << out;
+  EXPECT_EQ(m.method(), "policy");
+  EXPECT_EQ(m.steps(), 200u);
+  EXPECT_DOUBLE_EQ(m.penetration(), 0.8);
+  EXPECT_NE(m.policy_ref().find("@v7"), std::string::npos);
+  EXPECT_GT(m.departed(), 0u);
+  auto again = RunCli("--policy " + policy + common);
+  mtc::v1::EpisodeMetrics m2;
+  ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(again.second, &m2).ok());
+  m.clear_wall_s();
+  m2.clear_wall_s();
+  EXPECT_EQ(m.SerializeAsString(), m2.SerializeAsString());
+  // A policy of the wrong shape and a corrupt policy file are refused.
+  nn::Mlp wrong({50, 16, 2});
+  wrong.InitUniform(&rng);
+  ASSERT_TRUE(nn::SavePolicyFile(policy, nn::ToPolicyWeights(wrong, 8, 10.0f, 50, 1)).ok());
+  EXPECT_EQ(RunCli("--policy " + policy + common).first, 1);
+  WriteText(policy, "not a protobuf at all");
+  EXPECT_EQ(RunCli("--policy " + policy + common).first, 1);
+  EXPECT_EQ(RunCli("--policy tl --scenario /nonexistent").first, 1);
 }
 
 }  // namespace
