@@ -112,7 +112,11 @@ void LearnerService::ServeSnapshots() {
 int LearnerService::Drain() {
   if (!pull_) return 0;
   int read = 0;
+  const auto t0 = transport::Clock::now();
+  const auto budget = std::chrono::duration_cast<transport::Clock::duration>(
+      std::chrono::duration<double, std::milli>(options_.max_drain_ms));
   for (; read < options_.max_drain_batches; ++read) {
+    if (read > 0 && transport::Clock::now() - t0 >= budget) break;
     if (!flood_drop_ && trainer_->InsertAllowance() == 0) break;  // block: leave it queued
     auto env = pull_->Receive(Millis(0));
     if (!env) break;

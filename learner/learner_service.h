@@ -4,7 +4,8 @@
 // loop on one thread, which owns all three sockets:
 //
 //   loop: answer snapshot requests; drain PULL without blocking (at most
-//         max_drain_batches, honoring the limiter and the flood policy);
+//         max_drain_batches / max_drain_ms, honoring the limiter and the
+//         flood policy);
 //         one SAC update if the limiter allows; publish every publish_every
 //         updates (version + 1); checkpoint every checkpoint_every; metrics
 //         every metrics_every_s; when there is nothing to do, poll the
@@ -47,7 +48,12 @@ struct LearnerServiceOptions {
   int checkpoints_kept = 3;
   std::string policy_out;  // final policy file written by Finish(); empty: none
   double metrics_every_s = 10;
-  int max_drain_batches = 256;            // PULL messages read per loop iteration at most
+  // Per loop iteration, PULL is drained until it is empty, or this many
+  // messages were read, or this much time was spent: one thread shares the
+  // core between ingest and training, and the time slice keeps a flood from
+  // starving the updates.
+  int max_drain_batches = 256;
+  double max_drain_ms = 2.0;
   bool publish_initial = true;            // publish the initial actor (version 1) in Bind()
   std::set<std::string> allowed_workers;  // empty: any non-empty worker id
   int hwm = transport::kDefaultHwm;

@@ -72,6 +72,7 @@ int main(int argc, char** argv) {
   flags.Add("job-id", "", "job id recorded in weights and checkpoints");
   flags.Add("seed", "0", "random seed (network init, sampling, noise)");
   flags.Add("metrics-every-s", "10", "log metrics every S seconds");
+  flags.Add("max-drain-ms", "2", "time slice for reading transitions between two updates");
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::learner::LearnerServiceOptions opt;
@@ -83,6 +84,7 @@ int main(int argc, char** argv) {
   opt.metrics_every_s = flags.GetDouble("metrics-every-s");
   opt.allowed_workers = ParseList(flags.Get("workers"));
   opt.job_id = flags.Get("job-id");
+  opt.max_drain_ms = flags.GetDouble("max-drain-ms");
 
   auto& c = opt.config;
   std::vector<uint32_t> hidden;

@@ -20,8 +20,8 @@ namespace fs = std::filesystem;
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
-Status RunLearn(zmq::context_t& zctx, const std::string& bind_host,
-                const mtc::v1::Assignment& a, cluster::WorkContext& ctx) {
+Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v1::Assignment& a,
+                cluster::WorkContext& ctx) {
   const auto& work = a.learn();
   const auto& spec = work.spec();
   LearnerServiceOptions opt;

@@ -76,7 +76,29 @@ double UpdateFlops(const mtc::v1::SacConfig& c) {
   return critic_step + actor_step;
 }
 
-// Nominal clock from /proc/cpuinfo (the peak figures below use it).
+// Effective clock of this core while busy: a chain of dependent integer adds
+// retires one per cycle, so adds / second = cycles / second. (The nominal
+// "cpu MHz" of /proc/cpuinfo is the base clock; the core boosts above it.)
+double MeasureGhz() {
+#if defined(__x86_64__)
+  const uint64_t n = 200'000'000;
+  double best = 0;
+  for (int r = 0; r < 3; ++r) {
+    uint64_t x = 0;
+    auto t0 = Clock::now();
+    for (uint64_t i = 0; i < n; i += 4) {
+      asm volatile("add $1, %0\n\tadd $1, %0\n\tadd $1, %0\n\tadd $1, %0" : "+r"(x));
+    }
+    const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+    best = std::max(best, static_cast<double>(n) / dt / 1e9);
+  }
+  return best;
+#else
+  return 0;
+#endif
+}
+
+// Nominal clock from /proc/cpuinfo.
 double CpuMhz() {
   std::ifstream in("/proc/cpuinfo");
   std::string line;
@@ -181,6 +203,8 @@ int main(int argc, char** argv) {
   flags.Add("ingest-seconds", "3", "length of one ingest round");
   flags.Add("ingest-rounds", "3", "ingest rounds (the median is reported)");
   flags.Add("ingest-batch", "256", "transitions per TransitionBatch message");
+  flags.Add("max-drain-ms", "2", "learner's ingest time slice between updates");
+  flags.Add("big-capacity", "1000000", "also time trainer steps at this replay capacity (0: skip)");
   flags.Add("hidden", "256,256", "hidden sizes");
   flags.Add("batch-size", "256", "SAC minibatch");
   flags.Add("obs-dim", "60", "observation size");
@@ -258,6 +282,29 @@ int main(int argc, char** argv) {
     for (int i = 0; i < per_round; ++i) (*trainer)->Update();
     trainer_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t0).count());
   }
+  // 2b. The same at a larger replay: what capacity costs (memory, step rate).
+  std::vector<double> big_rates;
+  const uint64_t big_cap = static_cast<uint64_t>(flags.GetInt("big-capacity"));
+  double fill_s = 0;
+  if (big_cap > 0) {
+    auto bc = tc;
+    bc.set_replay_capacity(big_cap);
+    auto big = mtc::learner::Trainer::Create(bc);
+    MTC_CHECK(big.ok(), big.status().ToString());
+    std::vector<mtc::v1::TransitionBatch> msgs;
+    for (int k = 0; k < 16; ++k) msgs.push_back(RandomTransitions(c, 1024, 1000 + k));
+    auto t0 = Clock::now();
+    for (uint64_t n = 0; n < big_cap; n += 1024) {
+      MTC_CHECK((*big)->Insert(msgs[(n / 1024) % msgs.size()], 1).ok(), "insert");
+    }
+    fill_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    for (int i = 0; i < 5; ++i) (*big)->Update();
+    for (int r = 0; r < rounds; ++r) {
+      auto t1 = Clock::now();
+      for (int i = 0; i < per_round; ++i) (*big)->Update();
+      big_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t1).count());
+    }
+  }
   run_torch();
 
   const double flops = UpdateFlops(sac.config());
@@ -267,20 +314,30 @@ int main(int argc, char** argv) {
               med, Join(sac_rates, "%.1f").c_str());
   std::printf("trainer step (PER 5e4 sample+update+prio) median %8.1f updates/s   rounds: %s\n",
               med_tr, Join(trainer_rates, "%.1f").c_str());
+  const double bytes_per = 4.0 * (2 * c.obs_dim() + c.act_dim() + 2) + 16;  // + sum-tree leaf
+  std::printf("replay memory: %.0f bytes/transition -> %.0f MB at capacity %llu", bytes_per,
+              bytes_per * static_cast<double>(c.replay_capacity()) / 1e6,
+              static_cast<unsigned long long>(c.replay_capacity()));
+  if (!big_rates.empty()) {
+    std::printf(
+        "; at %llu: %.0f MB, filled at %.0f transitions/s, trainer step median %.1f "
+        "updates/s (rounds: %s)",
+        static_cast<unsigned long long>(big_cap), bytes_per * static_cast<double>(big_cap) / 1e6,
+        static_cast<double>(big_cap) / fill_s, Median(big_rates), Join(big_rates, "%.1f").c_str());
+  }
+  std::printf("\n");
   std::printf("matrix-product work: %.0f MFLOP/update -> %.1f GFLOP/s at the median\n", flops / 1e6,
               flops * med / 1e9);
-  if (mhz > 0) {
-    const double ghz = mhz / 1000;
+  const double ghz = MeasureGhz();
+  const std::string isa = mtc::nn::GemmIsa();
+  const double per_cycle = isa == "avx512" ? 64 : isa == "avx2" ? 32 : 16;
+  std::printf("core clock: %.2f GHz measured (dependent-add chain), %.0f MHz nominal\n", ghz, mhz);
+  if (ghz > 0) {
     std::printf(
-        "core peak FP32 at the reported %.0f MHz: AVX-512 2xFMA %.0f GFLOP/s, AVX2 2xFMA "
-        "%.0f, SSE2 (2 mul + 2 add) %.0f; reached %.0f%% of the %s peak\n",
-        mhz, 64 * ghz, 32 * ghz, 16 * ghz,
-        100 * flops * med / 1e9 /
-            ((std::string(mtc::nn::GemmIsa()) == "avx512" ? 64
-              : std::string(mtc::nn::GemmIsa()) == "avx2" ? 32
-                                                          : 16) *
-             ghz),
-        mtc::nn::GemmIsa());
+        "core peak FP32 at %.2f GHz: AVX-512 2 FMA pipes %.0f GFLOP/s, AVX2 2 FMA %.0f, "
+        "SSE2 2 mul + 2 add %.0f; this run (%s kernel) reached %.0f%% of its ISA's peak\n",
+        ghz, 64 * ghz, 32 * ghz, 16 * ghz, isa.c_str(),
+        100 * flops * med / 1e9 / (per_cycle * ghz));
   }
   if (torch_ok) {
     const double tmed = Median(torch_rates);
@@ -309,6 +366,7 @@ int main(int argc, char** argv) {
     opt.config.set_publish_every(1000000);
     opt.metrics_every_s = 0;
     opt.max_drain_batches = 100000;
+    opt.max_drain_ms = flags.GetDouble("max-drain-ms");
     auto svc = mtc::learner::LearnerService::Create(ctx, opt);
     MTC_CHECK(svc.ok(), svc.status().ToString());
     MTC_CHECK((*svc)->Bind().ok(), "bind");
@@ -339,8 +397,10 @@ int main(int argc, char** argv) {
     stop.store(true);
     ctx.shutdown();
     pusher.join();
-    std::printf("\ningest over tcp loopback while training (%d transitions/message, limiter off)\n",
-                per_msg);
+    std::printf(
+        "\ningest over tcp loopback while training (%d transitions/message, limiter off, "
+        "drain slice %.1f ms)\n",
+        per_msg, opt.max_drain_ms);
     std::printf("  ingest median %10.0f transitions/s   rounds: %s   (target >= 300000)\n",
                 Median(ingest), Join(ingest, "%.0f").c_str());
     std::printf("  training meanwhile: median %.1f updates/s   rounds: %s\n", Median(train),
