@@ -1,7 +1,8 @@
 # mtc_worker: the paper's environment on libsumo, baselines, metrics, policy
 # inference and the training loop; mtc-worker: its command line.
 add_library(mtc_worker STATIC
-  actions.cc env.cc observation.cc reward.cc rollout.cc scenario.cc sumo_sim.cc train_loop.cc)
+  actions.cc env.cc observation.cc reward.cc rollout.cc scenario.cc serve.cc sumo_sim.cc
+  train_loop.cc)
 target_include_directories(mtc_worker PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mtc_worker
   PUBLIC mtc_proto mtc_common mtc_nn Eigen3::Eigen

@@ -19,6 +19,7 @@
 #include "worker/actions.h"
 #include "worker/rollout.h"
 #include "worker/scenario.h"
+#include "worker/serve.h"
 #include "worker/sumo_sim.h"
 #include "worker/train_loop.h"
 
@@ -240,9 +241,10 @@ int Train(int argc, char** argv) {
 
 int Usage(int rc) {
   (rc == 0 ? std::cout : std::cerr)
-      << "usage: mtc-worker rollout|train [options]\n\n"
+      << "usage: mtc-worker rollout|train|serve [options]\n\n"
          "  rollout  one evaluation episode (policy or baseline), metrics as JSON\n"
          "  train    training episodes against a learner\n"
+         "  serve    pool member of mtc-server (train and eval assignments)\n"
          "Run `mtc-worker <subcommand> --help` for its options.\n";
   return rc;
 }
@@ -254,11 +256,13 @@ int main(int argc, char** argv) {
   const std::string sub = argv[1];
   if (sub == "rollout") return Rollout(argc, argv);
   if (sub == "train") return Train(argc, argv);
+  if (sub == "serve") return mtc::worker::ServeMain(argc, argv);
   if (sub == "--help" || sub == "-h" || sub == "--version") {
-    Flags f("mtc-worker", "mtc-worker rollout|train [options]",
+    Flags f("mtc-worker", "mtc-worker rollout|train|serve [options]",
             "Rollout worker: one libsumo simulation per process.\n"
             "  rollout  one evaluation episode (policy or baseline), metrics as JSON\n"
             "  train    training episodes against a learner (transitions out, weights in)\n"
+            "  serve    pool member of mtc-server (train and eval assignments)\n"
             "Run `mtc-worker <subcommand> --help` for its options.");
     if (auto rc = f.Parse(argc, argv, 1)) return *rc;
     return 0;

@@ -13,7 +13,8 @@ Status ValidateMethod(const std::string& method) {
 
 mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
                                        const ScenarioInfo& scenario, const EvalRequest& request,
-                                       ActionSource* actions) {
+                                       ActionSource* actions,
+                                       const std::function<bool()>& cancelled) {
   const auto t0 = std::chrono::steady_clock::now();
   EpisodeSpec spec;
   spec.seed = request.seed;
@@ -37,6 +38,7 @@ mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
       act.resize(1, 0);
     }
     st = env.Step(act, nullptr);
+    if (st.ok() && cancelled && cancelled()) st = Cancelled("episode cancelled");
   }
   m = env.Metrics();
   if (!st.ok()) {

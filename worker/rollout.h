@@ -1,6 +1,7 @@
 // Evaluation episodes: one scenario, one method, one seed -> EpisodeMetrics.
 #pragma once
 
+#include <functional>
 #include <string>
 
 #include "mtc/v1/eval.pb.h"
@@ -30,8 +31,11 @@ Status ValidateMethod(const std::string& method);
 // (at start or mid-episode) gives metrics with failed=true and error set to
 // SUMO's message, and the simulator is closed, ready for the next episode.
 // Blocking (simulates the whole horizon).
+// `cancelled`, when given, is polled between steps; true ends the episode as
+// failed ("cancelled").
 mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
                                        const ScenarioInfo& scenario, const EvalRequest& request,
-                                       ActionSource* actions);
+                                       ActionSource* actions,
+                                       const std::function<bool()>& cancelled = nullptr);
 
 }  // namespace mtc::worker

@@ -2,8 +2,12 @@
 
 #include <spdlog/spdlog.h>
 
+#include <atomic>
+#include <chrono>
 #include <csignal>
+#include <filesystem>
 #include <iostream>
+#include <memory>
 #include <thread>
 
 #include "common/flags.h"
@@ -18,115 +22,154 @@
 namespace mtc::worker {
 namespace {
 
+namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
-// One training assignment: the TrainLoop runs on its own thread (it owns the
-// simulation and the data sockets); this thread owns the cluster socket,
-// reports progress and turns a withdrawn assignment into a stop.
+// A scenario dir of an assignment: as given, or relative to the catalog.
+std::string ResolveDir(const std::string& dir, const std::string& catalog_dir) {
+  std::error_code ec;
+  if (fs::path(dir).is_relative() && !catalog_dir.empty() &&
+      fs::is_directory(fs::path(catalog_dir) / dir, ec)) {
+    return (fs::path(catalog_dir) / dir).string();
+  }
+  return dir;
+}
+
+mtc::v1::WorkerProgress Progress(const std::string& member, const std::string& job,
+                                 const TrainStats& s) {
+  mtc::v1::WorkerProgress p;
+  p.set_member_id(member);
+  p.set_job_id(job);
+  p.set_env_steps(s.env_steps);
+  p.set_episodes(s.episodes);
+  p.set_last_episode_return(s.last_episode_return);
+  p.set_collisions(s.collisions);
+  return p;
+}
+
 Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx) {
   const auto& work = a.train();
-  TrainConfig config;
-  for (const auto& dir : work.scenario_dirs()) {
+  const auto& spec = work.spec();
+  TrainConfig c;
+  for (const std::string& dir : work.scenario_dirs()) {
     auto s = LoadScenarioDir(dir);
     if (!s.ok()) return s.status();
-    config.scenarios.push_back(std::move(s).value());
+    c.scenarios.push_back(std::move(*s));
   }
-  if (config.scenarios.empty()) return InvalidArgument("training assignment without scenarios");
-  config.penetrations.assign(work.spec().penetrations().begin(), work.spec().penetrations().end());
-  if (config.penetrations.empty()) config.penetrations = {1.0};
-  config.transitions_endpoint = work.learner().transitions();
-  config.weights_pub_endpoint = work.learner().weights_pub();
-  config.weights_snapshot_endpoint = work.learner().weights_snapshot();
-  config.episode_steps = work.spec().episode_steps() ? static_cast<int>(work.spec().episode_steps()) : 1000;
-  config.seed = work.seed();
-  config.worker_id = ctx.member_id();
-  config.env = EnvConfigFromProto(work.spec().env());
+  if (spec.penetrations_size() > 0) c.penetrations.assign(spec.penetrations().begin(), spec.penetrations().end());
+  c.transitions_endpoint = work.learner().transitions();
+  c.weights_pub_endpoint = work.learner().weights_pub();
+  c.weights_snapshot_endpoint = work.learner().weights_snapshot();
+  if (spec.episode_steps() > 0) c.episode_steps = static_cast<int>(spec.episode_steps());
+  c.seed = work.seed();
+  c.worker_id = ctx.member_id();
+  auto env = EnvConfigFromProto(spec.env());
+  if (!env.ok()) return env.status();
+  c.env = *env;
 
+  TrainLoop loop(sim, c);
   std::atomic<bool> stop{false}, done{false};
   Status result;
-  TrainLoop loop(sim, config);
   std::thread runner([&] {
     result = loop.Run(&stop);
     done = true;
   });
   uint64_t reported_episodes = 0;
-  auto last_report = std::chrono::steady_clock::now();
+  auto last = std::chrono::steady_clock::now();
   while (!done) {
-    std::this_thread::sleep_for(50ms);
     if (ctx.cancelled()) stop = true;
-    TrainStats s = loop.stats();
-    auto now = std::chrono::steady_clock::now();
-    if (s.episodes != reported_episodes || now - last_report > 2s) {
-      mtc::v1::WorkerProgress p;
-      p.set_member_id(ctx.member_id());
-      p.set_job_id(a.job_id());
-      p.set_env_steps(s.env_steps);
-      p.set_episodes(s.episodes);
-      p.set_last_episode_return(s.last_episode_return);
-      p.set_collisions(s.collisions);
-      (void)ctx.Report(p);  // best effort: the server may be restarting
+    std::this_thread::sleep_for(50ms);
+    const TrainStats s = loop.stats();
+    if (s.episodes != reported_episodes || std::chrono::steady_clock::now() - last > 1s) {
+      (void)ctx.Report(Progress(ctx.member_id(), a.job_id(), s));  // best effort
       reported_episodes = s.episodes;
-      last_report = now;
+      last = std::chrono::steady_clock::now();
     }
   }
   runner.join();
-  TrainStats s = loop.stats();
-  spdlog::info("train assignment {} ended: {} episodes, {} env steps, {} batches sent, {} dropped",
-               a.assignment_id(), s.episodes, s.env_steps, s.batches_sent,
-               s.batches_dropped_queue + s.batches_dropped_socket);
-  if (ctx.cancelled() && result.code() == StatusCode::kUnavailable) return Status::Ok();
+  (void)ctx.Report(Progress(ctx.member_id(), a.job_id(), loop.stats()));
+  // Withdrawn by the server before weights came: not a failure of the worker.
+  if (!result.ok() && ctx.cancelled()) return Status::Ok();
   return result;
+}
+
+mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
+                                const std::string& catalog_dir, cluster::WorkContext& ctx) {
+  mtc::v1::EpisodeMetrics failed;
+  failed.set_scenario_id(task.scenario_id());
+  failed.set_method(task.method());
+  failed.set_penetration(task.penetration());
+  failed.set_seed(task.seed());
+  failed.set_policy_ref(task.policy_path());
+  failed.set_failed(true);
+  auto fail = [&](const Status& st) {
+    failed.set_error(st.ToString());
+    return failed;
+  };
+  auto env = EnvConfigFromProto(task.env());
+  if (!env.ok()) return fail(env.status());
+  auto scenario = LoadScenarioDir(ResolveDir(task.scenario_dir(), catalog_dir));
+  if (!scenario.ok()) return fail(scenario.status());
+  EvalRequest req;
+  req.method = task.method();
+  req.penetration = task.penetration();
+  req.seed = task.seed();
+  req.steps = task.horizon_steps() > 0 ? static_cast<int>(task.horizon_steps()) : 3000;
+  req.policy_ref = task.policy_path();
+  if (Status st = ValidateMethod(req.method); !st.ok()) return fail(st);
+  std::unique_ptr<ActionSource> actions;
+  if (req.method == "random") {
+    actions = std::make_unique<RandomActions>(req.seed ^ 0x72616e64ull);
+  } else if (req.method == "policy") {
+    auto w = nn::LoadPolicyFile(task.policy_path());
+    if (!w.ok()) return fail(w.status());
+    auto p = nn::Policy::FromWeights(*w);
+    if (!p.ok()) return fail(p.status());
+    if (p->obs_dim() != env->observation.dim() || p->act_dim() != 1) {
+      return fail(InvalidArgument(task.policy_path() + ": policy maps " + std::to_string(p->obs_dim()) +
+                                  " -> " + std::to_string(p->act_dim()) + ", the environment needs " +
+                                  std::to_string(env->observation.dim()) + " -> 1"));
+    }
+    req.policy_ref = task.policy_path() + "@v" + std::to_string(p->version());
+    actions = std::make_unique<PolicyActions>(std::make_shared<const nn::Policy>(std::move(*p)),
+                                              /*deterministic=*/true, req.seed);
+  }
+  mtc::v1::EpisodeMetrics m =
+      RunEvalEpisode(sim, *env, *scenario, req, actions.get(), [&] { return ctx.cancelled(); });
+  if (m.scenario_id().empty()) m.set_scenario_id(task.scenario_id());
+  return m;
 }
 
 Status RunEval(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx) {
   for (const auto& task : a.eval().tasks()) {
-    if (ctx.cancelled()) return Cancelled("assignment withdrawn");
+    if (ctx.cancelled()) return Status::Ok();
     mtc::v1::EvalResult r;
     r.set_member_id(ctx.member_id());
     r.set_job_id(a.job_id());
     r.set_task_key(task.task_key());
-    auto scenario = LoadScenarioDir(task.scenario_dir());
-    mtc::v1::EpisodeMetrics& m = *r.mutable_metrics();
-    if (!scenario.ok()) {
-      // A broken scenario is a result (a failed episode), not a lost worker.
-      m.set_scenario_id(task.scenario_id());
-      m.set_method(task.method());
-      m.set_penetration(task.penetration());
-      m.set_seed(task.seed());
-      m.set_failed(true);
-      m.set_error(scenario.status().ToString());
-    } else {
-      EvalRequest req;
-      req.method = task.method();
-      req.penetration = task.penetration();
-      req.seed = task.seed();
-      req.steps = static_cast<int>(task.horizon_steps() ? task.horizon_steps() : 3000);
-      std::unique_ptr<ActionSource> actions;
-      if (req.method == "random") {
-        actions = std::make_unique<RandomActions>(req.seed ^ 0x72616e64ull);
-      } else if (req.method == "policy") {
-        auto weights = nn::LoadPolicyFile(task.policy_path());
-        if (!weights.ok()) return weights.status();
-        auto policy = nn::Policy::FromWeights(*weights);
-        if (!policy.ok()) return policy.status();
-        req.policy_ref = task.policy_path() + "@v" + std::to_string(policy->version());
-        actions = std::make_unique<PolicyActions>(
-            std::make_shared<const nn::Policy>(std::move(*policy)), true, req.seed);
-      }
-      m = RunEvalEpisode(sim, EnvConfigFromProto(task.env()), *scenario, req, actions.get());
-      if (m.scenario_id().empty()) m.set_scenario_id(task.scenario_id());
+    *r.mutable_metrics() = RunTask(sim, task, a.eval().catalog_dir(), ctx);
+    if (r.metrics().failed()) {
+      spdlog::warn("eval task {} failed: {}", task.task_key(), r.metrics().error());
     }
-    MTC_RETURN_IF_ERROR(ctx.Report(r));
+    if (ctx.cancelled()) return Status::Ok();  // a withdrawn task's result is not wanted
+    // The server may be restarting: retry a few times before giving up.
+    Status st;
+    for (int attempt = 0; attempt < 5; ++attempt) {
+      st = ctx.Report(r);
+      if (st.ok() || ctx.cancelled()) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200 << attempt));
+    }
+    MTC_RETURN_IF_ERROR(st);
   }
   return Status::Ok();
 }
 
 }  // namespace
 
-EnvConfig EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
+StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
   EnvConfig c;
   if (p.step_length_s() > 0) c.step_length_s = p.step_length_s();
   if (p.collision_stoptime_s() > 0) c.collision_stoptime_s = p.collision_stoptime_s();
@@ -135,32 +178,43 @@ EnvConfig EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
   if (p.reward_gamma() != 0) c.reward.gamma = p.reward_gamma();
   if (p.wait_low_s() > 0) c.reward.wait_low_s = p.wait_low_s();
   if (p.wait_high_s() > 0) c.reward.wait_high_s = p.wait_high_s();
+  if (c.reward.wait_low_s > c.reward.wait_high_s) {
+    return InvalidArgument("env: wait_low_s > wait_high_s");
+  }
+  if (p.human_speed_noise()) {
+    return InvalidArgument("env.human_speed_noise is not offered by this worker (the paper has none)");
+  }
   return c;
 }
 
-int ServeMain(int argc, char** argv) {
-  Flags f("mtc-worker serve", "mtc-worker serve --server ENDPOINT [--member-id ID]",
-          "Joins an mtc-server cluster as a rollout worker and runs its assignments until "
-          "SIGINT/SIGTERM.");
-  f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
-  f.Add("member-id", "", "member id (default host:pid:worker)");
-  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+Status Serve(const std::string& server, const std::string& member_id,
+             const std::atomic<bool>* stop) {
   zmq::context_t ctx;
   cluster::MemberOptions opt;
-  opt.server = f.Get("server");
+  opt.server = server;
   opt.role = mtc::v1::MEMBER_ROLE_WORKER;
-  opt.member_id = f.Get("member-id");
+  opt.member_id = member_id;
   cluster::MemberAgent agent(ctx, opt);
   LibsumoSimulator sim;
-  auto st = agent.Run(
+  return agent.Run(
       [&](const mtc::v1::Assignment& a, cluster::WorkContext& wc) -> Status {
         if (a.has_train()) return RunTrain(&sim, a, wc);
         if (a.has_eval()) return RunEval(&sim, a, wc);
         return InvalidArgument("a worker cannot run assignment " + a.assignment_id());
       },
-      &g_stop);
+      stop);
+}
+
+int ServeMain(int argc, char** argv) {
+  Flags f("mtc-worker serve", "mtc-worker serve --server ENDPOINT [--member-id ID]",
+          "Joins an mtc-server cluster as a rollout worker and runs its training and evaluation\n"
+          "assignments until SIGINT/SIGTERM.");
+  f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
+  f.Add("member-id", "", "member id (default host:pid:worker)");
+  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  Status st = Serve(f.Get("server"), f.Get("member-id"), &g_stop);
   if (!st.ok()) {
     std::cerr << "mtc-worker serve: " << st.ToString() << "\n";
     return 1;

@@ -1,18 +1,33 @@
 // `mtc-worker serve`: a pool member of mtc-server. Registers on the cluster
-// API, heartbeats, and runs its assignments: TrainWork (the training loop
-// against the learner named in the assignment) and EvalWork (evaluation
-// episodes, one EvalResult per task). Runs until SIGINT/SIGTERM.
+// API (common/member_agent.h), then runs each assignment it gets:
+//  - TrainWork: the training loop (worker/train_loop.h) against the learner
+//    endpoints of the assignment, WorkerProgress reported every second and
+//    after every episode, until the server withdraws the assignment;
+//  - EvalWork: each EvalTask as one evaluation episode (worker/rollout.h),
+//    answered with an EvalResult keyed by its task_key. A task that fails
+//    (bad scenario, bad policy file, SUMO error) is reported with
+//    metrics.failed and the error, and the worker goes on.
 #pragma once
 
+#include <atomic>
+#include <string>
+
+#include "common/status.h"
 #include "mtc/v1/jobs.pb.h"
 #include "worker/env.h"
 
 namespace mtc::worker {
 
-// mtc.v1.EnvConfig (zero fields = the paper's defaults) -> EnvConfig.
-EnvConfig EnvConfigFromProto(const mtc::v1::EnvConfig& proto);
+// The environment knobs of a job (zero fields keep the paper's defaults).
+// InvalidArgument for options this worker does not offer.
+StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& proto);
 
-// Entry point of the subcommand; argv[1] is "serve". Returns the exit code.
+// Registers with the server at `server` and runs assignments until *stop.
+// Blocking; one per process (it owns the process's libsumo simulation).
+Status Serve(const std::string& server, const std::string& member_id,
+             const std::atomic<bool>* stop);
+
+// Entry point; argv[1] is "serve". Returns the exit code.
 int ServeMain(int argc, char** argv);
 
 }  // namespace mtc::worker

@@ -1,0 +1,118 @@
+// `mtc-worker serve` logic against a stand-in for mtc-server's cluster API on
+// a real socket, with real SUMO.
+#include "worker/serve.h"
+
+#include <gtest/gtest.h>
+
+#include <thread>
+
+#include "common/transport.h"
+#include "mtc/v1/cluster.pb.h"
+#include "tests/worker/test_nets.h"
+
+namespace mtc::worker {
+namespace {
+
+using namespace std::chrono_literals;
+
+TEST(ServeTest, RunsEvalTasksAndReportsEachResult) {
+  testing::TempDir dir;
+  testing::MakeCross(dir.path(), 400);
+  zmq::context_t zctx;
+  transport::RouterServer server(zctx, "tcp://127.0.0.1:*", "cluster");
+  ASSERT_TRUE(server.status().ok());
+
+  mtc::v1::Assignment a;
+  a.set_job_id("job-1");
+  a.set_assignment_id("as-1");
+  auto* ew = a.mutable_eval();
+  ew->set_catalog_dir(dir.path().parent_path().string());
+  auto add_task = [&](const std::string& method, const std::string& sdir, const std::string& key) {
+    auto* t = ew->add_tasks();
+    t->set_scenario_id("cross");
+    t->set_method(method);
+    t->set_seed(3);
+    t->set_horizon_steps(100);
+    t->set_scenario_dir(sdir);
+    t->set_task_key(key);
+  };
+  add_task("notl", dir.path().filename().string(), "k-notl");  // relative to the catalog dir
+  add_task("tl", dir.path().string(), "k-tl");
+  add_task("tl", "/nonexistent/scenario", "k-missing");
+  add_task("policy", dir.path().string(), "k-nopolicy");  // no policy file
+
+  std::atomic<bool> stop{false};
+  Status served;
+  std::thread worker([&] { served = Serve(server.endpoint(), "w-serve", &stop); });
+  std::map<std::string, mtc::v1::EpisodeMetrics> results;
+  bool released = false, registered = false;
+  mtc::v1::Release release;
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  while (!released && std::chrono::steady_clock::now() < deadline) {
+    auto req = server.Receive(transport::Millis(20));
+    if (!req) continue;
+    const std::string& type = req->envelope.payload_type();
+    if (type == "mtc.v1.Register") {
+      registered = true;
+      mtc::v1::RegisterReply r;
+      r.set_heartbeat_interval_ms(50);
+      server.Reply(*req, r);
+    } else if (type == "mtc.v1.Heartbeat") {
+      mtc::v1::HeartbeatReply r;
+      *r.mutable_assignment() = a;
+      server.Reply(*req, r);
+    } else if (type == "mtc.v1.EvalResult") {
+      mtc::v1::EvalResult r;
+      ASSERT_TRUE(transport::Unpack(req->envelope, &r).ok());
+      EXPECT_EQ(r.member_id(), "w-serve");
+      EXPECT_EQ(r.job_id(), "job-1");
+      results[r.task_key()] = r.metrics();
+      server.Reply(*req, mtc::v1::Ack());
+    } else if (type == "mtc.v1.Release") {
+      ASSERT_TRUE(transport::Unpack(req->envelope, &release).ok());
+      released = true;
+      server.Reply(*req, mtc::v1::Ack());
+    } else {
+      server.Reply(*req, mtc::v1::Ack());
+    }
+  }
+  stop = true;
+  // Keep answering heartbeats (empty) while the worker shuts down.
+  for (int i = 0; i < 20; ++i) {
+    if (auto req = server.Receive(transport::Millis(20))) server.Reply(*req, mtc::v1::HeartbeatReply());
+  }
+  worker.join();
+  ASSERT_TRUE(served.ok()) << served.ToString();
+  EXPECT_TRUE(registered);
+  ASSERT_TRUE(released);
+  EXPECT_EQ(release.assignment_id(), "as-1");
+  EXPECT_FALSE(release.failed()) << release.reason();
+  ASSERT_EQ(results.size(), 4u);
+  EXPECT_FALSE(results["k-notl"].failed()) << results["k-notl"].error();
+  EXPECT_EQ(results["k-notl"].steps(), 100u);
+  EXPECT_EQ(results["k-notl"].method(), "notl");
+  EXPECT_FALSE(results["k-tl"].failed()) << results["k-tl"].error();
+  EXPECT_GT(results["k-tl"].departed(), 0u);
+  EXPECT_TRUE(results["k-missing"].failed());
+  EXPECT_NE(results["k-missing"].error().find("/nonexistent/scenario"), std::string::npos);
+  EXPECT_TRUE(results["k-nopolicy"].failed());
+}
+
+TEST(ServeTest, EnvConfigFromProtoKeepsDefaultsAndRejectsNoise) {
+  mtc::v1::EnvConfig p;
+  auto c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok());
+  EXPECT_DOUBLE_EQ(c->reward.gamma, 5.0);
+  EXPECT_DOUBLE_EQ(c->collision_stoptime_s, 10.0);
+  p.set_reward_beta(3);
+  p.set_collision_stoptime_s(4);
+  c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok());
+  EXPECT_DOUBLE_EQ(c->reward.beta, 3.0);
+  EXPECT_DOUBLE_EQ(c->collision_stoptime_s, 4.0);
+  p.set_human_speed_noise(true);
+  EXPECT_FALSE(EnvConfigFromProto(p).ok());
+}
+
+}  // namespace
+}  // namespace mtc::worker
