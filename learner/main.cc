@@ -8,6 +8,7 @@
 #include "common/flags.h"
 #include "common/log.h"
 #include "learner/learner_service.h"
+#include "learner/serve.h"
 
 namespace {
 
@@ -40,8 +41,11 @@ std::set<std::string> ParseList(const std::string& text) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  if (argc > 1 && std::string(argv[1]) == "serve") return mtc::learner::ServeMain(argc, argv);
   mtc::Flags flags(
-      "mtc-learner", "mtc-learner --bind-host HOST [options]",
+      "mtc-learner",
+      "mtc-learner --bind-host HOST [options]   (standalone)\n"
+      "       mtc-learner serve --server ENDPOINT [--member-id ID]   (mtc-server pool member)",
       "SAC learner with prioritized replay. Binds PULL (TransitionBatch), PUB (PolicyWeights) and\n"
       "ROUTER (weight snapshots) on ephemeral ports, prints them as one JSON line on stdout,\n"
       "then trains until the budget is reached or SIGINT/SIGTERM, and writes a final checkpoint\n"
