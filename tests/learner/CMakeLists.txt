@@ -1,3 +1,5 @@
 mtc_add_gtest(test_learner
-  SOURCES sac_test.cc replay_test.cc trainer_test.cc service_test.cc
+  SOURCES sac_test.cc replay_test.cc trainer_test.cc service_test.cc serve_test.cc
   LIBS mtc_learner TIMEOUT 100)
+# serve_test runs the real executable.
+add_dependencies(test_learner mtc-learner)

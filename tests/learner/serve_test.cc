@@ -1,0 +1,154 @@
+// `mtc-learner serve` end to end: the real executable joins a stand-in for
+// mtc-server's cluster API (a RouterServer speaking the cluster protocol on
+// loopback), gets a LearnWork, reports LearnerReady, trains on transitions
+// pushed over TCP until its update budget, writes policy and checkpoints into
+// the artifact directory and releases the assignment.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+
+#include <filesystem>
+
+#include "common/transport.h"
+#include "learner/trainer.h"
+#include "mtc/v1/cluster.pb.h"
+#include "nn/policy.h"
+
+extern char** environ;
+
+namespace mtc::learner {
+namespace {
+
+namespace fs = std::filesystem;
+using std::chrono::milliseconds;
+
+mtc::v1::TransitionBatch Transitions(int n) {
+  mtc::v1::TransitionBatch b;
+  b.set_worker_id("w1");
+  b.set_policy_version(1);
+  b.set_obs_dim(4);
+  b.set_act_dim(1);
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < 4; ++k) {
+      b.add_obs(0.1f * static_cast<float>(k + i % 7));
+      b.add_next_obs(0.1f * static_cast<float>(k - i % 5));
+    }
+    b.add_action(static_cast<float>(i % 21 - 10));
+    b.add_reward(static_cast<float>(i % 3) - 1.0f);
+    b.add_done(false);
+  }
+  return b;
+}
+
+TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
+  const char* bin_dir = std::getenv("MTC_BINARY_DIR");
+  if (bin_dir == nullptr) GTEST_SKIP() << "MTC_BINARY_DIR not set (run through ctest)";
+  const std::string exe = std::string(bin_dir) + "/bin/mtc-learner";
+  ASSERT_TRUE(fs::exists(exe)) << exe;
+  const fs::path artifacts =
+      fs::temp_directory_path() / ("mtc_serve_test_" + std::to_string(::getpid()));
+  fs::remove_all(artifacts);
+
+  zmq::context_t ctx(1);
+  transport::RouterServer cluster(ctx, "tcp://127.0.0.1:*", "fake-server");
+  ASSERT_TRUE(cluster.status().ok());
+
+  mtc::v1::Assignment assignment;
+  assignment.set_job_id("job-1");
+  assignment.set_assignment_id("a-1");
+  auto* learn = assignment.mutable_learn();
+  learn->set_artifact_dir(artifacts.string());
+  auto* spec = learn->mutable_spec();
+  spec->set_max_updates(40);
+  spec->set_checkpoint_every(20);
+  auto* sac = spec->mutable_sac();
+  sac->set_obs_dim(4);
+  sac->set_act_dim(1);
+  sac->add_hidden(32);
+  sac->add_hidden(32);
+  sac->set_batch_size(32);
+  sac->set_min_replay(64);
+  sac->set_samples_per_insert(-1);
+  sac->set_publish_every(5);
+
+  std::vector<std::string> args = {exe,           "serve",        "--server",  cluster.endpoint(),
+                                   "--member-id", "test-learner", "--log=warn"};
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = 0;
+  ASSERT_EQ(posix_spawn(&pid, exe.c_str(), nullptr, nullptr, argv.data(), environ), 0);
+
+  bool registered = false, released = false, failed = true;
+  std::string reason;
+  mtc::v1::LearnerEndpoints endpoints;
+  mtc::v1::LearnerProgress last_progress;
+  int progress_reports = 0;
+  std::optional<transport::Pusher> push;
+  auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (!released && std::chrono::steady_clock::now() < deadline) {
+    auto req = cluster.Receive(milliseconds(20));
+    if (push) push->Send(Transitions(50));  // keep the learner fed once it is ready
+    if (!req) continue;
+    const std::string& type = req->envelope.payload_type();
+    if (type == "mtc.v1.Register") {
+      mtc::v1::Register r;
+      ASSERT_TRUE(transport::Unpack(req->envelope, &r).ok());
+      EXPECT_EQ(r.role(), mtc::v1::MEMBER_ROLE_LEARNER);
+      EXPECT_EQ(r.member_id(), "test-learner");
+      mtc::v1::RegisterReply reply;
+      reply.set_heartbeat_interval_ms(100);
+      reply.set_liveness(5);
+      cluster.Reply(*req, reply);
+      registered = true;
+    } else if (type == "mtc.v1.Heartbeat") {
+      mtc::v1::HeartbeatReply reply;
+      *reply.mutable_assignment() = assignment;
+      cluster.Reply(*req, reply);
+    } else if (type == "mtc.v1.LearnerReady") {
+      mtc::v1::LearnerReady r;
+      ASSERT_TRUE(transport::Unpack(req->envelope, &r).ok());
+      EXPECT_EQ(r.job_id(), "job-1");
+      endpoints = r.endpoints();
+      cluster.Reply(*req, mtc::v1::Ack());
+      push.emplace(ctx, endpoints.transitions(), false, transport::OverflowPolicy::kDropAndCount);
+    } else if (type == "mtc.v1.LearnerProgress") {
+      ASSERT_TRUE(transport::Unpack(req->envelope, &last_progress).ok());
+      ++progress_reports;
+      cluster.Reply(*req, mtc::v1::Ack());
+    } else if (type == "mtc.v1.Release") {
+      mtc::v1::Release r;
+      ASSERT_TRUE(transport::Unpack(req->envelope, &r).ok());
+      EXPECT_EQ(r.assignment_id(), "a-1");
+      failed = r.failed();
+      reason = r.reason();
+      released = true;
+      cluster.Reply(*req, mtc::v1::Ack());
+    } else {
+      cluster.ReplyError(*req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE, type);
+    }
+  }
+  kill(pid, SIGTERM);
+  int wstatus = 0;
+  waitpid(pid, &wstatus, 0);
+
+  ASSERT_TRUE(registered);
+  ASSERT_TRUE(released) << "no Release within 30 s";
+  EXPECT_FALSE(failed) << reason;
+  EXPECT_EQ(endpoints.transitions().rfind("tcp://127.0.0.1:", 0), 0u);
+  ASSERT_GE(progress_reports, 1);
+  EXPECT_EQ(last_progress.metrics().updates(), 40u);
+  auto policy = nn::LoadPolicyFile((artifacts / "policy.pb").string());
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ(policy->updates(), 40u);
+  EXPECT_EQ(policy->job_id(), "job-1");
+  auto cp = LoadLatestCheckpoint((artifacts / "checkpoints").string());
+  ASSERT_TRUE(cp.ok()) << cp.status().ToString();
+  EXPECT_EQ(cp->updates(), 40u);
+  EXPECT_TRUE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "exit status " << wstatus;
+  fs::remove_all(artifacts);
+}
+
+}  // namespace
+}  // namespace mtc::learner
