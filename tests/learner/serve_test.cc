@@ -42,9 +42,7 @@ mtc::v1::TransitionBatch Transitions(int n) {
 }
 
 TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
-  const char* bin_dir = std::getenv("MTC_BINARY_DIR");
-  if (bin_dir == nullptr) GTEST_SKIP() << "MTC_BINARY_DIR not set (run through ctest)";
-  const std::string exe = std::string(bin_dir) + "/bin/mtc-learner";
+  const std::string exe = MTC_LEARNER_EXE;  // set by tests/learner/CMakeLists.txt
   ASSERT_TRUE(fs::exists(exe)) << exe;
   const fs::path artifacts =
       fs::temp_directory_path() / ("mtc_serve_test_" + std::to_string(::getpid()));
