@@ -26,7 +26,14 @@ constexpr double kIntersectionSearch = 60;   // junctions this close to the cent
 constexpr double kClusterEdge = 25;          // unjoined junction parts linked by shorter edges
 constexpr double kZoneMargin = 5;
 constexpr double kLegProbe = 10;             // legs are told apart this far outside the zone
-constexpr double kLegMerge = 16;             // carriageways closer than this form one leg
+constexpr double kLegMerge = 16;             // carriageways closer than this at both
+constexpr double kLegMergeFar = 24;          // ... probes (near, far) form one leg
+constexpr double kArmParallel = M_PI / 9;    // carriageways of one arm: within 20° of parallel
+constexpr double kArmSide = M_PI / 3;        // ... seen from the centre within 60° of each other
+constexpr double kMaxMedian = 40;            // ... and at most this far apart
+constexpr double kLegFarProbe = 45;          // the arms' direction is taken between the probes
+constexpr double kArmStraight = 15;          // ... when the arm runs that far between them
+constexpr double kMaxSmoothTurn = M_PI / 3;   // a ring does not turn sharper at a node
 constexpr double kFarRing = 250;             // rings this far away still beat far junctions
 constexpr size_t kMaxCandidates = 200;
 
@@ -50,8 +57,19 @@ double EdgeLength(const NetEdge& e) { return e.lanes.empty() ? 0 : e.lanes.front
 // The point where `shape`, walked from its start, first gets `radius` away
 // from `centre`; nullopt when it never does.
 std::optional<Point> ProbeAlong(const std::vector<Point>& shape, Point centre, double radius) {
-  for (const Point& p : shape)
-    if (Dist(p, centre) >= radius) return p;
+  for (size_t i = 0; i < shape.size(); ++i) {
+    if (Dist(shape[i], centre) < radius) continue;
+    if (i == 0) return shape[0];
+    // Interpolate on the segment that crosses the circle (bisection: the
+    // distance is not monotonic along a segment in general, but it is from
+    // inside to outside here).
+    Point a = shape[i - 1], b = shape[i];
+    for (int k = 0; k < 30; ++k) {
+      Point m{(a.x + b.x) / 2, (a.y + b.y) / 2};
+      (Dist(m, centre) < radius ? a : b) = m;
+    }
+    return b;
+  }
   return std::nullopt;
 }
 
@@ -99,6 +117,7 @@ class ZoneFinder {
     return n;
   }
 
+  // A ring from its cycle's nodes.
   Ring MakeRing(std::vector<std::string> nodes, std::string kind) const {
     Ring r;
     r.nodes = std::move(nodes);
@@ -123,8 +142,10 @@ class ZoneFinder {
     return rings;
   }
 
- private:
+  // No edge runs the other way between the same junctions.
   bool IsOneWay(const NetEdge& e) const { return !pairs_.count(e.to + "\n" + e.from); }
+
+ private:
 
   // Shortest one-way path from `start` back to `goal` (Dijkstra over one-way
   // edges, bounded by `budget` metres); returns edge indices, empty if none.
@@ -168,20 +189,65 @@ class ZoneFinder {
     return path;
   }
 
+  // Follows the straightest one-way continuation from `start` until it comes
+  // back to `start` (a cycle) or turns sharply / runs too long (none).
+  std::vector<size_t> SmoothestOneWayCycle(size_t start) const {
+    std::vector<size_t> path = {start};
+    std::set<size_t> on_path = {start};
+    double length = EdgeLength(net_.edges[start]);
+    size_t current = start;
+    while (path.size() < 60 && length <= kMaxRingPerimeter) {
+      const auto& shape = EdgeShape(net_.edges[current]);
+      auto it = out_.find(net_.edges[current].to);
+      if (shape.size() < 2 || it == out_.end()) return {};
+      double heading = Heading(shape[shape.size() - 2], shape.back());
+      size_t best = current;
+      double best_turn = kMaxSmoothTurn;
+      for (size_t cand : it->second) {
+        const NetEdge& ce = net_.edges[cand];
+        const auto& cs = EdgeShape(ce);
+        if (!IsOneWay(ce) || cs.size() < 2) continue;
+        double turn = std::fabs(WrapAngle(Heading(cs[0], cs[1]) - heading));
+        if (turn < best_turn) {
+          best_turn = turn;
+          best = cand;
+        }
+      }
+      if (best == current) return {};
+      if (best == start) return path;
+      if (!on_path.insert(best).second) return {};  // a loop not through start
+      path.push_back(best);
+      length += EdgeLength(net_.edges[best]);
+      current = best;
+    }
+    return {};
+  }
+
   // Roundabouts netconvert did not tag: cycles of one-way edges whose turning
   // happens mostly along curved edges rather than at the nodes (which tells a
   // ring from a block of one-way streets or an unjoined divided crossing).
   std::vector<Ring> OneWayCurvedCycles() const {
     std::vector<Ring> rings;
     std::set<std::set<size_t>> seen;
+    std::vector<std::vector<size_t>> cycles;
     for (size_t ei : drivable_) {
       const NetEdge& first = net_.edges[ei];
       if (!IsOneWay(first)) continue;
-      std::vector<size_t> cycle = {ei};
+      // Two cycles through each one-way edge: the shortest way back, and the
+      // smoothest (straightest continuation at every node: a ring cut by a
+      // road through its middle is not the shortest cycle, but it is smooth).
+      std::vector<size_t> shortest = {ei};
       std::vector<size_t> rest =
           ShortestOneWayPath(first.to, first.from, kMaxRingPerimeter - EdgeLength(first));
-      if (rest.empty()) continue;
-      cycle.insert(cycle.end(), rest.begin(), rest.end());
+      if (!rest.empty()) {
+        shortest.insert(shortest.end(), rest.begin(), rest.end());
+        cycles.push_back(std::move(shortest));
+      }
+      std::vector<size_t> smooth = SmoothestOneWayCycle(ei);
+      if (!smooth.empty()) cycles.push_back(std::move(smooth));
+    }
+    for (const std::vector<size_t>& cycle : cycles) {
+      const NetEdge& first = net_.edges[cycle.front()];
       std::set<size_t> key(cycle.begin(), cycle.end());
       if (!seen.insert(key).second) continue;
       double perimeter = 0, node_turn = 0;
@@ -253,6 +319,22 @@ class ZoneFinder {
   std::unordered_map<std::string, std::set<std::string>> neighbours_;
   std::unordered_set<std::string> pairs_;
 };
+
+// Two one-way carriageways (one in, one out) of one divided arm: both run, between
+// their near and far probe points, away from the zone in
+// nearly the same direction, on the same side of it, side by side (a median
+// up to kMaxMedian wide).
+bool SameArm(Point anchor_a, Point probe_a, Point anchor_b, Point probe_b, Point centre) {
+  double la = Dist(anchor_a, probe_a), lb = Dist(anchor_b, probe_b);
+  if (la < kArmStraight || lb < kArmStraight) return false;
+  double ha = Heading(anchor_a, probe_a), hb = Heading(anchor_b, probe_b);
+  if (std::fabs(WrapAngle(ha - hb)) > kArmParallel) return false;
+  if (std::fabs(WrapAngle(Heading(centre, probe_a) - Heading(centre, probe_b))) > kArmSide) return false;
+  // Distance of b's probe from the line through a.
+  double ux = (probe_a.x - anchor_a.x) / la, uy = (probe_a.y - anchor_a.y) / la;
+  double offset = std::fabs((probe_b.x - anchor_a.x) * uy - (probe_b.y - anchor_a.y) * ux);
+  return offset < kMaxMedian;
+}
 
 // Union-find over leg candidates.
 struct Disjoint {
@@ -407,15 +489,17 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
       size_t edge;
       bool incoming;
       std::string outside;
-      Point probe;
+      Point probe;   // on the arm, just outside the zone
+      Point far;     // further out on the same arm
     };
     std::vector<Boundary> boundary;
     for (size_t ei : finder.drivable_) {
       const NetEdge& e = net.edges[ei];
       bool from_in = in_zone.count(e.from) > 0, to_in = in_zone.count(e.to) > 0;
       if (from_in == to_in || EdgeShape(e).empty()) continue;
-      boundary.push_back(
-          {ei, to_in, to_in ? e.from : e.to, finder.Probe(ei, to_in, zc, radius + kLegProbe, in_zone)});
+      boundary.push_back({ei, to_in, to_in ? e.from : e.to,
+                          finder.Probe(ei, to_in, zc, radius + kLegProbe, in_zone),
+                          finder.Probe(ei, to_in, zc, radius + kLegFarProbe, in_zone)});
     }
     for (const auto& bd : boundary) {
       spdlog::trace("  boundary {} ({}), outside {}, probe ({:.0f},{:.0f})", net.edges[bd.edge].id,
@@ -425,7 +509,11 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
     for (size_t x = 0; x < boundary.size(); ++x) {
       for (size_t y = x + 1; y < boundary.size(); ++y) {
         if (boundary[x].outside == boundary[y].outside ||
-            Dist(boundary[x].probe, boundary[y].probe) < kLegMerge)
+            (Dist(boundary[x].probe, boundary[y].probe) < kLegMerge &&
+             Dist(boundary[x].far, boundary[y].far) < kLegMergeFar) ||
+            (boundary[x].incoming != boundary[y].incoming && finder.IsOneWay(net.edges[boundary[x].edge]) &&
+             finder.IsOneWay(net.edges[boundary[y].edge]) &&
+             SameArm(boundary[x].probe, boundary[x].far, boundary[y].probe, boundary[y].far, zc)))
           legs.Join(x, y);
       }
     }
