@@ -2,8 +2,11 @@
 // horizon: env steps per second at 0 % and 100 % RV (observation + inference +
 // speed commands for every RV), with a per-step cost breakdown. Prints a
 // table and one JSON line. Build the scenario with make_scenario.sh.
-#include <sys/wait.h>
 #include <fcntl.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+
+#include <ctime>
 #include <spawn.h>
 
 #include <algorithm>
@@ -29,6 +32,19 @@ namespace {
 using Clock = std::chrono::steady_clock;
 double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
+// CPU time of this process (s): robust to other load on a shared machine.
+double CpuNow() {
+  timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+double ChildrenCpu() {
+  rusage ru;
+  getrusage(RUSAGE_CHILDREN, &ru);
+  return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+}
+
 double Median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -36,8 +52,10 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-// Runs the sumo binary to `steps` and returns its wall time (s), or -1.
-double RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& launch, int steps) {
+// Runs the sumo binary to `steps` and returns its wall time (s), or -1;
+// *cpu_s gets its CPU time.
+double RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& launch, int steps,
+                     double* cpu_s) {
   std::vector<std::string> args = mtc::worker::LibsumoSimulator::CommandLine(launch);
   args[0] = binary;
   args.insert(args.end(), {"--end", std::to_string(steps * launch.step_length_s)});
@@ -49,17 +67,20 @@ double RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& la
   posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
   posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
   const auto t0 = Clock::now();
+  const double c0 = ChildrenCpu();
   pid_t pid;
   if (posix_spawn(&pid, binary.c_str(), &fa, nullptr, argv.data(), environ) != 0) return -1;
   int status = 0;
   waitpid(pid, &status, 0);
   posix_spawn_file_actions_destroy(&fa);
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return -1;
+  *cpu_s = ChildrenCpu() - c0;
   return Since(t0);
 }
 
 struct WorkerRun {
   double wall_s = 0;       // Reset + all steps
+  double cpu_s = 0;
   double inference_s = 0;
   double mean_rvs = 0, mean_vehicles = 0;
   double collisions = 0, arrived = 0;
@@ -79,6 +100,7 @@ WorkerRun RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo
   if (cruise) spec.rules = mtc::worker::TrafficRules::kSignals;
   WorkerRun r;
   const auto t0 = Clock::now();
+  const double c0 = CpuNow();
   mtc::Status st = env.Reset(scenario, spec);
   MTC_CHECK(st.ok(), st.ToString());
   Eigen::MatrixXf act;
@@ -100,6 +122,7 @@ WorkerRun RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo
     veh_sum += env.vehicles_in_network();
   }
   r.wall_s = Since(t0);
+  r.cpu_s = CpuNow() - c0;
   r.profile = env.profile();
   r.mean_rvs = rv_sum / steps;
   r.mean_vehicles = veh_sum / steps;
@@ -159,9 +182,11 @@ int main(int argc, char** argv) {
   launch.seed = seed;
   mtc::worker::LibsumoSimulator sim;
   std::vector<double> sumo_sps, w0_sps, w100_sps, wc_sps;
+  std::vector<double> r0, r100, rc, cpu_r0, cpu_r100, cpu_rc;  // per-run ratios to sumo
   std::vector<WorkerRun> w0_runs, w100_runs, wc_runs;
   for (int r = 0; r < runs; ++r) {
-    const double ts = RunSumoBinary(f.Get("sumo"), launch, steps);
+    double sumo_cpu = 0;
+    const double ts = RunSumoBinary(f.Get("sumo"), launch, steps, &sumo_cpu);
     if (ts <= 0) {
       std::cerr << "sumo binary failed: " << f.Get("sumo") << "\n";
       return 1;
@@ -175,8 +200,17 @@ int main(int argc, char** argv) {
     w100_sps.push_back(steps / w100_runs.back().wall_s);
     wc_runs.push_back(RunWorker(&sim, *scenario, 1.0, seed, steps, &ac, true));
     wc_sps.push_back(steps / wc_runs.back().wall_s);
-    std::fprintf(stderr, "run %d: sumo %.0f, worker 0%% %.0f, 100%% %.0f, 100%% cruise %.0f steps/s\n",
-                 r + 1, sumo_sps.back(), w0_sps.back(), w100_sps.back(), wc_sps.back());
+    r0.push_back(w0_sps.back() / sumo_sps.back());
+    r100.push_back(w100_sps.back() / sumo_sps.back());
+    rc.push_back(wc_sps.back() / sumo_sps.back());
+    cpu_r0.push_back(sumo_cpu / w0_runs.back().cpu_s);
+    cpu_r100.push_back(sumo_cpu / w100_runs.back().cpu_s);
+    cpu_rc.push_back(sumo_cpu / wc_runs.back().cpu_s);
+    std::fprintf(stderr,
+                 "run %d: steps/s sumo %.0f, worker 0%% %.0f, 100%% %.0f, 100%% cruise %.0f; "
+                 "CPU ratios %.2f %.2f %.2f\n",
+                 r + 1, sumo_sps.back(), w0_sps.back(), w100_sps.back(), wc_sps.back(),
+                 cpu_r0.back(), cpu_r100.back(), cpu_rc.back());
   }
   auto breakdown = [&](const std::vector<WorkerRun>& v) {
     // Per-step microseconds, medians over runs.
@@ -213,11 +247,15 @@ int main(int argc, char** argv) {
   const double mc = Median(wc_sps);
   std::printf("scenario %s, %d steps, %d runs (medians), actor 60-%s-%s-2\n",
               scenario->scenario.id().c_str(), steps, runs, f.Get("hidden").c_str(), f.Get("hidden").c_str());
-  std::printf("%-22s %10s %8s\n", "configuration", "steps/s", "x sumo");
-  std::printf("%-22s %10.0f %8.2f\n", "sumo binary", ms, 1.0);
-  std::printf("%-22s %10.0f %8.2f\n", "worker 0% RV", m0, m0 / ms);
-  std::printf("%-22s %10.0f %8.2f   (target >= 0.70)\n", "worker 100% RV", m100, m100 / ms);
-  std::printf("%-22s %10.0f %8.2f   (target >= 0.70)\n", "worker 100% RV cruise", mc, mc / ms);
+  // x sumo: median over runs of the ratio within a run (wall time, and CPU
+  // time, which other load on a shared machine disturbs less).
+  std::printf("%-22s %10s %10s %10s\n", "configuration", "steps/s", "x sumo", "x sumo CPU");
+  std::printf("%-22s %10.0f %10.2f %10.2f\n", "sumo binary", ms, 1.0, 1.0);
+  std::printf("%-22s %10.0f %10.2f %10.2f\n", "worker 0% RV", m0, Median(r0), Median(cpu_r0));
+  std::printf("%-22s %10.0f %10.2f %10.2f   (target >= 0.70)\n", "worker 100% RV", m100,
+              Median(r100), Median(cpu_r100));
+  std::printf("%-22s %10.0f %10.2f %10.2f   (target >= 0.70)\n", "worker 100% RV cruise", mc,
+              Median(rc), Median(cpu_rc));
   std::printf("per step (us)          %8s %8s %8s %8s %8s %8s | %6s %6s %6s %6s\n", "sumo",
               "fetch", "neigh", "infer", "cmds", "other", "RVs", "veh", "coll", "arr");
   for (auto [name, b] : {std::pair{"worker 0% RV", b0}, std::pair{"worker 100% RV", b100},
@@ -232,9 +270,11 @@ int main(int argc, char** argv) {
       "{\"scenario\":\"%s\",\"steps\":%d,\"runs\":%d,\"sumo_steps_per_s\":%.1f,"
       "\"worker0_steps_per_s\":%.1f,\"worker100_steps_per_s\":%.1f,\"ratio100\":%.3f,"
       "\"worker100_cruise_steps_per_s\":%.1f,\"ratio100_cruise\":%.3f,"
+      "\"cpu_ratio0\":%.3f,\"cpu_ratio100\":%.3f,\"cpu_ratio100_cruise\":%.3f,"
       "\"us_per_step_100\":{\"sumo_step\":%.1f,\"fetch\":%.1f,\"neighbours\":%.1f,\"inference\":%.1f,"
       "\"commands\":%.1f,\"other\":%.1f},\"mean_rvs_100\":%.1f}\n",
-      scenario->scenario.id().c_str(), steps, runs, ms, m0, m100, m100 / ms, mc, mc / ms, b100[0], b100[1],
+      scenario->scenario.id().c_str(), steps, runs, ms, m0, m100, Median(r100), mc,
+      Median(rc), Median(cpu_r0), Median(cpu_r100), Median(cpu_rc), b100[0], b100[1],
       b100[2], b100[3], b100[4], b100[5], b100[6]);
   return 0;
 }
