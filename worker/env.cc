@@ -66,6 +66,7 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   launch.collision_action = config_.collision_action;
   launch.collision_stoptime_s = config_.collision_stoptime_s;
   launch.time_to_teleport_s = config_.time_to_teleport_s;
+  launch.car_follow_model = config_.car_follow_model;
   launch.extra_args = config_.extra_sumo_args;
   MTC_RETURN_IF_ERROR(sim_->Start(launch));
   Status st = sim_->DefineVehicleType(kHvType);

@@ -46,6 +46,9 @@ struct EnvConfig {
   double collision_stoptime_s = 10.0;
   std::string collision_action = "remove";
   double time_to_teleport_s = 300.0;
+  // Car-following model of every vehicle (HV and RV types are copies of
+  // SUMO's default type, built with --default.carfollowmodel this).
+  std::string car_follow_model = "IDM";
   int hv_speed_mode = 7;   // no right-of-way checks (upstream value)
   int rv_speed_mode = 39;  // safe speed, accel/decel bounds, ignore junction priority
   std::vector<std::string> extra_sumo_args;

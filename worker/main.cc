@@ -32,6 +32,7 @@ void AddEnvFlags(Flags* f) {
   f->Add("collision-stoptime", "10", "collided vehicles stand still this long before removal (s)");
   f->Add("collision-action", "remove", "SUMO --collision.action after the stop: remove|teleport|warn|none");
   f->Add("time-to-teleport", "300", "SUMO --time-to-teleport (s; <0 disables)");
+  f->Add("car-follow-model", "IDM", "car-following model of all vehicles (the paper: IDM)");
   f->Add("alpha", "1", "reward weight of throughput");
   f->Add("beta", "2", "reward weight of collisions");
   f->Add("gamma", "5", "reward weight of waiting");
@@ -45,6 +46,7 @@ mtc::worker::EnvConfig EnvConfigFromFlags(const Flags& f) {
   c.collision_stoptime_s = f.GetDouble("collision-stoptime");
   c.collision_action = f.Get("collision-action");
   c.time_to_teleport_s = f.GetDouble("time-to-teleport");
+  c.car_follow_model = f.Get("car-follow-model");
   c.reward.alpha = f.GetDouble("alpha");
   c.reward.beta = f.GetDouble("beta");
   c.reward.gamma = f.GetDouble("gamma");

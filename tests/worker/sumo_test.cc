@@ -142,6 +142,23 @@ TEST_F(SumoTest, KnownArrivalsAndWaitsOnASignalRoad) {
   EXPECT_GT(notl.throughput_rate(), 0.0);
 }
 
+TEST_F(SumoTest, VehicleTypesCarryTheConfiguredCarFollowingModel) {
+  // The worker retypes every vehicle to copies of SUMO's default type; the
+  // model chosen with --default.carfollowmodel must reach them.
+  ScenarioInfo s = Cross();
+  EnvConfig idm, krauss;
+  krauss.car_follow_model = "Krauss";
+  auto a = RunEvalEpisode(&sim_, idm, s, Req("tl", 0, 1, 300), nullptr);
+  auto b = RunEvalEpisode(&sim_, krauss, s, Req("tl", 0, 1, 300), nullptr);
+  ASSERT_FALSE(a.failed()) << a.error();
+  ASSERT_FALSE(b.failed()) << b.error();
+  EXPECT_NE(a.avg_wait_s(), b.avg_wait_s());
+  EnvConfig bogus;
+  bogus.car_follow_model = "NoSuchModel";
+  auto c = RunEvalEpisode(&sim_, bogus, s, Req("tl", 0, 1, 10), nullptr);
+  EXPECT_TRUE(c.failed());
+}
+
 TEST_F(SumoTest, EnvProducesBoundedObservationsAndTerminalTransitions) {
   ScenarioInfo s = Cross();
   Env env(&sim_, EnvConfig());
