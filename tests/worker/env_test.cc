@@ -70,7 +70,9 @@ TEST(EnvTest, RvAssignmentSpeedModesAndLights) {
 std::vector<std::string> AssignTypes(uint64_t seed, double p, int n) {
   FakeSimulator sim;
   Frame f;
-  for (int i = 0; i < n; ++i) f.events.departed.push_back("v" + std::to_string(i));
+  std::vector<std::string> ids;
+  for (int i = 0; i < n; ++i) ids.push_back(std::string("v").append(std::to_string(i)));
+  f.events.departed = ids;
   sim.frames.push_back(f);
   Env env(&sim, EnvConfig());
   EpisodeSpec spec;
@@ -79,7 +81,7 @@ std::vector<std::string> AssignTypes(uint64_t seed, double p, int n) {
   EXPECT_TRUE(env.Reset(Zone(), spec).ok());
   EXPECT_TRUE(env.Step(Actions(0, 0), nullptr).ok());
   std::vector<std::string> types;
-  for (int i = 0; i < n; ++i) types.push_back(sim.types["v" + std::to_string(i)]);
+  for (const std::string& id : ids) types.push_back(sim.types[id]);
   return types;
 }
 
@@ -89,6 +91,35 @@ TEST(EnvTest, RvAssignmentIsSeededAndFollowsPenetration) {
   EXPECT_NE(a, c);
   const long rvs = std::count(a.begin(), a.end(), "mtc_rv");
   EXPECT_NEAR(rvs / 2000.0, 0.3, 0.04);
+}
+
+TEST(EnvTest, ObservationsOfHandPlacedVehiclesThroughTheSeam) {
+  FakeSimulator sim;
+  // "e" heads east (90°) at 10 m/s; "f" 20 m ahead of it, 2 m to its right
+  // (south), at 4 m/s; "r" 8 m behind it; "x" 20 m ahead but 6 m to the side
+  // (outside the band). The scenario's fastest lane: 20 m/s.
+  sim.frames.push_back({{{"e", "f", "r", "x"}, {}, {}, 0},
+                        {V("e", 0, 0, 10, 0, 90), V("f", 20, -2, 4, 0, 90), V("r", -8, 0, 10, 0, 90),
+                         V("x", 20, 6, 10, 0, 90)}});
+  Env env(&sim, EnvConfig());
+  EpisodeSpec spec;
+  spec.penetration = 1.0;
+  ASSERT_TRUE(env.Reset(Zone(), spec).ok());
+  ASSERT_TRUE(env.Step(Actions(0, 0), nullptr).ok());
+  ASSERT_EQ(env.rv_count(), 4);
+  const int col = 0;
+  ASSERT_EQ(env.rv_ids()[col], "e");
+  const Eigen::MatrixXf& o = env.observations();
+  ASSERT_EQ(o.rows(), 60);
+  EXPECT_NEAR(o(0, col), 2.0 / 5, 1e-5);          // f: 2 m right
+  EXPECT_NEAR(o(1, col), 20.0 / 50, 1e-5);        // 20 m ahead
+  EXPECT_NEAR(o(2, col), 0.0, 1e-5);
+  EXPECT_NEAR(o(3, col), (4.0 - 10.0) / 20, 1e-5);  // slower by 6 m/s
+  EXPECT_EQ((o.block<4, 1>(4, col)), Eigen::Vector4f(1, 1, 1, 1));  // x is outside: padded
+  EXPECT_NEAR(o(40, col), 0.0, 1e-5);             // r: behind, centred
+  EXPECT_NEAR(o(41, col), -8.0 / 20, 1e-5);
+  EXPECT_NEAR(o(43, col), 0.0, 1e-5);
+  EXPECT_EQ((o.block<4, 1>(44, col)), Eigen::Vector4f(-1, -1, -1, -1));
 }
 
 TEST(EnvTest, SpeedCommandIsClampedAcceleration) {
