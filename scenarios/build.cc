@@ -245,7 +245,10 @@ class Progress {
     ++done_;
     constexpr int kWidth = 30;
     int filled = total_ == 0 ? kWidth : static_cast<int>(kWidth * done_ / total_);
-    std::string bar = "[" + std::string(filled, '#') + std::string(kWidth - filled, '.') + "]";
+    std::string bar(static_cast<size_t>(kWidth + 2), '.');
+    bar.front() = '[';
+    bar.back() = ']';
+    std::fill(bar.begin() + 1, bar.begin() + 1 + filled, '#');
     std::fprintf(stderr, "%s%s %zu/%zu %-8s %s%s", tty_ ? "\r\033[K" : "", bar.c_str(), done_, total_,
                  outcome, id.c_str(), tty_ ? "" : "\n");
     if (tty_ && done_ == total_) std::fprintf(stderr, "\n");

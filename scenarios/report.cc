@@ -14,7 +14,12 @@ namespace mtc::scenarios {
 namespace {
 
 std::string Range(uint32_t lo, uint32_t hi) {
-  return "[" + std::to_string(lo) + "," + std::to_string(hi) + "]";
+  std::string s = "[";
+  s += std::to_string(lo);
+  s += ',';
+  s += std::to_string(hi);
+  s += ']';
+  return s;
 }
 
 std::string Percent(size_t part, size_t whole) {

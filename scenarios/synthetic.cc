@@ -20,6 +20,13 @@ std::string Xy(double x, double y) {
   return buf;
 }
 
+// prefix + number (spelled out: GCC 12 warns falsely on "literal" + string).
+std::string Name(const char* prefix, uint32_t i) {
+  std::string s = prefix;
+  s += std::to_string(i);
+  return s;
+}
+
 std::string Num(double v) {
   char buf[32];
   std::snprintf(buf, sizeof(buf), "%.2f", v);
@@ -30,7 +37,7 @@ std::string Num(double v) {
 
 std::string SyntheticSpec::Id() const {
   std::string id = "synth-" + CategoryName(category) + "-" + std::to_string(legs) + "leg";
-  if (lanes != 1) id += "-" + std::to_string(lanes) + "lane";
+  if (lanes != 1) id += Name("-", lanes) + "lane";
   if (signals) id += "-tl";
   return id;
 }
@@ -83,8 +90,8 @@ StatusOr<TopologyInput> WriteSyntheticSource(const SyntheticSpec& spec, const st
   std::string ring_nodes, ring_edges;
   for (uint32_t i = 0; i < spec.legs; ++i) {
     double a = 2 * M_PI * i / spec.legs;
-    std::string arm = "a" + std::to_string(i);
-    std::string hub = ring ? "r" + std::to_string(i) : "c";
+    std::string arm = Name("a", i);
+    std::string hub = ring ? Name("r", i) : "c";
     nodes += "  <node id=\"" + arm + "\" x=\"" + Num((r + spec.arm_length_m) * std::cos(a)) + "\" y=\"" +
              Num((r + spec.arm_length_m) * std::sin(a)) + "\" type=\"priority\"/>\n";
     if (ring) {
@@ -97,13 +104,14 @@ StatusOr<TopologyInput> WriteSyntheticSource(const SyntheticSpec& spec, const st
              "\" numLanes=\"" + lanes + "\" speed=\"" + speed + "\" priority=\"1\"/>\n";
     if (ring) {
       // Counter-clockwise (right-hand traffic), curved along the circle.
-      std::string next = "r" + std::to_string((i + 1) % spec.legs);
-      std::string rid = "ring" + std::to_string(i);
+      std::string next = Name("r", (i + 1) % spec.legs);
+      std::string rid = Name("ring", i);
       std::string shape;
       constexpr int kArcPoints = 8;
       for (int k = 0; k <= kArcPoints; ++k) {
         double t = a + (2 * M_PI / spec.legs) * k / kArcPoints;
-        shape += (k ? " " : "") + Xy(r * std::cos(t), r * std::sin(t));
+        if (k) shape += ' ';
+        shape += Xy(r * std::cos(t), r * std::sin(t));
       }
       edges += "  <edge id=\"" + rid + "\" from=\"" + hub + "\" to=\"" + next + "\" numLanes=\"" + lanes +
                "\" speed=\"" + Num(std::min(spec.speed_m_s, 8.33)) + "\" priority=\"2\" shape=\"" + shape +

@@ -12,6 +12,7 @@
 #include "scenarios/sha256.h"
 #include "scenarios/sumo_check.h"
 #include "scenarios/synthetic.h"
+#include "scenarios/topology.h"
 #include "tests/scenarios/test_util.h"
 
 namespace mtc::scenarios {
@@ -162,6 +163,44 @@ TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
   auto fresh = BuildTopologies({inputs[0]}, Options(out / "new", {400}));
   ASSERT_TRUE(fresh.ok());
   EXPECT_FALSE(fs::exists(out / "new"));
+}
+
+// --split hash: per computed category, a deterministic share goes to test,
+// the same on every rebuild.
+TEST(Build, HashSplitIsStratifiedAndStable) {
+  TempDir out;
+  std::vector<SyntheticSpec> specs;
+  for (auto category : {mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT}) {
+    for (uint32_t legs : {3u, 4u}) {
+      SyntheticSpec spec;
+      spec.category = category;
+      spec.legs = legs;
+      spec.split = mtc::v1::SPLIT_UNSPECIFIED;
+      specs.push_back(spec);
+    }
+  }
+  auto opts = Options(out.path(), {400});
+  opts.split_policy = "hash";
+  opts.test_fraction = 0.5;
+  auto first = BuildSynthetic(specs, opts);
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  EXPECT_EQ(first->test_scenarios, 2u);
+  auto c1 = LoadCatalog(out.path());
+  ASSERT_TRUE(c1.ok());
+  std::map<std::string, int> test_per_category;
+  for (const auto& s : c1->scenarios())
+    test_per_category[CategoryName(s.stats().category())] += s.split() == mtc::v1::SPLIT_TEST;
+  EXPECT_EQ(test_per_category["intersection"], 1);
+  EXPECT_EQ(test_per_category["roundabout"], 1);
+  opts.force = true;
+  auto second = BuildSynthetic(specs, opts);
+  ASSERT_TRUE(second.ok());
+  auto c2 = LoadCatalog(out.path());
+  ASSERT_TRUE(c2.ok());
+  ASSERT_EQ(c1->scenarios_size(), c2->scenarios_size());
+  for (int i = 0; i < c1->scenarios_size(); ++i) EXPECT_EQ(c1->scenarios(i).split(), c2->scenarios(i).split());
+  opts.split_policy = "alphabetical";
+  EXPECT_FALSE(BuildSynthetic(specs, opts).ok());
 }
 
 TEST(Build, ManifestChecksumMismatchIsRejected) {
