@@ -203,6 +203,32 @@ TEST(Build, HashSplitIsStratifiedAndStable) {
   EXPECT_FALSE(BuildSynthetic(specs, opts).ok());
 }
 
+// An existing .net.xml goes through the same pipeline (netconvert -s).
+TEST(Build, ExistingNetworkFileIsAnInput) {
+  TempDir out, maps;
+  SyntheticSpec spec;
+  spec.category = mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT;
+  spec.legs = 5;
+  auto first = BuildSynthetic({spec}, Options(out.path(), {400}));
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  fs::copy_file(out / ("topologies/" + spec.Id() + "/net.net.xml"), maps / "from-net.net.xml");
+  BenchmarkOptions o;
+  o.osm_dir = maps.path();
+  o.build = Options(maps / "catalog", {400});
+  auto summary = BuildBenchmark(o);
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  ASSERT_TRUE(summary->rejections.empty()) << summary->rejections[0].reason;
+  auto catalog = LoadCatalog(maps / "catalog");
+  ASSERT_TRUE(catalog.ok());
+  ASSERT_EQ(catalog->scenarios_size(), 1);
+  const auto& s = catalog->scenarios(0);
+  EXPECT_EQ(s.id(), "from-net-400");
+  EXPECT_EQ(s.stats().category(), mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
+  EXPECT_EQ(s.stats().legs(), 5u);
+  // Not in a manifest: split by hash (a single topology lands in train).
+  EXPECT_EQ(s.split(), mtc::v1::SPLIT_TRAIN);
+}
+
 TEST(Build, ManifestChecksumMismatchIsRejected) {
   TempDir out;
   auto in = WriteSyntheticSource(SyntheticSpec{}, out / "src");
