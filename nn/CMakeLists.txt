@@ -12,7 +12,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND
   target_sources(mtc_nn PRIVATE gemm_avx2.cc gemm_avx512.cc)
   set_source_files_properties(gemm_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
   set_source_files_properties(gemm_avx512.cc PROPERTIES COMPILE_OPTIONS
-    "-mavx2;-mfma;-mavx512f;-mavx512dq;-mavx512vl;-mavx512bw;-Wno-maybe-uninitialized")
+    "-mavx2;-mfma;-mavx512f;-mavx512dq;-mavx512vl;-mavx512bw;-Wno-maybe-uninitialized;-Wno-uninitialized")
   # (GCC 12 warns inside its own avx512fintrin.h for Eigen's packet transposes.)
   set_source_files_properties(gemm_isa.cc PROPERTIES COMPILE_DEFINITIONS MTC_GEMM_X86_VARIANTS=1)
 endif()

@@ -20,20 +20,27 @@ using Blocking = Eigen::internal::gemm_blocking_space<Eigen::ColMajor, float, fl
 
 struct CachedBlocking {
   int m = -1, n = -1, k = -1;
-  Blocking* blocking = nullptr;  // owned; lives as long as the thread
+  Blocking* blocking = nullptr;  // owned by BlockingCache
 };
 
-// A handful of shapes per thread (an MLP update uses about a dozen).
+// A handful of shapes per thread (an MLP update uses about a dozen); freed
+// when the thread exits.
 constexpr int kCacheSlots = 32;
-thread_local CachedBlocking tls_cache[kCacheSlots];
-thread_local int tls_next_slot = 0;
+struct BlockingCache {
+  CachedBlocking slots[kCacheSlots];
+  int next = 0;
+  ~BlockingCache() {
+    for (CachedBlocking& e : slots) delete e.blocking;
+  }
+};
+thread_local BlockingCache tls_cache;
 
 Blocking& BlockingFor(int m, int n, int k) {
-  for (CachedBlocking& e : tls_cache) {
+  for (CachedBlocking& e : tls_cache.slots) {
     if (e.m == m && e.n == n && e.k == k) return *e.blocking;
   }
-  CachedBlocking& e = tls_cache[tls_next_slot];
-  tls_next_slot = (tls_next_slot + 1) % kCacheSlots;
+  CachedBlocking& e = tls_cache.slots[tls_cache.next];
+  tls_cache.next = (tls_cache.next + 1) % kCacheSlots;
   delete e.blocking;
   e.blocking = new Blocking(m, n, k, 1, true);
   e.blocking->allocateAll();

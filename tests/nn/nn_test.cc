@@ -156,7 +156,9 @@ TEST(GemmTest, EveryAvailableKernelMatchesNaiveProduct) {
             }
           }
           // Padding between columns is left alone.
-          if (ldc > m) ASSERT_EQ(std::isnan(c[m]), std::isnan(ref[m]));
+          if (ldc > m) {
+            ASSERT_EQ(std::isnan(c[m]), std::isnan(ref[m]));
+          }
         }
       }
     }
