@@ -773,7 +773,7 @@ void Server::ScheduleTrain() {
     *tw->mutable_spec() = spec;
     for (const auto& s : run_->scenarios) tw->add_scenario_dirs(s.dir);
     *tw->mutable_learner() = run_->endpoints;
-    tw->set_seed(spec.seed() * 1000003ULL + (++run_->worker_seq));
+    tw->set_seed(spec.seed() * 1000ULL + (++run_->worker_seq));
     m.assignment = a;
     m.env_steps = 0;
     m.episodes = 0;

@@ -61,7 +61,7 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   SimLaunch launch;
   launch.net_path = scenario.net_path;
   launch.route_path = scenario.route_path;
-  launch.seed = spec.seed;
+  launch.seed = spec.seed % 2147483647ull;  // SUMO's --seed is a 32-bit int
   launch.step_length_s = config_.step_length_s;
   launch.collision_action = config_.collision_action;
   launch.collision_stoptime_s = config_.collision_stoptime_s;

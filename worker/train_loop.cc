@@ -213,6 +213,11 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
     batch->Clear();
   };
 
+  // A scenario set whose episodes all fail (bad files, SUMO refusing to
+  // start) must not spin: after this many failures in a row the loop ends
+  // with the last error, which the caller reports.
+  constexpr int kMaxConsecutiveFailures = 5;
+  int consecutive_failures = 0;
   for (uint64_t episode_id = 1; !out_of_time(); ++episode_id) {
     if (config_.max_episodes >= 0 && static_cast<int64_t>(episode_id) > config_.max_episodes) break;
     const ScenarioInfo& scenario =
@@ -247,6 +252,7 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
     std::lock_guard<std::mutex> l(link.mu);
     link.stats.env_steps += env.steps();
     if (st.ok()) {
+      consecutive_failures = 0;
       ++link.stats.episodes;
       link.stats.last_episode_return = env.sums().return_sum;
       link.stats.collisions += static_cast<uint32_t>(env.sums().collisions);
@@ -255,6 +261,12 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
       link.stats.last_error = st.message();
       spdlog::warn("worker {}: episode {} on {} failed: {}", config_.worker_id, episode_id, sid,
                    st.message());
+      if (++consecutive_failures >= kMaxConsecutiveFailures) {
+        env.Close();
+        return finish(Status(st.code(), std::to_string(consecutive_failures) +
+                                            " episodes failed in a row; last on " + sid + ": " +
+                                            st.message()));
+      }
     }
   }
   env.Close();

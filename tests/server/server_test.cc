@@ -40,6 +40,12 @@ void WriteCatalog(const fs::path& dir) {
     sc->mutable_stats()->set_category(s.cat);
     sc->set_demand_veh_h(1000);
     sc->set_dir(std::string("scenarios/") + s.id);
+    sc->set_topology_id(std::string(s.id).substr(0, 2));
+    // The files a catalog names must exist (their content is not read here).
+    sc->set_net_path("net.net.xml");
+    sc->set_route_path("routes.rou.xml");
+    ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "net.net.xml").string(), "<net/>").ok());
+    ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "routes.rou.xml").string(), "<routes/>").ok());
     std::string json;
     ASSERT_TRUE(google::protobuf::util::MessageToJsonString(*sc, &json).ok());
     ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "scenario.json").string(), json).ok());
@@ -284,7 +290,7 @@ TEST_F(ServerTest, MissingScenarioIsRefusedAtSubmit) {
   s.mutable_eval()->mutable_scenarios()->add_ids("nowhere-3000");
   mtc::v1::SubmitJobReply reply;
   auto st = client_->Call(s, &reply, 2000ms);
-  EXPECT_EQ(st.code(), mtc::StatusCode::kNotFound);
+  EXPECT_EQ(st.code(), mtc::StatusCode::kInvalidArgument);
   EXPECT_NE(st.message().find("scenarios: "), std::string::npos) << st.ToString();
   EXPECT_NE(st.message().find("nowhere-3000"), std::string::npos) << st.ToString();
   auto bad_split = EvalJob(1);

@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# End-to-end test of the job service on loopback with real processes:
+# server + local learner + 2 local workers on tiny synthetic scenarios:
+# train (with checkpoints), evaluate against NoTL/TL, results; cancel
+# mid-run; a job on a missing scenario fails with that reason.
+set -euo pipefail
+bin="$1"
+tmp="$(mktemp -d /tmp/mtc-e2e.XXXXXX)"
+server_pid=""
+cleanup() {
+  [ -n "$server_pid" ] && kill "$server_pid" 2>/dev/null && wait "$server_pid" 2>/dev/null
+  rm -rf "$tmp"
+}
+trap cleanup EXIT
+fail() { echo "E2E FAILED: $*" >&2; echo "--- server log" >&2; tail -50 "$tmp/server.log" >&2 || true; exit 1; }
+
+"$bin/mtc-scenarios" synth --out "$tmp/catalog" --demands 1000 >/dev/null || fail "synth"
+export MTC_HOME="$tmp/home"
+"$bin/mtc-server" --home "$MTC_HOME" --catalog "$tmp/catalog" --local-workers 2 \
+  --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' --heartbeat-ms 200 \
+  > "$tmp/server.log" 2>&1 &
+server_pid=$!
+for _ in $(seq 1 100); do [ -f "$MTC_HOME/server.json" ] && break; sleep 0.1; done
+[ -f "$MTC_HOME/server.json" ] || fail "server did not start"
+
+# Train: small network and batch so that it runs in seconds on 2 cores.
+train=$("$bin/mtc" submit train --name e2e --split train --penetration 1.0 --max-updates 300 \
+  --episode-steps 150 --checkpoint-every 100 --batch-size 64 --hidden 32,32 --workers 2)
+"$bin/mtc" watch "$train" > "$tmp/train.watch" || { cat "$tmp/train.watch"; fail "train job did not succeed"; }
+grep -q "updates" "$tmp/train.watch" || fail "no progress events"
+"$bin/mtc" download "$train" policy --out "$tmp/policy.pb" >/dev/null || fail "no policy artifact"
+"$bin/mtc" download "$train" checkpoint --out "$tmp/ckpt.pb" >/dev/null || fail "no checkpoint artifact"
+[ -s "$tmp/policy.pb" ] && [ -s "$tmp/ckpt.pb" ] || fail "empty artifacts"
+
+# Evaluate the trained policy against the baselines.
+ev=$("$bin/mtc" submit eval --split test --methods "job:$train,notl,tl" --penetrations 1.0 \
+  --repeats 1 --horizon 150 --workers 2)
+"$bin/mtc" watch "$ev" > "$tmp/eval.watch" || { cat "$tmp/eval.watch"; fail "eval job did not succeed"; }
+"$bin/mtc" results "$ev" --format csv > "$tmp/results.csv"
+for m in policy notl tl; do
+  grep -q "^$m,.*,all," "$tmp/results.csv" || { cat "$tmp/results.csv"; fail "no '$m' row"; }
+done
+"$bin/mtc" results "$ev" --format md | grep -q '| tl |' || fail "markdown table"
+
+# Cancel mid-run.
+long=$("$bin/mtc" submit train --split train --max-updates 100000000 --batch-size 64 --hidden 32,32)
+for _ in $(seq 1 100); do
+  "$bin/mtc" status "$long" | grep -q running && break
+  sleep 0.2
+done
+"$bin/mtc" cancel "$long" | grep -q cancelled || fail "cancel"
+if "$bin/mtc" watch "$long" >/dev/null; then fail "watch of a cancelled job must exit non-zero"; fi
+
+# A job on a missing scenario fails with that reason.
+if "$bin/mtc" submit eval --ids nowhere-1000 --methods notl --repeats 1 --horizon 10 --wait \
+  > "$tmp/missing.out" 2>&1; then
+  fail "job on a missing scenario succeeded"
+fi
+grep -q "nowhere-1000" "$tmp/missing.out" || { cat "$tmp/missing.out"; fail "reason does not name the scenario"; }
+echo "e2e: train $train, eval $ev, cancel $long: ok"
+cat "$tmp/results.csv"
