@@ -72,6 +72,7 @@ StatusOr<DemandResult> GenerateDemand(const SumoTools& tools, const std::string&
     std::error_code ec;
     std::filesystem::remove(trips_path, ec);
     std::filesystem::remove(route_path.substr(0, route_path.size() - 8) + ".rou.alt.xml", ec);
+    MTC_RETURN_IF_ERROR(StripGeneratorComment(route_path));
     auto count = CountVehicles(route_path);
     if (!count.ok()) return count.status();
     result.vehicles = *count;

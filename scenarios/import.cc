@@ -125,7 +125,7 @@ Status ImportNetwork(const SumoTools& tools, const MapSource& source, const std:
     if (result.ok()) *log += result->err;
   }
   if (!result.ok()) return result.status();
-  return Status::Ok();
+  return StripGeneratorComment(net_path);
 }
 
 }  // namespace mtc::scenarios

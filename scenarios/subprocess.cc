@@ -12,6 +12,8 @@
 #include <cstring>
 #include <sstream>
 
+#include "common/file_util.h"
+
 extern char** environ;
 
 namespace mtc::scenarios {
@@ -38,6 +40,19 @@ std::vector<std::string> MergedEnvironment(const std::map<std::string, std::stri
 }
 
 }  // namespace
+
+Status StripGeneratorComment(const std::string& path) {
+  auto text = ReadFile(path);
+  if (!text.ok()) return text.status();
+  size_t start = text->find("<!-- generated on ");
+  if (start == std::string::npos || start > 512) return Status::Ok();
+  size_t end = text->find("-->", start);
+  if (end == std::string::npos) return DataLoss(path + ": unterminated generator comment");
+  end += 3;
+  while (end < text->size() && (*text)[end] == '\n') ++end;
+  text->erase(start, end - start);
+  return WriteFileAtomic(path, *text);
+}
 
 std::string TailLines(const std::string& text, size_t max_lines) {
   std::vector<std::string> lines;

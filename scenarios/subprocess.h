@@ -37,6 +37,13 @@ StatusOr<ProcessResult> RunProcess(const std::vector<std::string>& argv,
 StatusOr<ProcessResult> RunTool(const std::string& what, const std::vector<std::string>& argv,
                                 const ProcessOptions& options = {});
 
+// Removes the "<!-- generated on <date> by Eclipse SUMO ... -->" comment that
+// SUMO tools put at the top of their XML output (a date and the absolute
+// paths of the run), so that equal inputs give byte-equal files and content
+// hashes. The commands are kept in the build log instead. Rewrites `path`
+// atomically; OK when there is no such comment.
+Status StripGeneratorComment(const std::string& path);
+
 // Last `max_lines` non-empty lines of `text`, joined with " | ".
 std::string TailLines(const std::string& text, size_t max_lines = 6);
 

@@ -166,7 +166,7 @@ TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
 }
 
 // --split hash: per computed category, a deterministic share goes to test,
-// the same on every rebuild.
+// the same on every rebuild; and rebuilds are reproducible.
 TEST(Build, HashSplitIsStratifiedAndStable) {
   TempDir out;
   std::vector<SyntheticSpec> specs;
@@ -198,7 +198,14 @@ TEST(Build, HashSplitIsStratifiedAndStable) {
   auto c2 = LoadCatalog(out.path());
   ASSERT_TRUE(c2.ok());
   ASSERT_EQ(c1->scenarios_size(), c2->scenarios_size());
-  for (int i = 0; i < c1->scenarios_size(); ++i) EXPECT_EQ(c1->scenarios(i).split(), c2->scenarios(i).split());
+  for (int i = 0; i < c1->scenarios_size(); ++i) {
+    EXPECT_EQ(c1->scenarios(i).split(), c2->scenarios(i).split());
+    // Rebuilt from scratch, the files are byte-identical (fixed seeds, no
+    // generator comment with dates and paths).
+    EXPECT_EQ(c1->scenarios(i).net_sha256(), c2->scenarios(i).net_sha256()) << c1->scenarios(i).id();
+    EXPECT_EQ(c1->scenarios(i).route_sha256(), c2->scenarios(i).route_sha256()) << c1->scenarios(i).id();
+  }
+  EXPECT_EQ(testing::ReadText(RoutePath(out.path(), c2->scenarios(0))).find("generated on"), std::string::npos);
   opts.split_policy = "alphabetical";
   EXPECT_FALSE(BuildSynthetic(specs, opts).ok());
 }
