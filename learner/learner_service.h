@@ -14,8 +14,11 @@
 // Flood policy (SacConfig.flood_policy): "block" stops reading PULL while the
 // limiter refuses inserts, so the senders' queues (bounded by HWM) fill and
 // their own OverflowPolicy applies; a batch is admitted whole when there is
-// any room (overshoot of at most one batch). "drop" keeps reading and drops
-// (and counts) what the limiter refuses.
+// any room (overshoot of at most one batch). "drop" (the default) keeps
+// reading and drops (and counts) what the limiter refuses. Measured with one
+// real worker outpacing the learner 5x: "block" ran with a policy lag of ~35
+// versions (data waited seconds in socket queues, and the worker dropped at
+// its socket anyway); "drop" kept the lag at ~0.1 versions.
 #pragma once
 
 #include <atomic>
@@ -56,7 +59,10 @@ struct LearnerServiceOptions {
   double max_drain_ms = 2.0;
   bool publish_initial = true;            // publish the initial actor (version 1) in Bind()
   std::set<std::string> allowed_workers;  // empty: any non-empty worker id
-  int hwm = transport::kDefaultHwm;
+  // High-water mark (messages) of the three sockets. Kept small: under the
+  // "block" flood policy, what waits in PULL's queue ages, and a 1000-message
+  // queue of 512-transition batches held ~10 s of stale data (policy lag).
+  int hwm = 64;
 };
 
 class LearnerService {

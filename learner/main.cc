@@ -70,13 +70,15 @@ int main(int argc, char** argv) {
   flags.Add("samples-per-insert", "8",
             "target sampled/inserted ratio of the limiter (<= 0: no ratio limit)");
   flags.Add("spi-tolerance", "0", "limiter tolerance band in samples (0: 100 * batch size)");
-  flags.Add("flood-policy", "block",
-            "when inserts outrun training: block (stop reading) or drop (read, drop, count)");
+  flags.Add("flood-policy", "drop",
+            "when inserts outrun training: drop (read, drop, count: data stays fresh) or block "
+            "(stop reading: senders' queues fill, data ages)");
   flags.Add("workers", "", "comma-separated worker ids to accept (empty: any named worker)");
   flags.Add("job-id", "", "job id recorded in weights and checkpoints");
   flags.Add("seed", "0", "random seed (network init, sampling, noise)");
   flags.Add("metrics-every-s", "10", "log metrics every S seconds");
   flags.Add("max-drain-ms", "2", "time slice for reading transitions between two updates");
+  flags.Add("hwm", "64", "high-water mark (messages) of the PULL/PUB/ROUTER sockets");
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::learner::LearnerServiceOptions opt;
@@ -89,6 +91,7 @@ int main(int argc, char** argv) {
   opt.allowed_workers = ParseList(flags.Get("workers"));
   opt.job_id = flags.Get("job-id");
   opt.max_drain_ms = flags.GetDouble("max-drain-ms");
+  opt.hwm = static_cast<int>(flags.GetInt("hwm"));
 
   auto& c = opt.config;
   std::vector<uint32_t> hidden;

@@ -91,7 +91,7 @@ mtc::v1::SacConfig WithSacDefaults(mtc::v1::SacConfig c) {
   if (c.min_replay() == 0) c.set_min_replay(std::max<uint64_t>(1000, c.batch_size()));
   if (c.publish_every() == 0) c.set_publish_every(100);
   if (c.checkpoint_every() == 0) c.set_checkpoint_every(10000);
-  if (c.flood_policy().empty()) c.set_flood_policy("block");
+  if (c.flood_policy().empty()) c.set_flood_policy("drop");
   return c;
 }
 
