@@ -19,10 +19,10 @@ TEST(Subprocess, CapturesOutputAndExitCode) {
 TEST(Subprocess, PassesEnvironmentAndDirectory) {
   ProcessOptions opts;
   opts.env = {{"MTC_TEST_VALUE", "42"}};
-  opts.cwd = "/";
+  opts.cwd = "/usr";
   auto r = RunProcess({"/bin/sh", "-c", "echo $MTC_TEST_VALUE; pwd"}, opts);
   ASSERT_TRUE(r.ok());
-  EXPECT_EQ(r->out, "42\n/\n");
+  EXPECT_EQ(r->out, "42\n/usr\n");
 }
 
 TEST(Subprocess, ToolErrorCarriesStderrTail) {
