@@ -44,37 +44,53 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
     cells_[i] = {CellKey(cx, cy), static_cast<int>(i)};
   }
   std::sort(cells_.begin(), cells_.end());
+  keys_.resize(n);
+  sx_.resize(n);
+  sy_.resize(n);
+  svx_.resize(n);
+  svy_.resize(n);
+  sid_.resize(n);
+  for (size_t k = 0; k < n; ++k) {
+    const int i = cells_[k].second;
+    keys_[k] = cells_[k].first;
+    sx_[k] = all[i].x;
+    sy_[k] = all[i].y;
+    svx_[k] = vx_[i];
+    svy_[k] = vy_[i];
+    sid_[k] = i;
+  }
 
-  const double inv_lat = 1.0 / config_.lateral_m, inv_front = 1.0 / config_.front_m;
-  const double inv_rear = 1.0 / config_.rear_m, inv_v = 1.0 / config_.max_speed;
+  const double lat_max = config_.lateral_m, front = config_.front_m, rear = config_.rear_m;
+  const double inv_lat = 1.0 / lat_max, inv_front = 1.0 / front;
+  const double inv_rear = 1.0 / rear, inv_v = 1.0 / config_.max_speed;
   for (size_t j = 0; j < egos.size(); ++j) {
     const int e = egos[j];
-    const Kinematics& ego = all[e];
+    const double ex = all[e].x, ey = all[e].y;
     const double fx = fx_[e], fy = fy_[e];  // forward
     const double rx = fy, ry = -fx;         // right
+    const double evx = vx_[e], evy = vy_[e];
     front_.clear();
     rear_.clear();
-    const auto ecx = static_cast<int64_t>(std::floor(ego.x / cell_m_));
-    const auto ecy = static_cast<int64_t>(std::floor(ego.y / cell_m_));
+    const auto ecx = static_cast<int64_t>(std::floor(ex / cell_m_));
+    const auto ecy = static_cast<int64_t>(std::floor(ey / cell_m_));
     for (int64_t dx = -1; dx <= 1; ++dx) {
       for (int64_t dy = -1; dy <= 1; ++dy) {
         const int64_t key = CellKey(ecx + dx, ecy + dy);
-        auto it = std::lower_bound(cells_.begin(), cells_.end(), std::make_pair(key, -1));
-        for (; it != cells_.end() && it->first == key; ++it) {
-          const int o = it->second;
-          if (o == e) continue;
-          const double px = all[o].x - ego.x, py = all[o].y - ego.y;
-          const double lon = px * fx + py * fy;
+        size_t k = static_cast<size_t>(std::lower_bound(keys_.begin(), keys_.end(), key) - keys_.begin());
+        for (; k < n && keys_[k] == key; ++k) {
+          const double px = sx_[k] - ex, py = sy_[k] - ey;
           const double lat = px * rx + py * ry;
-          if (std::abs(lat) > config_.lateral_m) continue;
-          const double rvx = vx_[o] - vx_[e], rvy = vy_[o] - vy_[e];
+          if (lat > lat_max || lat < -lat_max) continue;
+          const double lon = px * fx + py * fy;
+          if (lon > front || lon < -rear || sid_[k] == e) continue;
+          const double rvx = svx_[k] - evx, rvy = svy_[k] - evy;
           const double vlon = rvx * fx + rvy * fy;
           const double vlat = rvx * rx + rvy * ry;
           const auto d2 = static_cast<float>(px * px + py * py);
-          if (lon >= 0 && lon <= config_.front_m) {
+          if (lon >= 0) {
             front_.push_back({d2, Clip(lat * inv_lat), Clip(lon * inv_front), Clip(vlat * inv_v),
                               Clip(vlon * inv_v)});
-          } else if (lon < 0 && lon >= -config_.rear_m) {
+          } else {
             rear_.push_back({d2, Clip(lat * inv_lat), Clip(lon * inv_rear), Clip(vlat * inv_v),
                              Clip(vlon * inv_v)});
           }

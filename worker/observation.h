@@ -56,6 +56,10 @@ class ObservationBuilder {
   ObservationConfig config_;
   double cell_m_;
   std::vector<std::pair<int64_t, int>> cells_;  // (cell key, vehicle) sorted by key
+  std::vector<int64_t> keys_;                    // cells_[k].first, contiguous
+  // Per vehicle in cell order (structure of arrays for the candidate scan).
+  std::vector<double> sx_, sy_, svx_, svy_;
+  std::vector<int> sid_;
   std::vector<double> vx_, vy_, fx_, fy_;
   std::vector<Candidate> front_, rear_;
 };
