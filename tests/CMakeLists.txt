@@ -11,8 +11,9 @@ function(mtc_add_gtest name)
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 120)
   endif()
-  set(props TIMEOUT ${T_TIMEOUT}
-    ENVIRONMENT "MTC_SOURCE_DIR=${PROJECT_SOURCE_DIR};MTC_BINARY_DIR=${PROJECT_BINARY_DIR}")
+  # One variable only: a ';' inside ENVIRONMENT would split the property list
+  # of gtest_discover_tests. Tests run in the source dir (WORKING_DIRECTORY).
+  set(props TIMEOUT ${T_TIMEOUT} ENVIRONMENT "MTC_BINARY_DIR=${PROJECT_BINARY_DIR}")
   if(T_LABELS)
     list(APPEND props LABELS "${T_LABELS}")
   endif()

@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# The main job: a short train-and-evaluate run on this machine, through the
+# real service (mtc-server with local learner + workers, the mtc client).
+#
+#   1. scenarios: a few real benchmark maps from ../shared/benchmark when
+#      present (else synthetic 4-leg intersection + roundabout), at 1000 and
+#      3000 veh/h, built into $MTC_HOME/catalog
+#   2. mtc-server --local-workers 2 (plus one local learner)
+#   3. mtc submit train  (SAC, 100 % RV, wall-clock budget)
+#   4. mtc submit eval   (the trained policy at 40/70/100 % RV vs NoTL and TL)
+#   5. the comparison table (the paper's Table III layout)
+#
+# Knobs (environment): MTC_HOME (default ./mtc-data/demo), MTC_DEMO_TRAIN_S
+# (training seconds, default 300), MTC_DEMO_HORIZON (eval steps, default 600),
+# MTC_DEMO_REPEATS (default 2), MTC_DEMO_WORKERS (default 2),
+# MTC_BENCHMARK_DIR (default ../shared/benchmark), MTC_DEMO_MAPS (regular
+# expression of the topology ids to build).
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+bin="${MTC_BUILD_DIR:-$here/build}/bin"
+export MTC_HOME="${MTC_HOME:-$here/mtc-data/demo}"
+train_s="${MTC_DEMO_TRAIN_S:-300}"
+horizon="${MTC_DEMO_HORIZON:-600}"
+repeats="${MTC_DEMO_REPEATS:-2}"
+workers="${MTC_DEMO_WORKERS:-2}"
+# Two small train maps and two small test maps (one intersection, one roundabout each).
+maps="${MTC_DEMO_MAPS:-^(train-intersection-map_47|train-roundabout-map_1|test-intersection-map-18-new|test-roundabout-map-19-new)\$}"
+bench="${MTC_BENCHMARK_DIR:-$here/../shared/benchmark}"
+export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
+
+log() { printf '\033[1m[demo %s]\033[0m %s\n' "$(date +%H:%M:%S)" "$*" >&2; }
+for b in mtc mtc-server mtc-worker mtc-learner mtc-scenarios; do
+  [ -x "$bin/$b" ] || { echo "demo: $bin/$b is missing: run 'bash deploy/setup.sh' first" >&2; exit 1; }
+done
+mkdir -p "$MTC_HOME"
+catalog="$MTC_HOME/catalog"
+
+# 1. scenarios
+if [ -f "$bench/MANIFEST.csv" ] && [ -d "$bench/osm" ]; then
+  log "building real maps from $bench matching '$maps' (1000 and 3000 veh/h)"
+  "$bin/mtc-scenarios" build --manifest "$bench/MANIFEST.csv" --osm-dir "$bench/osm" \
+    --out "$catalog" --only "$maps" --demands 1000,3000
+else
+  log "no benchmark maps at $bench: building synthetic topologies"
+  "$bin/mtc-scenarios" synth --out "$catalog" --demands 1000,3000
+fi
+
+# 2. server with local learner and workers
+rm -f "$MTC_HOME/server.json"
+"$bin/mtc-server" --home "$MTC_HOME" --catalog "$catalog" --local-workers "$workers" \
+  --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
+  > "$MTC_HOME/server.log" 2>&1 &
+server_pid=$!
+trap 'kill $server_pid 2>/dev/null; wait $server_pid 2>/dev/null || true' EXIT
+for _ in $(seq 1 100); do [ -f "$MTC_HOME/server.json" ] && break; sleep 0.1; done
+[ -f "$MTC_HOME/server.json" ] || { echo "demo: mtc-server did not start; see $MTC_HOME/server.log" >&2; exit 1; }
+log "server up: $(cat "$MTC_HOME/server.json")"
+
+# 3. train
+log "training for ${train_s}s on the train split ($workers workers)"
+train_id=$("$bin/mtc" submit train --name demo-train --split train --penetration 1.0 \
+  --max-wall-s "$train_s" --episode-steps 500 --workers "$workers")
+"$bin/mtc" watch "$train_id"
+
+# 4. evaluate against the baselines
+log "evaluating $train_id against NoTL and TL on the test split"
+eval_id=$("$bin/mtc" submit eval --name demo-eval --split test \
+  --methods "job:$train_id,notl,tl" --penetrations 0.4,0.7,1.0 \
+  --repeats "$repeats" --horizon "$horizon" --workers "$workers")
+"$bin/mtc" watch "$eval_id" | grep -v 'episodes:' || true
+"$bin/mtc" status "$eval_id"
+
+# 5. the table
+echo
+echo "## Evaluation ($eval_id): throughput rate (1e-3), average wait (s), collisions per 1000 vehicles"
+echo
+"$bin/mtc" results "$eval_id" --format md
+"$bin/mtc" download "$eval_id" report --out "$MTC_HOME/report.md" >/dev/null
+log "per-scenario report: $MTC_HOME/report.md; policy: $("$bin/mtc" download "$train_id" policy --out "$MTC_HOME/policy.pb")"
