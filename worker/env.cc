@@ -45,7 +45,8 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   scenario_ = scenario;
   spec_ = spec;
   ObservationConfig oc = config_.observation;
-  if (oc.max_speed <= 0) oc.max_speed = scenario.max_lane_speed > 0 ? scenario.max_lane_speed : 13.89;
+  if (oc.max_speed <= 0)
+    oc.max_speed = scenario.max_lane_speed > 0 ? scenario.max_lane_speed : 13.89;
   builder_ = ObservationBuilder(oc);
   // Distinct stream from SUMO's own use of the seed.
   rv_rng_.seed(spec.seed * 0x9E3779B97F4A7C15ull + 0x6D7463ull);
@@ -82,8 +83,7 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
 
 Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) {
   MTC_CHECK(running_, "Env::Step without a running episode");
-  MTC_CHECK(actions.rows() == 1 && actions.cols() == rv_count(),
-            "actions must be 1 x rv_count()");
+  MTC_CHECK(actions.rows() == 1 && actions.cols() == rv_count(), "actions must be 1 x rv_count()");
   const double dt = config_.step_length_s;
   PhaseTimer timer;
 
@@ -91,7 +91,8 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   for (int j = 0; j < rv_count(); ++j) {
     float a = actions(0, j);
     if (!std::isfinite(a)) a = 0.0f;
-    const double acc = std::clamp(static_cast<double>(a), -config_.action_limit, config_.action_limit);
+    const double acc =
+        std::clamp(static_cast<double>(a), -config_.action_limit, config_.action_limit);
     const VehicleState& v = states_[rv_index_[j]];
     StatusOr<double> allowed = sim_->AllowedSpeed(v.id);
     if (!allowed.ok()) return allowed.status();

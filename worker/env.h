@@ -68,8 +68,8 @@ struct MetricSums {
   double wait_mean_sum = 0;   // sum over counted steps of mean current waiting time
   double throughput_sum = 0;  // sum over counted steps of arrived / in-network
   uint64_t departed = 0, arrived = 0, collisions = 0, collided_vehicles = 0, teleports = 0;
-  double trip_wait_sum = 0;   // accumulated waiting of arrived (non-collided) trips
-  double return_sum = 0;      // sum of the global reward over steps
+  double trip_wait_sum = 0;  // accumulated waiting of arrived (non-collided) trips
+  double return_sum = 0;     // sum of the global reward over steps
 };
 
 // Wall time spent in each phase of Env::Step, summed over the episode (s).
@@ -147,7 +147,7 @@ class Env {
   std::unordered_map<std::string, Record> records_;
   std::vector<VehicleState> states_;
   std::vector<Kinematics> kin_;
-  std::vector<int> rv_index_;          // indices of RVs into states_
+  std::vector<int> rv_index_;  // indices of RVs into states_
   std::vector<std::string> rv_ids_;
   Eigen::MatrixXf obs_;
   std::unordered_map<std::string, int> rv_col_;  // scratch: id -> column of obs_

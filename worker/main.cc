@@ -2,15 +2,15 @@
 //   rollout  one evaluation episode, metrics as JSON on stdout
 //   train    episodes with the learner's policy, transitions to the learner
 #include <google/protobuf/util/json_util.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <csignal>
 #include <cstdio>
 #include <iostream>
-#include <sstream>
 #include <memory>
+#include <sstream>
 #include <string>
-#include <unistd.h>
 #include <vector>
 
 #include "common/flags.h"
@@ -30,7 +30,8 @@ using mtc::Flags;
 void AddEnvFlags(Flags* f) {
   f->Add("step-length", "1", "simulation step length (s)");
   f->Add("collision-stoptime", "10", "collided vehicles stand still this long before removal (s)");
-  f->Add("collision-action", "remove", "SUMO --collision.action after the stop: remove|teleport|warn|none");
+  f->Add("collision-action", "remove",
+         "SUMO --collision.action after the stop: remove|teleport|warn|none");
   f->Add("time-to-teleport", "300", "SUMO --time-to-teleport (s; <0 disables)");
   f->Add("car-follow-model", "IDM", "car-following model of all vehicles (the paper: IDM)");
   f->Add("alpha", "1", "reward weight of throughput");
@@ -60,7 +61,8 @@ int Rollout(int argc, char** argv) {
           "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random [options]",
           "Runs one evaluation episode and prints its mtc.v1.EpisodeMetrics as JSON.");
   f.Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)");
-  f.Add("policy", "notl", "policy file (binary mtc.v1.PolicyWeights) or a baseline: notl|tl|random");
+  f.Add("policy", "notl",
+        "policy file (binary mtc.v1.PolicyWeights) or a baseline: notl|tl|random");
   f.Add("penetration", "1", "RV share P_rv for policy/random");
   f.Add("steps", "3000", "horizon (steps)");
   f.Add("seed", "0", "seed (SUMO and RV assignment)");
@@ -130,7 +132,6 @@ int Rollout(int argc, char** argv) {
   return 0;
 }
 
-
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
@@ -196,8 +197,9 @@ int Train(int argc, char** argv) {
   c.weights_snapshot_endpoint = f.Get("weights-snapshot");
   if (c.scenarios.empty() || c.transitions_endpoint.empty() || c.weights_pub_endpoint.empty() ||
       c.weights_snapshot_endpoint.empty()) {
-    std::cerr << "mtc-worker train: --scenario, --transitions, --weights-pub and --weights-snapshot "
-                 "are required\n";
+    std::cerr
+        << "mtc-worker train: --scenario, --transitions, --weights-pub and --weights-snapshot "
+           "are required\n";
     return 2;
   }
   c.penetrations.clear();
@@ -214,7 +216,8 @@ int Train(int argc, char** argv) {
   c.max_episodes = f.GetInt("episodes");
   c.max_wall_s = f.GetDouble("max-wall-s");
   c.seed = static_cast<uint64_t>(f.GetInt("seed"));
-  c.worker_id = f.Get("worker-id").empty() ? "worker-" + std::to_string(getpid()) : f.Get("worker-id");
+  c.worker_id =
+      f.Get("worker-id").empty() ? "worker-" + std::to_string(getpid()) : f.Get("worker-id");
   c.batch_transitions = static_cast<int>(f.GetInt("batch"));
   c.send_queue_batches = static_cast<int>(f.GetInt("send-queue"));
   c.env = EnvConfigFromFlags(f);

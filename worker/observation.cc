@@ -76,7 +76,8 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
     for (int64_t dx = -1; dx <= 1; ++dx) {
       for (int64_t dy = -1; dy <= 1; ++dy) {
         const int64_t key = CellKey(ecx + dx, ecy + dy);
-        size_t k = static_cast<size_t>(std::lower_bound(keys_.begin(), keys_.end(), key) - keys_.begin());
+        size_t k =
+            static_cast<size_t>(std::lower_bound(keys_.begin(), keys_.end(), key) - keys_.begin());
         for (; k < n && keys_[k] == key; ++k) {
           const double px = sx_[k] - ex, py = sy_[k] - ey;
           const double lat = px * rx + py * ry;

@@ -47,7 +47,8 @@ class ObservationBuilder {
   const ObservationConfig& config() const { return config_; }
   // *out is resized to dim() x egos.size(); column j is egos[j]'s observation.
   // config.max_speed must be > 0 (checked).
-  void Build(const std::vector<Kinematics>& all, const std::vector<int>& egos, Eigen::MatrixXf* out);
+  void Build(const std::vector<Kinematics>& all, const std::vector<int>& egos,
+             Eigen::MatrixXf* out);
 
  private:
   struct Candidate {
@@ -56,7 +57,7 @@ class ObservationBuilder {
   ObservationConfig config_;
   double cell_m_;
   std::vector<std::pair<int64_t, int>> cells_;  // (cell key, vehicle) sorted by key
-  std::vector<int64_t> keys_;                    // cells_[k].first, contiguous
+  std::vector<int64_t> keys_;                   // cells_[k].first, contiguous
   // Per vehicle in cell order (structure of arrays for the candidate scan).
   std::vector<double> sx_, sy_, svx_, svy_;
   std::vector<int> sid_;

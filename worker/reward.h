@@ -21,9 +21,9 @@
 namespace mtc::worker {
 
 struct RewardConfig {
-  double alpha = 1.0;   // throughput weight
-  double beta = 2.0;    // collision weight
-  double gamma = 5.0;   // wait weight
+  double alpha = 1.0;         // throughput weight
+  double beta = 2.0;          // collision weight
+  double gamma = 5.0;         // wait weight
   double wait_low_s = 20.0;   // W_l
   double wait_high_s = 30.0;  // W_h
   double throughput_norm = 3.0;

@@ -22,7 +22,8 @@ std::string Attr(std::string_view tag, std::string_view name) {
     const bool starts = pos > 0 && (tag[pos - 1] == ' ' || tag[pos - 1] == '\t' ||
                                     tag[pos - 1] == '\n' || tag[pos - 1] == '\r');
     const size_t eq = pos + name.size();
-    if (starts && eq + 1 < tag.size() && tag[eq] == '=' && (tag[eq + 1] == '"' || tag[eq + 1] == '\'')) {
+    if (starts && eq + 1 < tag.size() && tag[eq] == '=' &&
+        (tag[eq + 1] == '"' || tag[eq + 1] == '\'')) {
       const char quote = tag[eq + 1];
       const size_t end = tag.find(quote, eq + 2);
       if (end == std::string_view::npos) return "";
@@ -44,7 +45,8 @@ StatusOr<NetSummary> ScanNet(const std::string& path) {
   StatusOr<std::string> text = ReadFile(path);
   if (!text.ok()) return text.status();
   std::string_view s = *text;
-  if (s.find("<net") == std::string_view::npos) return DataLoss(path + ": not a SUMO network (no <net>)");
+  if (s.find("<net") == std::string_view::npos)
+    return DataLoss(path + ": not a SUMO network (no <net>)");
   NetSummary out;
   auto each_tag = [&](std::string_view open, auto&& fn) {
     size_t pos = 0;
@@ -96,8 +98,10 @@ StatusOr<ScenarioInfo> LoadScenarioDir(const std::string& dir) {
     if (!st.ok()) {
       return DataLoss(json_path.string() + ": not a mtc.v1.Scenario: " + std::string(st.message()));
     }
-    if (info.scenario.net_path().empty()) return DataLoss(json_path.string() + ": net_path is empty");
-    if (info.scenario.route_path().empty()) return DataLoss(json_path.string() + ": route_path is empty");
+    if (info.scenario.net_path().empty())
+      return DataLoss(json_path.string() + ": net_path is empty");
+    if (info.scenario.route_path().empty())
+      return DataLoss(json_path.string() + ": route_path is empty");
     info.net_path = (fs::path(dir) / info.scenario.net_path()).string();
     info.route_path = (fs::path(dir) / info.scenario.route_path()).string();
   } else {
@@ -105,16 +109,18 @@ StatusOr<ScenarioInfo> LoadScenarioDir(const std::string& dir) {
     for (const auto& entry : fs::directory_iterator(dir, ec)) {
       const std::string name = entry.path().filename().string();
       auto ends = [&](const std::string& suffix) {
-        return name.size() > suffix.size() && name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
+        return name.size() > suffix.size() &&
+               name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
       };
       if (ends(".net.xml")) nets.push_back(entry.path().string());
       if (ends(".rou.xml")) routes.push_back(entry.path().string());
     }
     if (nets.size() != 1 || routes.size() != 1) {
-      return InvalidArgument("scenario dir " + dir +
-                             " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
-                             std::to_string(nets.size()) + " nets, " + std::to_string(routes.size()) +
-                             " route files)");
+      return InvalidArgument(
+          "scenario dir " + dir +
+          " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
+          std::to_string(nets.size()) + " nets, " + std::to_string(routes.size()) +
+          " route files)");
     }
     info.net_path = nets[0];
     info.route_path = routes[0];
@@ -122,7 +128,8 @@ StatusOr<ScenarioInfo> LoadScenarioDir(const std::string& dir) {
     info.scenario.set_net_path(fs::path(nets[0]).filename().string());
     info.scenario.set_route_path(fs::path(routes[0]).filename().string());
   }
-  if (!fs::exists(info.route_path, ec)) return NotFound("route file " + info.route_path + " does not exist");
+  if (!fs::exists(info.route_path, ec))
+    return NotFound("route file " + info.route_path + " does not exist");
   StatusOr<NetSummary> net = ScanNet(info.net_path);
   if (!net.ok()) return net.status();
   info.max_lane_speed = net->max_lane_speed;

@@ -19,12 +19,12 @@ namespace mtc::worker {
 struct ScenarioInfo {
   mtc::v1::Scenario scenario;  // as read (or synthesized for a plain dir)
   std::string dir;
-  std::string net_path;        // resolved paths
+  std::string net_path;  // resolved paths
   std::string route_path;
   double zone_x = 0, zone_y = 0, zone_radius_m = 0;
-  double max_lane_speed = 0;   // fastest lane in the network (m/s)
+  double max_lane_speed = 0;  // fastest lane in the network (m/s)
   bool has_signals = false;
-  int junctions = 0;           // non-internal, non-dead-end junctions
+  int junctions = 0;  // non-internal, non-dead-end junctions
 };
 
 // Reads the scenario in `dir`. NotFound for a missing dir/file, DataLoss for

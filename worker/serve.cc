@@ -59,7 +59,8 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
     if (!s.ok()) return s.status();
     c.scenarios.push_back(std::move(*s));
   }
-  if (spec.penetrations_size() > 0) c.penetrations.assign(spec.penetrations().begin(), spec.penetrations().end());
+  if (spec.penetrations_size() > 0)
+    c.penetrations.assign(spec.penetrations().begin(), spec.penetrations().end());
   c.transitions_endpoint = work.learner().transitions();
   c.weights_pub_endpoint = work.learner().weights_pub();
   c.weights_snapshot_endpoint = work.learner().weights_snapshot();
@@ -129,8 +130,9 @@ mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
     auto p = nn::Policy::FromWeights(*w);
     if (!p.ok()) return fail(p.status());
     if (p->obs_dim() != env->observation.dim() || p->act_dim() != 1) {
-      return fail(InvalidArgument(task.policy_path() + ": policy maps " + std::to_string(p->obs_dim()) +
-                                  " -> " + std::to_string(p->act_dim()) + ", the environment needs " +
+      return fail(InvalidArgument(task.policy_path() + ": policy maps " +
+                                  std::to_string(p->obs_dim()) + " -> " +
+                                  std::to_string(p->act_dim()) + ", the environment needs " +
                                   std::to_string(env->observation.dim()) + " -> 1"));
     }
     req.policy_ref = task.policy_path() + "@v" + std::to_string(p->version());
@@ -182,7 +184,8 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
     return InvalidArgument("env: wait_low_s > wait_high_s");
   }
   if (p.human_speed_noise()) {
-    return InvalidArgument("env.human_speed_noise is not offered by this worker (the paper has none)");
+    return InvalidArgument(
+        "env.human_speed_noise is not offered by this worker (the paper has none)");
   }
   return c;
 }

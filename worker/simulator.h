@@ -36,10 +36,10 @@ struct SimLaunch {
 // Kinematic state of one vehicle in the network after the last step.
 struct VehicleState {
   std::string id;
-  double x = 0, y = 0;      // network coordinates (m), front bumper
-  double angle_deg = 0;     // SUMO angle: degrees clockwise from north (+y)
-  double speed = 0;         // m/s along the heading
-  double waiting_s = 0;     // SUMO's current waiting time (speed < 0.1 m/s)
+  double x = 0, y = 0;   // network coordinates (m), front bumper
+  double angle_deg = 0;  // SUMO angle: degrees clockwise from north (+y)
+  double speed = 0;      // m/s along the heading
+  double waiting_s = 0;  // SUMO's current waiting time (speed < 0.1 m/s)
 };
 
 struct CollisionEvent {
@@ -48,8 +48,8 @@ struct CollisionEvent {
 
 // What happened during the last step.
 struct StepEvents {
-  std::vector<std::string> departed;   // inserted during the step
-  std::vector<std::string> arrived;    // left the network (incl. removed)
+  std::vector<std::string> departed;  // inserted during the step
+  std::vector<std::string> arrived;   // left the network (incl. removed)
   std::vector<CollisionEvent> collisions;
   int teleports_started = 0;
 };

@@ -30,14 +30,30 @@ std::vector<std::string> LibsumoSimulator::CommandLine(const SimLaunch& launch) 
   if (!launch.route_path.empty()) {
     cmd.insert(cmd.end(), {"--route-files", launch.route_path});
   }
-  cmd.insert(cmd.end(),
-             {"--seed", std::to_string(launch.seed), "--step-length", Num(launch.step_length_s),
-              "--collision.action", launch.collision_action, "--collision.stoptime",
-              Num(launch.collision_stoptime_s), "--time-to-teleport",
-              Num(launch.time_to_teleport_s), "--default.carfollowmodel", launch.car_follow_model,
-              "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
-              "--verbose", "false", "--xml-validation", "never"});
-  if (launch.collision_check_junctions) cmd.insert(cmd.end(), {"--collision.check-junctions", "true"});
+  cmd.insert(cmd.end(), {"--seed",
+                         std::to_string(launch.seed),
+                         "--step-length",
+                         Num(launch.step_length_s),
+                         "--collision.action",
+                         launch.collision_action,
+                         "--collision.stoptime",
+                         Num(launch.collision_stoptime_s),
+                         "--time-to-teleport",
+                         Num(launch.time_to_teleport_s),
+                         "--default.carfollowmodel",
+                         launch.car_follow_model,
+                         "--no-step-log",
+                         "true",
+                         "--no-warnings",
+                         "true",
+                         "--duration-log.disable",
+                         "true",
+                         "--verbose",
+                         "false",
+                         "--xml-validation",
+                         "never"});
+  if (launch.collision_check_junctions)
+    cmd.insert(cmd.end(), {"--collision.check-junctions", "true"});
   cmd.insert(cmd.end(), launch.extra_args.begin(), launch.extra_args.end());
   return cmd;
 }

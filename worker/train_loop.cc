@@ -159,7 +159,8 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
   if (config_.scenarios.empty()) return InvalidArgument("train: no scenarios");
   if (config_.penetrations.empty()) return InvalidArgument("train: no penetration rates");
   for (double p : config_.penetrations) {
-    if (p < 0 || p > 1) return InvalidArgument("train: penetration " + std::to_string(p) + " not in [0, 1]");
+    if (p < 0 || p > 1)
+      return InvalidArgument("train: penetration " + std::to_string(p) + " not in [0, 1]");
   }
   if (config_.episode_steps <= 0) return InvalidArgument("train: episode_steps must be positive");
   MTC_CHECK(link_ == nullptr, "TrainLoop::Run called twice");
@@ -180,7 +181,8 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
 
   // The first weights, before the first episode.
   while (!link.new_policy) {
-    if (out_of_time()) return finish(Unavailable("train: no weights from " + config_.weights_snapshot_endpoint));
+    if (out_of_time())
+      return finish(Unavailable("train: no weights from " + config_.weights_snapshot_endpoint));
     std::this_thread::sleep_for(Millis(10));
   }
   std::shared_ptr<const nn::Policy> first;
@@ -221,10 +223,11 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
   for (uint64_t episode_id = 1; !out_of_time(); ++episode_id) {
     if (config_.max_episodes >= 0 && static_cast<int64_t>(episode_id) > config_.max_episodes) break;
     const ScenarioInfo& scenario =
-        config_.scenarios[std::uniform_int_distribution<size_t>(0, config_.scenarios.size() - 1)(rng)];
+        config_
+            .scenarios[std::uniform_int_distribution<size_t>(0, config_.scenarios.size() - 1)(rng)];
     EpisodeSpec spec;
-    spec.penetration =
-        config_.penetrations[std::uniform_int_distribution<size_t>(0, config_.penetrations.size() - 1)(rng)];
+    spec.penetration = config_.penetrations[std::uniform_int_distribution<size_t>(
+        0, config_.penetrations.size() - 1)(rng)];
     spec.seed = config_.seed * 1000003ull + episode_id;
     spec.max_steps = config_.episode_steps;
     spec.rules = TrafficRules::kNoRightOfWay;

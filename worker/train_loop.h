@@ -28,23 +28,23 @@
 namespace mtc::worker {
 
 struct TrainConfig {
-  std::vector<ScenarioInfo> scenarios;  // sampled per episode (seeded)
+  std::vector<ScenarioInfo> scenarios;       // sampled per episode (seeded)
   std::vector<double> penetrations = {1.0};  // sampled per episode
-  std::string transitions_endpoint;     // learner PULL
-  std::string weights_pub_endpoint;     // learner PUB
-  std::string weights_snapshot_endpoint;  // learner ROUTER
+  std::string transitions_endpoint;          // learner PULL
+  std::string weights_pub_endpoint;          // learner PUB
+  std::string weights_snapshot_endpoint;     // learner ROUTER
   int episode_steps = 1000;
-  int64_t max_episodes = -1;            // <0: no limit
-  double max_wall_s = -1;               // <0: no limit
+  int64_t max_episodes = -1;  // <0: no limit
+  double max_wall_s = -1;     // <0: no limit
   uint64_t seed = 0;
   std::string worker_id = "worker";
-  int batch_transitions = 512;          // flush a batch at this many transitions
-  int send_queue_batches = 64;          // bound of the queue between the threads
-  int push_hwm = 64;                    // ZMQ high-water mark of the PUSH socket
+  int batch_transitions = 512;  // flush a batch at this many transitions
+  int send_queue_batches = 64;  // bound of the queue between the threads
+  int push_hwm = 64;            // ZMQ high-water mark of the PUSH socket
   int snapshot_timeout_ms = 1000;
-  int resync_after_ms = 10000;          // re-request a snapshot after this long without weights
+  int resync_after_ms = 10000;  // re-request a snapshot after this long without weights
   int backoff_max_ms = 8000;
-  int shutdown_grace_ms = 300;          // for ZeroMQ to flush the last batches at exit
+  int shutdown_grace_ms = 300;  // for ZeroMQ to flush the last batches at exit
   EnvConfig env;
 };
 

@@ -99,8 +99,8 @@ TEST(EnvTest, ObservationsOfHandPlacedVehiclesThroughTheSeam) {
   // (south), at 4 m/s; "r" 8 m behind it; "x" 20 m ahead but 6 m to the side
   // (outside the band). The scenario's fastest lane: 20 m/s.
   sim.frames.push_back({{{"e", "f", "r", "x"}, {}, {}, 0},
-                        {V("e", 0, 0, 10, 0, 90), V("f", 20, -2, 4, 0, 90), V("r", -8, 0, 10, 0, 90),
-                         V("x", 20, 6, 10, 0, 90)}});
+                        {V("e", 0, 0, 10, 0, 90), V("f", 20, -2, 4, 0, 90),
+                         V("r", -8, 0, 10, 0, 90), V("x", 20, 6, 10, 0, 90)}});
   Env env(&sim, EnvConfig());
   EpisodeSpec spec;
   spec.penetration = 1.0;
@@ -111,12 +111,12 @@ TEST(EnvTest, ObservationsOfHandPlacedVehiclesThroughTheSeam) {
   ASSERT_EQ(env.rv_ids()[col], "e");
   const Eigen::MatrixXf& o = env.observations();
   ASSERT_EQ(o.rows(), 60);
-  EXPECT_NEAR(o(0, col), 2.0 / 5, 1e-5);          // f: 2 m right
-  EXPECT_NEAR(o(1, col), 20.0 / 50, 1e-5);        // 20 m ahead
+  EXPECT_NEAR(o(0, col), 2.0 / 5, 1e-5);    // f: 2 m right
+  EXPECT_NEAR(o(1, col), 20.0 / 50, 1e-5);  // 20 m ahead
   EXPECT_NEAR(o(2, col), 0.0, 1e-5);
-  EXPECT_NEAR(o(3, col), (4.0 - 10.0) / 20, 1e-5);  // slower by 6 m/s
+  EXPECT_NEAR(o(3, col), (4.0 - 10.0) / 20, 1e-5);                  // slower by 6 m/s
   EXPECT_EQ((o.block<4, 1>(4, col)), Eigen::Vector4f(1, 1, 1, 1));  // x is outside: padded
-  EXPECT_NEAR(o(40, col), 0.0, 1e-5);             // r: behind, centred
+  EXPECT_NEAR(o(40, col), 0.0, 1e-5);                               // r: behind, centred
   EXPECT_NEAR(o(41, col), -8.0 / 20, 1e-5);
   EXPECT_NEAR(o(43, col), 0.0, 1e-5);
   EXPECT_EQ((o.block<4, 1>(44, col)), Eigen::Vector4f(-1, -1, -1, -1));
@@ -125,7 +125,8 @@ TEST(EnvTest, ObservationsOfHandPlacedVehiclesThroughTheSeam) {
 TEST(EnvTest, SpeedCommandIsClampedAcceleration) {
   FakeSimulator sim;
   sim.allowed_speed = 13.0;
-  sim.frames.push_back({{{"a", "b", "c"}, {}, {}, 0}, {V("a", -50, 0, 5), V("b", 50, 0, 12), V("c", 0, 80, 3)}});
+  sim.frames.push_back(
+      {{{"a", "b", "c"}, {}, {}, 0}, {V("a", -50, 0, 5), V("b", 50, 0, 12), V("c", 0, 80, 3)}});
   sim.frames.push_back({{}, {V("a", -45, 0, 5), V("b", 55, 0, 12), V("c", 0, 83, 3)}});
   EnvConfig cfg;
   Env env(&sim, cfg);
@@ -184,8 +185,9 @@ TEST(EnvTest, MetricsOfAScriptedEpisode) {
   FakeSimulator sim;
   sim.pending = 4;
   // t1: a, b, c, d depart; waits 0, 2, 4, 6.
-  sim.frames.push_back({{{"a", "b", "c", "d"}, {}, {}, 0},
-                        {V("a", 0, 0, 0, 0), V("b", 0, 10, 0, 2), V("c", 0, 20, 0, 4), V("d", 100, 0, 0, 6)}});
+  sim.frames.push_back(
+      {{{"a", "b", "c", "d"}, {}, {}, 0},
+       {V("a", 0, 0, 0, 0), V("b", 0, 10, 0, 2), V("c", 0, 20, 0, 4), V("d", 100, 0, 0, 6)}});
   // t2: a arrives; c and d collide (c|d); one teleport.
   sim.frames.push_back({{{}, {"a"}, {{"c", "d"}}, 1},
                         {V("b", 0, 10, 0, 3), V("c", 0, 20, 0, 5), V("d", 100, 0, 0, 7)}});
@@ -205,7 +207,8 @@ TEST(EnvTest, MetricsOfAScriptedEpisode) {
   EXPECT_EQ(m.steps(), 5u);
   // Mean waits per counted step: t1 3, t2 5, t3 0, t4 0 (b arrived: counted, empty).
   EXPECT_NEAR(m.avg_wait_s(), (3.0 + 5.0 + 0 + 0) / 4, 1e-9);
-  // arrivals / (in network + arrived): t1 0/4, t2 1/4, t3 0/(1+0) [c,d removed: not arrivals], t4 1/1.
+  // arrivals / (in network + arrived): t1 0/4, t2 1/4, t3 0/(1+0) [c,d removed: not arrivals], t4
+  // 1/1.
   EXPECT_NEAR(m.throughput_rate(), (0 + 0.25 + 0 + 1.0) / 4, 1e-9);
   EXPECT_EQ(m.arrived(), 2u);
   EXPECT_EQ(m.departed(), 4u);
@@ -221,11 +224,14 @@ TEST(EnvTest, MetricsOfAScriptedEpisode) {
 
 TEST(EnvTest, RewardCountsZoneExitsAndNewCollisions) {
   FakeSimulator sim;
-  sim.frames.push_back({{{"a", "b", "c"}, {}, {}, 0}, {V("a", 10, 0), V("b", 0, 20), V("c", 0, -20)}});
+  sim.frames.push_back(
+      {{{"a", "b", "c"}, {}, {}, 0}, {V("a", 10, 0), V("b", 0, 20), V("c", 0, -20)}});
   // a leaves the zone (r=30); b, c collide.
-  sim.frames.push_back({{{}, {}, {{"b", "c"}}, 0}, {V("a", 40, 0), V("b", 0, 20, 0, 25), V("c", 0, -20, 0, 25)}});
+  sim.frames.push_back(
+      {{{}, {}, {{"b", "c"}}, 0}, {V("a", 40, 0), V("b", 0, 20, 0, 25), V("c", 0, -20, 0, 25)}});
   // The same collision again: no new collided vehicles.
-  sim.frames.push_back({{{}, {}, {{"b", "c"}}, 0}, {V("a", 50, 0, 0, 24), V("b", 0, 20, 0, 26), V("c", 0, -20, 0, 26)}});
+  sim.frames.push_back({{{}, {}, {{"b", "c"}}, 0},
+                        {V("a", 50, 0, 0, 24), V("b", 0, 20, 0, 26), V("c", 0, -20, 0, 26)}});
   Env env(&sim, EnvConfig());
   EpisodeSpec spec;
   ASSERT_TRUE(env.Reset(Zone(), spec).ok());

@@ -63,7 +63,7 @@ TEST(ObservationTest, AheadBehindAndOutsideTheBand) {
   EXPECT_NEAR(o(2, 0), 0.0, 1e-5);
   EXPECT_NEAR(o(3, 0), -0.5, 1e-5);
   EXPECT_EQ(Slot(o, 1), Eigen::Vector4f(1, 1, 1, 1));
-  EXPECT_NEAR(o(40, 0), -0.5, 1e-5);      // rear x
+  EXPECT_NEAR(o(40, 0), -0.5, 1e-5);        // rear x
   EXPECT_NEAR(o(41, 0), -10.0 / 20, 1e-5);  // rear y / d_b
   EXPECT_EQ(Slot(o, 11), Eigen::Vector4f(-1, -1, -1, -1));
 }
@@ -106,7 +106,7 @@ TEST(ObservationTest, RotationIntoEgoFrameForSeveralHeadings) {
 }
 
 TEST(ObservationTest, NorthHeadingMeansRightIsEast) {
-  Kinematics ego{0, 0, 0, 0};  // facing north (+y)
+  Kinematics ego{0, 0, 0, 0};     // facing north (+y)
   Kinematics other{2, 10, 0, 0};  // 10 m north, 2 m east
   auto o = Build({ego, other});
   EXPECT_NEAR(o(0, 0), 2.0 / 5, 1e-5);

@@ -79,7 +79,8 @@ TEST(ServeTest, RunsEvalTasksAndReportsEachResult) {
   stop = true;
   // Keep answering heartbeats (empty) while the worker shuts down.
   for (int i = 0; i < 20; ++i) {
-    if (auto req = server.Receive(transport::Millis(20))) server.Reply(*req, mtc::v1::HeartbeatReply());
+    if (auto req = server.Receive(transport::Millis(20)))
+      server.Reply(*req, mtc::v1::HeartbeatReply());
   }
   worker.join();
   ASSERT_TRUE(served.ok()) << served.ToString();

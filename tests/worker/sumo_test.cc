@@ -46,8 +46,8 @@ void ExpectSameMetrics(const mtc::v1::EpisodeMetrics& a, const mtc::v1::EpisodeM
   mtc::v1::EpisodeMetrics x = a, y = b;
   x.clear_wall_s();
   y.clear_wall_s();
-  EXPECT_EQ(x.SerializeAsString(), y.SerializeAsString())
-      << x.ShortDebugString() << "\nvs\n" << y.ShortDebugString();
+  EXPECT_EQ(x.SerializeAsString(), y.SerializeAsString()) << x.ShortDebugString() << "\nvs\n"
+                                                          << y.ShortDebugString();
 }
 
 class SumoTest : public ::testing::Test {
@@ -205,14 +205,16 @@ TEST_F(SumoTest, MissingAndCorruptScenarioFiles) {
   TempDir js;
   WriteText(js.path() / "scenario.json", "{\"id\": 12, \"net_path\": ");
   EXPECT_EQ(LoadScenarioDir(js.path().string()).status().code(), StatusCode::kDataLoss);
-  WriteText(js.path() / "scenario.json", R"({"id": "x", "net_path": "a.net.xml", "route_path": "a.rou.xml"})");
+  WriteText(js.path() / "scenario.json",
+            R"({"id": "x", "net_path": "a.net.xml", "route_path": "a.rou.xml"})");
   EXPECT_EQ(LoadScenarioDir(js.path().string()).status().code(), StatusCode::kNotFound);
   // A network SUMO rejects although it scans: the episode fails with SUMO's message.
   TempDir broken;
   fs::copy(cross_->path() / "cross.rou.xml", broken.path() / "cross.rou.xml");
-  WriteText(broken.path() / "cross.net.xml",
-            "<net version=\"1.9\"><junction id=\"C\" type=\"priority\" x=\"0\" y=\"0\"/>"
-            "<edge id=\"e\"><lane id=\"e_0\" speed=\"13\" length=\"x\" shape=\"0,0 1,1\"/></edge></net>");
+  WriteText(
+      broken.path() / "cross.net.xml",
+      "<net version=\"1.9\"><junction id=\"C\" type=\"priority\" x=\"0\" y=\"0\"/>"
+      "<edge id=\"e\"><lane id=\"e_0\" speed=\"13\" length=\"x\" shape=\"0,0 1,1\"/></edge></net>");
   auto s = LoadScenarioDir(broken.path().string());
   ASSERT_TRUE(s.ok()) << s.status().ToString();
   auto m = RunEvalEpisode(&sim_, EnvConfig(), *s, Req("notl", 0, 1, 10), nullptr);
@@ -273,7 +275,8 @@ TEST(CliTest, RolloutWithAPolicyFilePrintsMetricsJson) {
   actor.InitUniform(&rng);
   const std::string policy = (dir.path() / "policy.pb").string();
   ASSERT_TRUE(nn::SavePolicyFile(policy, nn::ToPolicyWeights(actor, 7, 10.0f, 60, 1)).ok());
-  const std::string common = " --scenario " + dir.path().string() + " --steps 200 --seed 2 --penetration 0.8";
+  const std::string common =
+      " --scenario " + dir.path().string() + " --steps 200 --seed 2 --penetration 0.8";
   auto [rc, out] = RunCli("--policy " + policy + common);
   ASSERT_EQ(rc, 0) << out;
   mtc::v1::EpisodeMetrics m;

@@ -48,19 +48,30 @@ inline void MakeCross(const std::filesystem::path& dir, int veh_h) {
 </nodes>)");
   std::string edges = "<edges>\n";
   for (const char* arm : {"N", "S", "E", "W"}) {
-    edges += std::string("  <edge id=\"") + arm + "C\" from=\"" + arm + "\" to=\"C\" speed=\"13.89\"/>\n";
-    edges += std::string("  <edge id=\"C") + arm + "\" from=\"C\" to=\"" + arm + "\" speed=\"13.89\"/>\n";
+    edges += std::string("  <edge id=\"") + arm + "C\" from=\"" + arm +
+             "\" to=\"C\" speed=\"13.89\"/>\n";
+    edges += std::string("  <edge id=\"C") + arm + "\" from=\"C\" to=\"" + arm +
+             "\" speed=\"13.89\"/>\n";
   }
   edges += "</edges>\n";
   WriteText(dir / "e.edg.xml", edges);
   ASSERT_TRUE(RunNetconvert(dir, "--node-files n.nod.xml --edge-files e.edg.xml -o cross.net.xml"));
   const std::string v = std::to_string(veh_h);
-  WriteText(dir / "cross.rou.xml", "<routes>\n"
-            "  <flow id=\"ns\" begin=\"0\" end=\"3600\" vehsPerHour=\"" + v + "\" from=\"NC\" to=\"CS\" departSpeed=\"max\"/>\n"
-            "  <flow id=\"sn\" begin=\"0\" end=\"3600\" vehsPerHour=\"" + v + "\" from=\"SC\" to=\"CN\" departSpeed=\"max\"/>\n"
-            "  <flow id=\"ew\" begin=\"0\" end=\"3600\" vehsPerHour=\"" + v + "\" from=\"EC\" to=\"CW\" departSpeed=\"max\"/>\n"
-            "  <flow id=\"we\" begin=\"0\" end=\"3600\" vehsPerHour=\"" + v + "\" from=\"WC\" to=\"CE\" departSpeed=\"max\"/>\n"
-            "</routes>\n");
+  WriteText(dir / "cross.rou.xml",
+            "<routes>\n"
+            "  <flow id=\"ns\" begin=\"0\" end=\"3600\" vehsPerHour=\"" +
+                v +
+                "\" from=\"NC\" to=\"CS\" departSpeed=\"max\"/>\n"
+                "  <flow id=\"sn\" begin=\"0\" end=\"3600\" vehsPerHour=\"" +
+                v +
+                "\" from=\"SC\" to=\"CN\" departSpeed=\"max\"/>\n"
+                "  <flow id=\"ew\" begin=\"0\" end=\"3600\" vehsPerHour=\"" +
+                v +
+                "\" from=\"EC\" to=\"CW\" departSpeed=\"max\"/>\n"
+                "  <flow id=\"we\" begin=\"0\" end=\"3600\" vehsPerHour=\"" +
+                v +
+                "\" from=\"WC\" to=\"CE\" departSpeed=\"max\"/>\n"
+                "</routes>\n");
   std::filesystem::remove(dir / "n.nod.xml");
   std::filesystem::remove(dir / "e.edg.xml");
 }
@@ -75,14 +86,19 @@ inline void MakeSignalRoad(const std::filesystem::path& dir, int red_s, int n) {
   WriteText(dir / "e.edg.xml", R"(<edges>
   <edge id="AL" from="A" to="L" speed="10"/><edge id="LB" from="L" to="B" speed="10"/>
 </edges>)");
-  WriteText(dir / "t.tll.xml", "<tlLogics><tlLogic id=\"L\" type=\"static\" programID=\"0\" offset=\"0\">\n"
-            "  <phase duration=\"" + std::to_string(red_s) + "\" state=\"r\"/>\n"
-            "  <phase duration=\"10000\" state=\"G\"/>\n</tlLogic></tlLogics>\n");
-  ASSERT_TRUE(RunNetconvert(dir, "--node-files n.nod.xml --edge-files e.edg.xml --tllogic-files t.tll.xml -o road.net.xml"));
+  WriteText(dir / "t.tll.xml",
+            "<tlLogics><tlLogic id=\"L\" type=\"static\" programID=\"0\" offset=\"0\">\n"
+            "  <phase duration=\"" +
+                std::to_string(red_s) +
+                "\" state=\"r\"/>\n"
+                "  <phase duration=\"10000\" state=\"G\"/>\n</tlLogic></tlLogics>\n");
+  ASSERT_TRUE(RunNetconvert(
+      dir,
+      "--node-files n.nod.xml --edge-files e.edg.xml --tllogic-files t.tll.xml -o road.net.xml"));
   std::string routes = "<routes>\n  <route id=\"r\" edges=\"AL LB\"/>\n";
   for (int i = 0; i < n; ++i) {
-    routes += "  <vehicle id=\"v" + std::to_string(i) + "\" route=\"r\" depart=\"" + std::to_string(5 * i) +
-              "\" departSpeed=\"max\"/>\n";
+    routes += "  <vehicle id=\"v" + std::to_string(i) + "\" route=\"r\" depart=\"" +
+              std::to_string(5 * i) + "\" departSpeed=\"max\"/>\n";
   }
   routes += "</routes>\n";
   WriteText(dir / "road.rou.xml", routes);

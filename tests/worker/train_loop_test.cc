@@ -30,7 +30,8 @@ mtc::v1::PolicyWeights Weights(uint64_t version, int obs_dim = 60) {
 // The learner's three sockets.
 struct FakeLearner {
   zmq::context_t ctx{1};
-  transport::Receiver pull{ctx, transport::Receiver::Kind::kPull, "tcp://127.0.0.1:*", true, "pull"};
+  transport::Receiver pull{ctx, transport::Receiver::Kind::kPull, "tcp://127.0.0.1:*", true,
+                           "pull"};
   transport::Publisher pub{ctx, "tcp://127.0.0.1:*"};
   transport::RouterServer router{ctx, "tcp://127.0.0.1:*", "snapshot"};
   mtc::v1::PolicyWeights current;

@@ -3,15 +3,14 @@
 // speed commands for every RV), with a per-step cost breakdown. Prints a
 // table and one JSON line. Build the scenario with make_scenario.sh.
 #include <fcntl.h>
+#include <spawn.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
-
-#include <ctime>
-#include <spawn.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -30,7 +29,9 @@ extern char** environ;
 namespace {
 
 using Clock = std::chrono::steady_clock;
-double Since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+double Since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
 
 // CPU time of this process (s): robust to other load on a shared machine.
 double CpuNow() {
@@ -42,7 +43,8 @@ double CpuNow() {
 double ChildrenCpu() {
   rusage ru;
   getrusage(RUSAGE_CHILDREN, &ru);
-  return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
+  return ru.ru_utime.tv_sec + ru.ru_stime.tv_sec +
+         1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec);
 }
 
 double Median(std::vector<double> v) {
@@ -79,7 +81,7 @@ double RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& la
 }
 
 struct WorkerRun {
-  double wall_s = 0;       // Reset + all steps
+  double wall_s = 0;  // Reset + all steps
   double cpu_s = 0;
   double inference_s = 0;
   double mean_rvs = 0, mean_vehicles = 0;
@@ -88,8 +90,8 @@ struct WorkerRun {
 };
 
 WorkerRun RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scenario,
-                    double penetration, uint64_t seed, int steps, mtc::worker::ActionSource* actions,
-                    bool cruise) {
+                    double penetration, uint64_t seed, int steps,
+                    mtc::worker::ActionSource* actions, bool cruise) {
   mtc::worker::Env env(sim, mtc::worker::EnvConfig());
   mtc::worker::EpisodeSpec spec;
   spec.penetration = penetration;
@@ -246,7 +248,8 @@ int main(int argc, char** argv) {
   const double ms = Median(sumo_sps), m0 = Median(w0_sps), m100 = Median(w100_sps);
   const double mc = Median(wc_sps);
   std::printf("scenario %s, %d steps, %d runs (medians), actor 60-%s-%s-2\n",
-              scenario->scenario.id().c_str(), steps, runs, f.Get("hidden").c_str(), f.Get("hidden").c_str());
+              scenario->scenario.id().c_str(), steps, runs, f.Get("hidden").c_str(),
+              f.Get("hidden").c_str());
   // x sumo: median over runs of the ratio within a run (wall time, and CPU
   // time, which other load on a shared machine disturbs less).
   std::printf("%-22s %10s %10s %10s\n", "configuration", "steps/s", "x sumo", "x sumo CPU");
@@ -256,8 +259,8 @@ int main(int argc, char** argv) {
               Median(r100), Median(cpu_r100));
   std::printf("%-22s %10.0f %10.2f %10.2f   (target >= 0.70)\n", "worker 100% RV cruise", mc,
               Median(rc), Median(cpu_rc));
-  std::printf("per step (us)          %8s %8s %8s %8s %8s %8s | %6s %6s %6s %6s\n", "sumo",
-              "fetch", "neigh", "infer", "cmds", "other", "RVs", "veh", "coll", "arr");
+  std::printf("per step (us)          %8s %8s %8s %8s %8s %8s | %6s %6s %6s %6s\n", "sumo", "fetch",
+              "neigh", "infer", "cmds", "other", "RVs", "veh", "coll", "arr");
   for (auto [name, b] : {std::pair{"worker 0% RV", b0}, std::pair{"worker 100% RV", b100},
                          std::pair{"worker 100% RV cruise", bc}}) {
     std::printf("%-22s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %6.1f %6.1f %6.0f %6.0f\n", name, b[0],
@@ -271,10 +274,11 @@ int main(int argc, char** argv) {
       "\"worker0_steps_per_s\":%.1f,\"worker100_steps_per_s\":%.1f,\"ratio100\":%.3f,"
       "\"worker100_cruise_steps_per_s\":%.1f,\"ratio100_cruise\":%.3f,"
       "\"cpu_ratio0\":%.3f,\"cpu_ratio100\":%.3f,\"cpu_ratio100_cruise\":%.3f,"
-      "\"us_per_step_100\":{\"sumo_step\":%.1f,\"fetch\":%.1f,\"neighbours\":%.1f,\"inference\":%.1f,"
+      "\"us_per_step_100\":{\"sumo_step\":%.1f,\"fetch\":%.1f,\"neighbours\":%.1f,\"inference\":%."
+      "1f,"
       "\"commands\":%.1f,\"other\":%.1f},\"mean_rvs_100\":%.1f}\n",
-      scenario->scenario.id().c_str(), steps, runs, ms, m0, m100, Median(r100), mc,
-      Median(rc), Median(cpu_r0), Median(cpu_r100), Median(cpu_rc), b100[0], b100[1],
-      b100[2], b100[3], b100[4], b100[5], b100[6]);
+      scenario->scenario.id().c_str(), steps, runs, ms, m0, m100, Median(r100), mc, Median(rc),
+      Median(cpu_r0), Median(cpu_r100), Median(cpu_rc), b100[0], b100[1], b100[2], b100[3], b100[4],
+      b100[5], b100[6]);
   return 0;
 }
