@@ -343,10 +343,12 @@ int main(int argc, char** argv) {
     const double tmed = Median(torch_rates);
     std::printf("PyTorch reference (same update, 1 thread) median %8.1f updates/s   rounds: %s\n",
                 tmed, Join(torch_rates, "%.1f").c_str());
+    const double best = *std::max_element(sac_rates.begin(), sac_rates.end());
+    const double tbest = *std::max_element(torch_rates.begin(), torch_rates.end());
     std::printf(
-        "ratio mtc / PyTorch: %.2fx   (target >= 1.30x; issue's reference: ~90 updates/s "
-        "with OpenBLAS)\n",
-        med / tmed);
+        "ratio mtc / PyTorch: %.2fx of medians, %.2fx of best rounds (%.1f vs %.1f)   "
+        "(target >= 1.30x; issue's reference: ~90 updates/s with OpenBLAS)\n",
+        med / tmed, best / tbest, best, tbest);
     std::smatch m;
     std::regex re("\"torch\": \"([^\"]*)\".*\"blas\": (\\[[^\\]]*\\])");
     if (std::regex_search(torch_json, m, re)) {
