@@ -139,18 +139,16 @@ struct TrainLoop::Link {
   }
 };
 
-TrainLoop::TrainLoop(Simulator* sim, TrainConfig config) : sim_(sim), config_(std::move(config)) {}
+TrainLoop::TrainLoop(Simulator* sim, TrainConfig config)
+    : sim_(sim), config_(std::move(config)), link_(new Link(config_)) {}
 
 TrainLoop::~TrainLoop() {
-  if (link_ != nullptr) {
-    link_->quit = true;
-    if (link_->thread.joinable()) link_->thread.join();
-    delete link_;
-  }
+  link_->quit = true;
+  if (link_->thread.joinable()) link_->thread.join();
+  delete link_;
 }
 
 TrainStats TrainLoop::stats() const {
-  if (link_ == nullptr) return TrainStats();
   std::lock_guard<std::mutex> l(link_->mu);
   return link_->stats;
 }
@@ -163,8 +161,8 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
       return InvalidArgument("train: penetration " + std::to_string(p) + " not in [0, 1]");
   }
   if (config_.episode_steps <= 0) return InvalidArgument("train: episode_steps must be positive");
-  MTC_CHECK(link_ == nullptr, "TrainLoop::Run called twice");
-  link_ = new Link(config_);
+  MTC_CHECK(!started_, "TrainLoop::Run called twice");
+  started_ = true;
   link_->thread = std::thread([this] { link_->Main(); });
   Link& link = *link_;
   const auto t0 = Clock::now();

@@ -81,7 +81,8 @@ class TrainLoop {
   struct Link;
   Simulator* sim_;
   TrainConfig config_;
-  Link* link_ = nullptr;
+  Link* link_;  // created with the loop, so that stats() never races with Run()
+  bool started_ = false;
 };
 
 }  // namespace mtc::worker
