@@ -3,12 +3,15 @@
 // loopback), gets a LearnWork, reports LearnerReady, trains on transitions
 // pushed over TCP until its update budget, writes policy and checkpoints into
 // the artifact directory and releases the assignment.
+#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
 
 #include <filesystem>
+#include <fstream>
+#include <thread>
 
 #include "common/transport.h"
 #include "learner/trainer.h"
@@ -146,6 +149,70 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   EXPECT_EQ(cp->updates(), 40u);
   EXPECT_TRUE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "exit status " << wstatus;
   fs::remove_all(artifacts);
+}
+
+// The standalone CLI: endpoints JSON on stdout and in --endpoints-file,
+// initial weights served at once, SIGTERM -> checkpoint + policy, exit 0.
+TEST(LearnerCliTest, StandaloneServesWeightsAndWritesEverythingOnSigterm) {
+  const std::string exe = MTC_LEARNER_EXE;
+  const fs::path dir = fs::temp_directory_path() / ("mtc_cli_test_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string ep_file = (dir / "endpoints.json").string();
+  std::vector<std::string> args = {exe,
+                                   "--bind-host",
+                                   "127.0.0.1",
+                                   "--endpoints-file",
+                                   ep_file,
+                                   "--checkpoint-dir",
+                                   (dir / "ckpt").string(),
+                                   "--policy-out",
+                                   (dir / "policy.pb").string(),
+                                   "--hidden",
+                                   "16,16",
+                                   "--obs-dim",
+                                   "4",
+                                   "--log=warn"};
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, (dir / "stdout.txt").c_str(), O_WRONLY | O_CREAT, 0644);
+  pid_t pid = 0;
+  ASSERT_EQ(posix_spawn(&pid, exe.c_str(), &fa, nullptr, argv.data(), environ), 0);
+  posix_spawn_file_actions_destroy(&fa);
+
+  std::string json;
+  for (int i = 0; i < 200 && json.empty(); ++i) {
+    std::this_thread::sleep_for(milliseconds(25));
+    std::ifstream in(ep_file);
+    std::getline(in, json);
+  }
+  ASSERT_FALSE(json.empty()) << "no endpoints file";
+  const auto pos = json.find("\"weights_snapshot\":\"");
+  ASSERT_NE(pos, std::string::npos) << json;
+  const auto start = pos + std::string("\"weights_snapshot\":\"").size();
+  const std::string snapshot = json.substr(start, json.find('"', start) - start);
+  zmq::context_t ctx(1);
+  transport::RequestClient client(ctx, snapshot, "cli-test");
+  mtc::v1::PolicyWeights w;
+  Status st = client.Call(mtc::v1::WeightsRequest(), &w, milliseconds(5000));
+  ASSERT_TRUE(st.ok()) << st.ToString();
+  EXPECT_EQ(w.version(), 1u);
+  EXPECT_EQ(w.obs_dim(), 4u);
+
+  kill(pid, SIGTERM);
+  int wstatus = 0;
+  waitpid(pid, &wstatus, 0);
+  EXPECT_TRUE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "exit status " << wstatus;
+  std::ifstream out(dir / "stdout.txt");
+  std::string printed;
+  std::getline(out, printed);
+  EXPECT_EQ(printed, json);
+  EXPECT_TRUE(nn::LoadPolicyFile((dir / "policy.pb").string()).ok());
+  EXPECT_TRUE(LoadLatestCheckpoint((dir / "ckpt").string()).ok());
+  fs::remove_all(dir);
 }
 
 }  // namespace
