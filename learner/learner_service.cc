@@ -173,11 +173,12 @@ bool LearnerService::Step(Millis idle_wait) {
       SecondsSince(last_metrics_time_) >= options_.metrics_every_s) {
     auto m = TakeMetrics();
     spdlog::info(
-        "learner: updates {} ({:.1f}/s) replay {} ingest {:.0f}/s rejected {} dropped {} "
+        "learner: updates {} ({:.1f}/s) replay {} ingest {:.0f}/s rejected {} malformed {} dropped "
+        "{} "
         "critic {:.4g} actor {:.4g} alpha {:.4g} mean_q {:.4g} lag {:.2f} version {}",
         m.updates(), m.updates_per_s(), m.replay_size(), m.ingest_per_s(), m.rejected(),
-        m.dropped(), m.critic_loss(), m.actor_loss(), m.alpha(), m.mean_q(), m.mean_policy_lag(),
-        m.policy_version());
+        m.malformed(), m.dropped(), m.critic_loss(), m.actor_loss(), m.alpha(), m.mean_q(),
+        m.mean_policy_lag(), m.policy_version());
     if (on_metrics) on_metrics(m);
   }
   return updated;
@@ -203,6 +204,8 @@ mtc::v1::LearnerMetrics LearnerService::TakeMetrics() {
   m.set_mean_policy_lag(lag_n > 0 ? (c.lag_sum - last_lag_sum_) / static_cast<double>(lag_n) : 0);
   m.set_mean_reward(lag_n > 0 ? (c.reward_sum - last_reward_sum_) / static_cast<double>(lag_n) : 0);
   m.set_policy_version(version_);
+  m.set_malformed(malformed());
+  m.set_rejected_batches(c.rejected_batches);
   last_metrics_time_ = transport::Clock::now();
   last_metrics_updates_ = m.updates();
   last_metrics_inserted_ = c.inserted_total;

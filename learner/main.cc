@@ -52,7 +52,8 @@ int main(int argc, char** argv) {
       "and policy. SAC defaults are the paper's (Table II).");
   flags.Add("bind-host", "127.0.0.1", "interface the three sockets bind (tcp://HOST:*)");
   flags.Add("endpoints-file", "", "also write the endpoints JSON here (atomically)");
-  flags.Add("max-updates", "0", "stop after this many gradient updates (0: no limit)");
+  flags.Add("max-updates", "0",
+            "stop at this many gradient updates in total, resumed ones included (0: no limit)");
   flags.Add("max-wall-s", "0", "stop after this many seconds (0: no limit)");
   flags.Add("policy-out", "", "write the final policy (binary mtc.v1.PolicyWeights) here");
   flags.Add("checkpoint-dir", "", "write checkpoints (ckpt-<updates>.pb) into this directory");

@@ -36,6 +36,14 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   opt.checkpoint_dir = (fs::path(work.artifact_dir()) / "checkpoints").string();
   opt.policy_out = (fs::path(work.artifact_dir()) / "policy.pb").string();
   opt.metrics_every_s = 2;
+  // Freshness over completeness for jobs: with "block", the ZeroMQ queues
+  // between workers and learner fill up and the transitions that reach the
+  // replay are minutes old (measured: a mean policy lag of ~145 versions,
+  // ~12 minutes, with 2 workers and a 256x256 learner on 2 cores). "drop"
+  // keeps the queues empty and inserts the newest transitions the limiter
+  // admits. A job can still ask for "block" in TrainSpec.sac.flood_policy.
+  if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("drop");
+  opt.hwm = 64;
   if (!work.checkpoint_path().empty()) {
     auto cp = LoadCheckpoint(work.checkpoint_path());
     if (!cp.ok()) {

@@ -210,7 +210,10 @@ TEST(LearnerServiceTest, BadTransitionsAreRejectedAndCountedWithoutTouchingRepla
   EXPECT_EQ(svc->trainer().counters().rejected, 10u + 11 + 12 + 13 + 14);
   EXPECT_EQ(svc->trainer().counters().rejected_batches, 5u);
   EXPECT_EQ(svc->malformed(), 2u);
-  EXPECT_EQ(svc->TakeMetrics().rejected(), 60u);
+  const auto m = svc->TakeMetrics();
+  EXPECT_EQ(m.rejected(), 60u);
+  EXPECT_EQ(m.rejected_batches(), 5u);
+  EXPECT_EQ(m.malformed(), 2u);
 }
 
 TEST(LearnerServiceTest, FloodPolicyDropCountsAndBlockKeepsRatio) {
