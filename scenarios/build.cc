@@ -73,8 +73,9 @@ struct Context {
 
 std::string BuildKey(const Context& ctx, const TopologyInput& in, const std::string& source_sha) {
   std::string material = std::string(kPipelineVersion) + "\n" + source_sha + "\n" +
-                         NetconvertOptionsString() + "\n" + ctx.sumo_version + "\n" + in.source_label +
-                         "\n" + in.country + "\n" + BoundsText(in.geo_bounds) + "\n";
+                         NetconvertOptionsString() + "\n" + ctx.sumo_version + "\n" +
+                         in.source_label + "\n" + in.country + "\n" + BoundsText(in.geo_bounds) +
+                         "\n";
   for (uint32_t d : ctx.options.demands) material += std::to_string(d) + ",";
   return Sha256Hex(material);
 }
@@ -98,7 +99,8 @@ std::optional<mtc::v1::TopologyBuild> Reusable(const Context& ctx, const std::st
 
 // Builds one topology into a private temporary directory, then moves it into
 // place. On failure the temporary directory is removed.
-StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInput& in, bool* reused) {
+StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInput& in,
+                                          bool* reused) {
   auto start = std::chrono::steady_clock::now();
   *reused = false;
   const std::string& what = in.source.files.empty() ? in.id : in.source.files.back();
@@ -109,7 +111,8 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
   auto source_sha = SourceSha256(in.source);
   if (!source_sha.ok()) return source_sha.status();
   if (!in.expected_sha256.empty() && *source_sha != in.expected_sha256) {
-    return DataLoss(what + ": sha256 " + *source_sha + " differs from the manifest's " + in.expected_sha256);
+    return DataLoss(what + ": sha256 " + *source_sha + " differs from the manifest's " +
+                    in.expected_sha256);
   }
   std::string key = BuildKey(ctx, in, *source_sha);
   if (!ctx.options.force) {
@@ -142,10 +145,13 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
                     ctx.sumo_version + "\n# topology " + in.id + ", source sha256 " + *source_sha +
                     "\n# netconvert options: " + NetconvertOptionsString() + "\n";
   const std::string net_tmp = (tmp / "topology" / kNetFile).string();
-  if (Status st = ImportNetwork(ctx.tools, in.source, net_tmp, &log, ctx.options.tool_timeout_s); !st.ok())
+  if (Status st = ImportNetwork(ctx.tools, in.source, net_tmp, &log, ctx.options.tool_timeout_s);
+      !st.ok())
     return fail(st);
   auto net = ReadNetwork(net_tmp);
-  if (!net.ok()) return fail(Status(net.status().code(), what + ": imported network: " + net.status().message()));
+  if (!net.ok())
+    return fail(
+        Status(net.status().code(), what + ": imported network: " + net.status().message()));
   TopologyHints hints;
   hints.geo_bounds = geo;
   hints.country = in.country;
@@ -178,7 +184,8 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
     dopts.veh_per_hour = demand;
     dopts.seed = ScenarioSeed(sid);
     dopts.timeout_s = ctx.options.tool_timeout_s;
-    auto demand_result = GenerateDemand(ctx.tools, net_tmp, (sdir / kRouteFile).string(), dopts, &log);
+    auto demand_result =
+        GenerateDemand(ctx.tools, net_tmp, (sdir / kRouteFile).string(), dopts, &log);
     if (!demand_result.ok()) return fail(demand_result.status());
     auto route_sha = Sha256File((sdir / kRouteFile).string());
     if (!route_sha.ok()) return fail(route_sha.status());
@@ -197,11 +204,14 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
     s->set_sumo_version(ctx.sumo_version);
     s->set_netconvert_options(NetconvertOptionsString());
     s->set_dir("scenarios/" + sid);
-    if (Status st = WriteFileAtomic((sdir / kScenarioFile).string(), ToJson(*s)); !st.ok()) return fail(st);
+    if (Status st = WriteFileAtomic((sdir / kScenarioFile).string(), ToJson(*s)); !st.ok())
+      return fail(st);
   }
   build.set_build_seconds(Seconds(start));
-  if (Status st = WriteFileAtomic((tmp / "topology" / kBuildLog).string(), log); !st.ok()) return fail(st);
-  if (Status st = WriteFileAtomic((tmp / "topology" / kTopologyFile).string(), ToJson(build)); !st.ok())
+  if (Status st = WriteFileAtomic((tmp / "topology" / kBuildLog).string(), log); !st.ok())
+    return fail(st);
+  if (Status st = WriteFileAtomic((tmp / "topology" / kTopologyFile).string(), ToJson(build));
+      !st.ok())
     return fail(st);
 
   // Commit: the old topology goes first (so that an interrupted commit is
@@ -215,10 +225,14 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
     fs::path final_dir = out / s.dir();
     fs::remove_all(final_dir, ec);
     fs::rename(tmp / "scenarios" / s.id(), final_dir, ec);
-    if (ec) return fail(Unavailable("cannot move " + s.id() + " into " + final_dir.string() + ": " + ec.message()));
+    if (ec)
+      return fail(Unavailable("cannot move " + s.id() + " into " + final_dir.string() + ": " +
+                              ec.message()));
   }
   fs::rename(tmp / "topology", topo_dir, ec);
-  if (ec) return fail(Unavailable("cannot move topology into " + topo_dir.string() + ": " + ec.message()));
+  if (ec)
+    return fail(
+        Unavailable("cannot move topology into " + topo_dir.string() + ": " + ec.message()));
   fs::remove_all(tmp, ec);
   return build;
 }
@@ -250,8 +264,8 @@ class Progress {
     bar.front() = '[';
     bar.back() = ']';
     std::fill(bar.begin() + 1, bar.begin() + 1 + filled, '#');
-    std::fprintf(stderr, "%s%s %zu/%zu %-8s %s%s", tty_ ? "\r\033[K" : "", bar.c_str(), done_, total_,
-                 outcome, id.c_str(), tty_ ? "" : "\n");
+    std::fprintf(stderr, "%s%s %zu/%zu %-8s %s%s", tty_ ? "\r\033[K" : "", bar.c_str(), done_,
+                 total_, outcome, id.c_str(), tty_ ? "" : "\n");
     if (tty_ && done_ == total_) std::fprintf(stderr, "\n");
     std::fflush(stderr);
   }
@@ -264,9 +278,9 @@ class Progress {
 
 // Split per topology: the given one, else stratified by computed category
 // (per category, the lowest-ranked by sha256(id) go to test).
-std::map<std::string, mtc::v1::Split> AssignSplits(const std::vector<const TopologyInput*>& inputs,
-                                                   const std::vector<mtc::v1::TopologyBuild>& builds,
-                                                   const BuildOptions& options) {
+std::map<std::string, mtc::v1::Split> AssignSplits(
+    const std::vector<const TopologyInput*>& inputs,
+    const std::vector<mtc::v1::TopologyBuild>& builds, const BuildOptions& options) {
   std::map<std::string, mtc::v1::Split> split;
   std::map<int, std::vector<std::pair<std::string, std::string>>> by_category;  // hash, id
   for (size_t i = 0; i < builds.size(); ++i) {
@@ -300,7 +314,8 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   if (options.out_dir.empty()) return InvalidArgument("--out: no output directory");
   if (options.demands.empty()) return InvalidArgument("--demands: no demand level");
   if (options.split_policy != "manifest" && options.split_policy != "hash") {
-    return InvalidArgument("--split: expected manifest or hash, got '" + options.split_policy + "'");
+    return InvalidArgument("--split: expected manifest or hash, got '" + options.split_policy +
+                           "'");
   }
   std::set<std::string> ids;
   for (const auto& in : inputs) {
@@ -338,7 +353,8 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
       progress.Done(inputs[i].id, r.ok() ? (was_reused ? "reused" : "built") : "REJECTED");
     }
   };
-  int jobs = options.jobs > 0 ? options.jobs : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  int jobs = options.jobs > 0 ? options.jobs
+                              : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   jobs = std::min<int>(jobs, static_cast<int>(std::max<size_t>(1, inputs.size())));
   std::vector<std::thread> pool;
   for (int j = 0; j < jobs; ++j) pool.emplace_back(work);
@@ -351,7 +367,8 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   for (size_t i = 0; i < inputs.size(); ++i) {
     if (!results[i]) {
       summary.rejections.push_back(
-          {inputs[i].id, inputs[i].source.files.empty() ? "" : inputs[i].source.files.back(), errors[i]});
+          {inputs[i].id, inputs[i].source.files.empty() ? "" : inputs[i].source.files.back(),
+           errors[i]});
       continue;
     }
     (reused[i] ? summary.reused : summary.built)++;
@@ -395,7 +412,8 @@ StatusOr<std::vector<TopologyInput>> BenchmarkInputs(const BenchmarkOptions& opt
   std::vector<TopologyInput> inputs;
   std::error_code ec;
   if (options.osm_dir.empty()) return InvalidArgument("--osm-dir: no map directory");
-  if (!fs::is_directory(options.osm_dir, ec)) return NotFound(options.osm_dir + ": no such directory");
+  if (!fs::is_directory(options.osm_dir, ec))
+    return NotFound(options.osm_dir + ": no such directory");
   auto id_of = [](const std::string& file) {
     for (const char* ext : {".net.xml", ".osm"}) {
       std::string e = ext;
@@ -406,7 +424,7 @@ StatusOr<std::vector<TopologyInput>> BenchmarkInputs(const BenchmarkOptions& opt
   };
   auto kind_of = [](const std::string& file) {
     return file.size() > 8 && file.compare(file.size() - 8, 8, ".net.xml") == 0 ? SourceKind::kNet
-                                                                                  : SourceKind::kOsm;
+                                                                                : SourceKind::kOsm;
   };
   if (!options.manifest_path.empty()) {
     auto rows = ReadManifest(options.manifest_path);
@@ -416,7 +434,8 @@ StatusOr<std::vector<TopologyInput>> BenchmarkInputs(const BenchmarkOptions& opt
       in.id = id_of(r.file);
       if (in.id.empty()) {
         return InvalidArgument(options.manifest_path + ":" + std::to_string(r.line) +
-                               ": column 'file': expected a .osm or .net.xml name, got '" + r.file + "'");
+                               ": column 'file': expected a .osm or .net.xml name, got '" + r.file +
+                               "'");
       }
       in.source = {kind_of(r.file), {(fs::path(options.osm_dir) / r.file).string()}};
       in.split = r.split;
@@ -444,12 +463,14 @@ StatusOr<std::vector<TopologyInput>> BenchmarkInputs(const BenchmarkOptions& opt
     try {
       re = std::regex(options.only_regex);
     } catch (const std::regex_error& e) {
-      return InvalidArgument("--only: bad regular expression '" + options.only_regex + "': " + e.what());
+      return InvalidArgument("--only: bad regular expression '" + options.only_regex +
+                             "': " + e.what());
     }
     std::erase_if(inputs, [&](const TopologyInput& in) { return !std::regex_search(in.id, re); });
   }
   if (options.limit > 0 && inputs.size() > options.limit) inputs.resize(options.limit);
-  if (inputs.empty()) return InvalidArgument("no map selected (check --manifest, --osm-dir and --only)");
+  if (inputs.empty())
+    return InvalidArgument("no map selected (check --manifest, --osm-dir and --only)");
   return inputs;
 }
 
@@ -464,8 +485,9 @@ std::string FormatSummary(const BuildSummary& s) {
   std::snprintf(buf, sizeof(buf),
                 "%zu topologies: %zu built, %zu unchanged, %zu rejected; %zu scenarios (%zu train, "
                 "%zu test) in %.1f s\ncatalog: %s\n",
-                s.topologies, s.built, s.reused, s.rejections.size(), s.scenarios, s.train_scenarios,
-                s.test_scenarios, s.wall_s, s.catalog_path.empty() ? "(none written)" : s.catalog_path.c_str());
+                s.topologies, s.built, s.reused, s.rejections.size(), s.scenarios,
+                s.train_scenarios, s.test_scenarios, s.wall_s,
+                s.catalog_path.empty() ? "(none written)" : s.catalog_path.c_str());
   std::string out = buf;
   for (const auto& r : s.rejections) out += "rejected " + r.topology_id + ": " + r.reason + "\n";
   return out;

@@ -24,27 +24,27 @@ namespace mtc::scenarios {
 
 // One map to build.
 struct TopologyInput {
-  std::string id;                  // topology id: the file name without extension
+  std::string id;  // topology id: the file name without extension
   MapSource source;
   mtc::v1::Split split = mtc::v1::SPLIT_UNSPECIFIED;  // as given (manifest); may be empty
-  std::string source_label;        // upstream category label
+  std::string source_label;                           // upstream category label
   std::string country;
   std::optional<mtc::v1::Bounds> geo_bounds;
-  std::string expected_sha256;     // manifest checksum; empty = not checked
+  std::string expected_sha256;  // manifest checksum; empty = not checked
 };
 
 struct BuildOptions {
   std::string out_dir;
   std::vector<uint32_t> demands = {400, 1000, 3000, 5000};
-  int jobs = 0;                    // parallel topologies; 0 = number of cores
-  bool force = false;              // rebuild even when unchanged
+  int jobs = 0;        // parallel topologies; 0 = number of cores
+  bool force = false;  // rebuild even when unchanged
   // "manifest": each input's own split, the rest by "hash"; "hash": a
   // deterministic split stratified by computed category (stable across
   // rebuilds: ranks by sha256 of the topology id).
   std::string split_policy = "manifest";
   double test_fraction = 0.16;
   double tool_timeout_s = 300;
-  bool progress = false;           // progress bar on stderr
+  bool progress = false;  // progress bar on stderr
 };
 
 struct Rejection {
@@ -52,12 +52,12 @@ struct Rejection {
 };
 
 struct BuildSummary {
-  size_t topologies = 0;           // inputs considered
+  size_t topologies = 0;  // inputs considered
   size_t built = 0, reused = 0;
   std::vector<Rejection> rejections;
   size_t scenarios = 0, train_scenarios = 0, test_scenarios = 0;
   double wall_s = 0;
-  std::string catalog_path;        // empty when no catalog was written (nothing built)
+  std::string catalog_path;  // empty when no catalog was written (nothing built)
 };
 
 // Builds `inputs` into options.out_dir and writes its catalog.json with the
@@ -70,10 +70,10 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
 
 struct BenchmarkOptions {
   BuildOptions build;
-  std::string manifest_path;       // empty: every *.osm / *.net.xml in osm_dir
+  std::string manifest_path;  // empty: every *.osm / *.net.xml in osm_dir
   std::string osm_dir;
-  std::string only_regex;          // keep topology ids matching (std::regex_search)
-  size_t limit = 0;                // first N (by id) after --only; 0 = all
+  std::string only_regex;  // keep topology ids matching (std::regex_search)
+  size_t limit = 0;        // first N (by id) after --only; 0 = all
 };
 
 // The inputs a manifest (or a directory) describes, filtered by only/limit.

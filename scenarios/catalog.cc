@@ -24,7 +24,8 @@ std::string ToJson(const google::protobuf::Message& message) {
   return out;
 }
 
-Status FromJson(const std::string& json, google::protobuf::Message* message, const std::string& path) {
+Status FromJson(const std::string& json, google::protobuf::Message* message,
+                const std::string& path) {
   google::protobuf::util::JsonParseOptions opts;
   opts.ignore_unknown_fields = false;
   auto st = google::protobuf::util::JsonStringToMessage(json, message, opts);
@@ -46,11 +47,15 @@ std::string ScenarioDir(const std::string& catalog_dir, const mtc::v1::Scenario&
 }
 
 std::string NetPath(const std::string& catalog_dir, const mtc::v1::Scenario& scenario) {
-  return (fs::path(ScenarioDir(catalog_dir, scenario)) / scenario.net_path()).lexically_normal().string();
+  return (fs::path(ScenarioDir(catalog_dir, scenario)) / scenario.net_path())
+      .lexically_normal()
+      .string();
 }
 
 std::string RoutePath(const std::string& catalog_dir, const mtc::v1::Scenario& scenario) {
-  return (fs::path(ScenarioDir(catalog_dir, scenario)) / scenario.route_path()).lexically_normal().string();
+  return (fs::path(ScenarioDir(catalog_dir, scenario)) / scenario.route_path())
+      .lexically_normal()
+      .string();
 }
 
 StatusOr<mtc::v1::ScenarioCatalog> LoadCatalog(const std::string& dir) {
@@ -115,7 +120,8 @@ std::vector<mtc::v1::Scenario> Select(const mtc::v1::ScenarioCatalog& catalog,
 Status ValidateSelector(const mtc::v1::ScenarioCatalog& catalog,
                         const mtc::v1::ScenarioSelector& selector) {
   if (!selector.split().empty() && ParseSplit(selector.split()) == mtc::v1::SPLIT_UNSPECIFIED) {
-    return InvalidArgument("selector.split: expected train, test or empty, got '" + selector.split() + "'");
+    return InvalidArgument("selector.split: expected train, test or empty, got '" +
+                           selector.split() + "'");
   }
   if (!selector.category().empty() &&
       ParseCategory(selector.category()) == mtc::v1::TOPOLOGY_CATEGORY_UNSPECIFIED) {

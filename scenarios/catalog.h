@@ -46,7 +46,8 @@ std::string RoutePath(const std::string& catalog_dir, const mtc::v1::Scenario& s
 
 // Protobuf JSON helpers (the format of every *.json file of a catalog).
 std::string ToJson(const google::protobuf::Message& message);
-Status FromJson(const std::string& json, google::protobuf::Message* message, const std::string& path);
+Status FromJson(const std::string& json, google::protobuf::Message* message,
+                const std::string& path);
 // ReadFile + FromJson.
 Status ReadJsonFile(const std::string& path, google::protobuf::Message* message);
 

@@ -1,10 +1,9 @@
 #include "scenarios/demand.h"
 
-#include <pugixml.hpp>
-
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <pugixml.hpp>
 
 #include "scenarios/subprocess.h"
 
@@ -52,19 +51,44 @@ StatusOr<DemandResult> GenerateDemand(const SumoTools& tools, const std::string&
   result.period_s = 3600.0 / asked;
   std::string what = net_path + " at " + std::to_string(options.veh_per_hour) + " veh/h";
   for (result.attempts = 1; result.attempts <= 3; ++result.attempts) {
-    std::vector<std::string> trips = {
-        tools.python, tools.random_trips, "--net-file", net_path, "--output-trip-file", trips_path,
-        "--fringe-factor", "max", "--period", Fixed(result.period_s, 6),
-        "--begin", Fixed(options.begin_s, 1), "--end", Fixed(options.end_s, 1),
-        "--seed", std::to_string(options.seed), "--vclass", "passenger",
-        "--trip-attributes", "departLane=\"best\" departSpeed=\"max\""};
+    std::vector<std::string> trips = {tools.python,
+                                      tools.random_trips,
+                                      "--net-file",
+                                      net_path,
+                                      "--output-trip-file",
+                                      trips_path,
+                                      "--fringe-factor",
+                                      "max",
+                                      "--period",
+                                      Fixed(result.period_s, 6),
+                                      "--begin",
+                                      Fixed(options.begin_s, 1),
+                                      "--end",
+                                      Fixed(options.end_s, 1),
+                                      "--seed",
+                                      std::to_string(options.seed),
+                                      "--vclass",
+                                      "passenger",
+                                      "--trip-attributes",
+                                      "departLane=\"best\" departSpeed=\"max\""};
     AppendCommand(log, trips);
     auto t = RunTool(what + ": randomTrips", trips, popts);
     if (!t.ok()) return t.status();
-    std::vector<std::string> route = {tools.duarouter, "--net-file", net_path, "--route-files",
-                                      trips_path, "--output-file", route_path, "--ignore-errors",
-                                      "true", "--seed", std::to_string(options.seed),
-                                      "--no-step-log", "true", "--no-warnings", "true"};
+    std::vector<std::string> route = {tools.duarouter,
+                                      "--net-file",
+                                      net_path,
+                                      "--route-files",
+                                      trips_path,
+                                      "--output-file",
+                                      route_path,
+                                      "--ignore-errors",
+                                      "true",
+                                      "--seed",
+                                      std::to_string(options.seed),
+                                      "--no-step-log",
+                                      "true",
+                                      "--no-warnings",
+                                      "true"};
     AppendCommand(log, route);
     auto r = RunTool(what + ": duarouter", route, popts);
     if (!r.ok()) return r.status();

@@ -16,14 +16,14 @@ struct DemandOptions {
   uint64_t seed = 1;
   double begin_s = 0;
   double end_s = 3600;
-  double tolerance = 0.05;      // |realized - asked| / asked
-  double timeout_s = 300;       // per tool run
+  double tolerance = 0.05;  // |realized - asked| / asked
+  double timeout_s = 300;   // per tool run
 };
 
 struct DemandResult {
-  double realized_veh_h = 0;    // vehicles in the route file per hour
+  double realized_veh_h = 0;  // vehicles in the route file per hour
   uint32_t vehicles = 0;
-  double period_s = 0;          // randomTrips -p used (after corrections)
+  double period_s = 0;  // randomTrips -p used (after corrections)
   int attempts = 0;
 };
 

@@ -51,21 +51,27 @@ Status HttpGet(const std::string& url, const std::string& path, double timeout_s
     }
   }
   freeaddrinfo(found);
-  if (fd < 0) return Unavailable(url + ": cannot connect to " + authority + ": " + std::strerror(errno));
+  if (fd < 0)
+    return Unavailable(url + ": cannot connect to " + authority + ": " + std::strerror(errno));
   std::string request = "GET " + target + " HTTP/1.0\r\nHost: " + authority +
                         "\r\nUser-Agent: mtc-scenarios\r\nConnection: close\r\n\r\n";
-  if (send(fd, request.data(), request.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(request.size())) {
+  if (send(fd, request.data(), request.size(), MSG_NOSIGNAL) !=
+      static_cast<ssize_t>(request.size())) {
     close(fd);
     return Unavailable(url + ": send failed: " + std::strerror(errno));
   }
   std::string response;
-  auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<int64_t>(timeout_s * 1000));
+  auto deadline = std::chrono::steady_clock::now() +
+                  std::chrono::milliseconds(static_cast<int64_t>(timeout_s * 1000));
   char buf[1 << 16];
   for (;;) {
-    auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now()).count();
+    auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+                    deadline - std::chrono::steady_clock::now())
+                    .count();
     if (left <= 0) {
       close(fd);
-      return Unavailable(url + ": timed out after " + std::to_string(static_cast<int>(timeout_s)) + " s");
+      return Unavailable(url + ": timed out after " + std::to_string(static_cast<int>(timeout_s)) +
+                         " s");
     }
     pollfd p{fd, POLLIN, 0};
     if (poll(&p, 1, static_cast<int>(left)) <= 0) continue;
@@ -116,7 +122,8 @@ StatusOr<DownloadSummary> DownloadMaps(const std::vector<ManifestRow>& rows,
   if (!plain_http) {
     auto probe = RunProcess({curl, "--version"});
     if (!probe.ok() || probe->exit_code != 0) {
-      return FailedPrecondition("curl not found, needed for " + base + " (install curl or set MTC_CURL)");
+      return FailedPrecondition("curl not found, needed for " + base +
+                                " (install curl or set MTC_CURL)");
     }
   }
   while (!base.empty() && base.back() == '/') base.pop_back();
@@ -144,9 +151,10 @@ StatusOr<DownloadSummary> DownloadMaps(const std::vector<ManifestRow>& rows,
       if (plain_http) {
         last = HttpGet(url, partial.string(), options.timeout_s);
       } else {
-        auto r = RunTool(url, {curl, "--fail", "--silent", "--show-error", "--location", "--max-time",
-                               std::to_string(static_cast<int>(options.timeout_s)), "--output",
-                               partial.string(), url},
+        auto r = RunTool(url,
+                         {curl, "--fail", "--silent", "--show-error", "--location", "--max-time",
+                          std::to_string(static_cast<int>(options.timeout_s)), "--output",
+                          partial.string(), url},
                          popts);
         last = r.ok() ? Status::Ok() : r.status();
       }

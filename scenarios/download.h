@@ -21,9 +21,9 @@ inline constexpr const char* kDefaultBaseUrl =
 
 struct DownloadOptions {
   std::string base_url = kDefaultBaseUrl;
-  std::string out_dir;          // files land as <out_dir>/<row.file>
-  double timeout_s = 120;       // per file
-  int retries = 2;              // extra tries per file on transfer errors
+  std::string out_dir;     // files land as <out_dir>/<row.file>
+  double timeout_s = 120;  // per file
+  int retries = 2;         // extra tries per file on transfer errors
 };
 
 struct DownloadSummary {

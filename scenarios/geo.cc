@@ -6,8 +6,8 @@
 namespace mtc::scenarios {
 
 Point LonLatToUtm(double lon, double lat, int zone, bool south) {
-  constexpr double kA = 6378137.0;               // WGS84 semi-major axis
-  constexpr double kF = 1.0 / 298.257223563;     // WGS84 flattening
+  constexpr double kA = 6378137.0;            // WGS84 semi-major axis
+  constexpr double kF = 1.0 / 298.257223563;  // WGS84 flattening
   constexpr double kK0 = 0.9996;
   constexpr double kDeg = M_PI / 180.0;
   const double e2 = kF * (2 - kF);
@@ -20,10 +20,10 @@ Point LonLatToUtm(double lon, double lat, int zone, bool south) {
   const double t = tan_phi * tan_phi;
   const double c = ep2 * cos_phi * cos_phi;
   const double a = cos_phi * (lon * kDeg - lambda0);
-  const double m =
-      kA * ((1 - e2 / 4 - 3 * e4 / 64 - 5 * e6 / 256) * phi -
-            (3 * e2 / 8 + 3 * e4 / 32 + 45 * e6 / 1024) * std::sin(2 * phi) +
-            (15 * e4 / 256 + 45 * e6 / 1024) * std::sin(4 * phi) - (35 * e6 / 3072) * std::sin(6 * phi));
+  const double m = kA * ((1 - e2 / 4 - 3 * e4 / 64 - 5 * e6 / 256) * phi -
+                         (3 * e2 / 8 + 3 * e4 / 32 + 45 * e6 / 1024) * std::sin(2 * phi) +
+                         (15 * e4 / 256 + 45 * e6 / 1024) * std::sin(4 * phi) -
+                         (35 * e6 / 3072) * std::sin(6 * phi));
   const double a2 = a * a, a3 = a2 * a, a4 = a3 * a, a5 = a4 * a, a6 = a5 * a;
   Point p;
   p.x = kK0 * n * (a + (1 - t + c) * a3 / 6 + (5 - 18 * t + t * t + 72 * c - 58 * ep2) * a5 / 120) +

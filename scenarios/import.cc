@@ -1,9 +1,8 @@
 #include "scenarios/import.h"
 
-#include <pugixml.hpp>
-
 #include <algorithm>
 #include <cstring>
+#include <pugixml.hpp>
 #include <set>
 
 #include "common/file_util.h"
@@ -16,28 +15,27 @@ namespace {
 // for passenger access; service roads included).
 const std::set<std::string>& DrivableHighways() {
   static const std::set<std::string> kHighways = {
-      "motorway",      "motorway_link", "trunk",        "trunk_link",   "primary",
-      "primary_link",  "secondary",     "secondary_link", "tertiary",   "tertiary_link",
-      "unclassified",  "residential",   "living_street", "service",     "road"};
+      "motorway",     "motorway_link", "trunk",          "trunk_link", "primary",
+      "primary_link", "secondary",     "secondary_link", "tertiary",   "tertiary_link",
+      "unclassified", "residential",   "living_street",  "service",    "road"};
   return kHighways;
 }
 
 size_t LineOf(const std::string& text, size_t offset) {
   offset = std::min(offset, text.size());
-  return 1 + static_cast<size_t>(std::count(text.begin(), text.begin() + static_cast<long>(offset), '\n'));
+  return 1 + static_cast<size_t>(
+                 std::count(text.begin(), text.begin() + static_cast<long>(offset), '\n'));
 }
 
 }  // namespace
 
 const std::vector<std::string>& NetconvertOptions() {
   static const std::vector<std::string> kOptions = {
-      "--keep-edges.by-vclass", "passenger",  // passenger roads only
-      "--remove-edges.isolated", "true",
-      "--roundabouts.guess", "true",
-      "--junctions.join", "true",
-      "--no-turnarounds", "true",
-      "--tls.default-type", "static",        // signals as static programs (the TL variant)
-      "--tls.discard-simple", "false",
+      "--keep-edges.by-vclass",  "passenger",  // passenger roads only
+      "--remove-edges.isolated", "true",      "--roundabouts.guess", "true",
+      "--junctions.join",        "true",      "--no-turnarounds",    "true",
+      "--tls.default-type",      "static",  // signals as static programs (the TL variant)
+      "--tls.discard-simple",    "false",
   };
   return kOptions;
 }
@@ -65,8 +63,8 @@ StatusOr<std::optional<mtc::v1::Bounds>> ValidateOsm(const std::string& path) {
   }
   pugi::xml_node osm = doc.child("osm");
   if (!osm) {
-    return InvalidArgument(path + ": root element is <" + std::string(doc.document_element().name()) +
-                           ">, not <osm>");
+    return InvalidArgument(path + ": root element is <" +
+                           std::string(doc.document_element().name()) + ">, not <osm>");
   }
   size_t drivable = 0;
   for (pugi::xml_node way : osm.children("way")) {
@@ -78,7 +76,8 @@ StatusOr<std::optional<mtc::v1::Bounds>> ValidateOsm(const std::string& path) {
       }
     }
   }
-  if (drivable == 0) return InvalidArgument(path + ": no drivable roads (no way with a car highway tag)");
+  if (drivable == 0)
+    return InvalidArgument(path + ": no drivable roads (no way with a car highway tag)");
   std::optional<mtc::v1::Bounds> bounds;
   if (pugi::xml_node b = osm.child("bounds")) {
     mtc::v1::Bounds out;

@@ -88,17 +88,19 @@ int ReportBuild(const mtc::StatusOr<BuildSummary>& summary) {
 }
 
 int Build(int argc, char** argv) {
-  mtc::Flags flags(kProgram, "mtc-scenarios build --manifest CSV --osm-dir DIR --out DIR [options]",
-                   "Builds every map of the manifest (or every *.osm / *.net.xml of --osm-dir) into a "
-                   "scenario catalog: netconvert, topology statistics, four demand levels, catalog.json. "
-                   "Unchanged topologies are not rebuilt; each topology is built atomically. Exit 3 "
-                   "when some maps were rejected (the catalog holds the rest).");
+  mtc::Flags flags(
+      kProgram, "mtc-scenarios build --manifest CSV --osm-dir DIR --out DIR [options]",
+      "Builds every map of the manifest (or every *.osm / *.net.xml of --osm-dir) into a "
+      "scenario catalog: netconvert, topology statistics, four demand levels, catalog.json. "
+      "Unchanged topologies are not rebuilt; each topology is built atomically. Exit 3 "
+      "when some maps were rejected (the catalog holds the rest).");
   std::string bench = BenchmarkDir();
   flags.Add("manifest", bench + "/MANIFEST.csv", "benchmark manifest (empty: no manifest)");
   flags.Add("osm-dir", bench + "/osm", "directory of the map files");
   flags.Add("only", "", "build only topology ids matching this regular expression");
   flags.Add("limit", "0", "build only the first N topologies (by id), 0 = all");
-  flags.Add("split", "manifest", "train/test split: manifest (the manifest's) or hash (stratified, deterministic)");
+  flags.Add("split", "manifest",
+            "train/test split: manifest (the manifest's) or hash (stratified, deterministic)");
   flags.Add("test-fraction", "0.16", "share of topologies per category in test, for --split hash");
   AddBuildFlags(flags, "400,1000,3000,5000");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
@@ -135,7 +137,8 @@ int Import(int argc, char** argv) {
   if (!inputs.ok()) return Fail(inputs.status());
   std::vector<TopologyInput> one;
   for (auto& in : *inputs)
-    if (!in.source.files.empty() && fs::path(in.source.files[0]).filename() == p.filename()) one.push_back(in);
+    if (!in.source.files.empty() && fs::path(in.source.files[0]).filename() == p.filename())
+      one.push_back(in);
   if (one.empty()) return Fail(mtc::NotFound(map + ": no such .osm or .net.xml file"));
   one[0].split = ParseSplit(flags.Get("split"));
   auto summary = BuildTopologies(one, o);
@@ -147,11 +150,13 @@ int Import(int argc, char** argv) {
 }
 
 int Synth(int argc, char** argv) {
-  mtc::Flags flags(kProgram, "mtc-scenarios synth --out DIR [--topologies SPEC,...] [options]",
-                   "Builds synthetic k-leg intersections and roundabouts (plain XML compiled with "
-                   "netconvert) through the benchmark pipeline. SPEC is KIND:LEGS[:LANES][:SPLIT][:tl], "
-                   "e.g. roundabout:5:1:test.");
-  flags.Add("topologies", "intersection:4:1:train,roundabout:4:1:train,intersection:3:1:test,roundabout:4:2:test",
+  mtc::Flags flags(
+      kProgram, "mtc-scenarios synth --out DIR [--topologies SPEC,...] [options]",
+      "Builds synthetic k-leg intersections and roundabouts (plain XML compiled with "
+      "netconvert) through the benchmark pipeline. SPEC is KIND:LEGS[:LANES][:SPLIT][:tl], "
+      "e.g. roundabout:5:1:test.");
+  flags.Add("topologies",
+            "intersection:4:1:train,roundabout:4:1:train,intersection:3:1:test,roundabout:4:2:test",
             "comma-separated specs");
   AddBuildFlags(flags, "1000,3000");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
@@ -169,12 +174,14 @@ int Synth(int argc, char** argv) {
 }
 
 int Stats(int argc, char** argv) {
-  mtc::Flags flags(kProgram, "mtc-scenarios stats --catalog DIR [--png FILE] [--markdown FILE]",
-                   "Prints the paper's Table I row and the Fig. 4 distribution (category, legs, lanes) "
-                   "of a catalog as Markdown, and plots the distribution with gnuplot.");
+  mtc::Flags flags(
+      kProgram, "mtc-scenarios stats --catalog DIR [--png FILE] [--markdown FILE]",
+      "Prints the paper's Table I row and the Fig. 4 distribution (category, legs, lanes) "
+      "of a catalog as Markdown, and plots the distribution with gnuplot.");
   flags.Add("catalog", "", "catalog directory (required)");
   flags.Add("png", "", "plot file (default: <catalog>/report/distribution.png)");
-  flags.Add("markdown", "", "also write the Markdown here (default: <catalog>/report/benchmark.md)");
+  flags.Add("markdown", "",
+            "also write the Markdown here (default: <catalog>/report/benchmark.md)");
   flags.Add("name", "mtc", "row label of the Table I row");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
   std::string dir = flags.Get("catalog");
@@ -186,7 +193,8 @@ int Stats(int argc, char** argv) {
   if (!catalog.ok()) return Fail(catalog.status());
   BenchmarkFigures figures = ComputeFigures(*catalog);
   std::string md = FiguresMarkdown(figures, flags.Get("name"));
-  std::string md_path = flags.Get("markdown").empty() ? dir + "/report/benchmark.md" : flags.Get("markdown");
+  std::string md_path =
+      flags.Get("markdown").empty() ? dir + "/report/benchmark.md" : flags.Get("markdown");
   std::string png = flags.Get("png").empty() ? dir + "/report/distribution.png" : flags.Get("png");
   md += "\nPlot: " + png + "\n";
   if (mtc::Status st = mtc::WriteFileAtomic(md_path, md); !st.ok()) return Fail(st);
@@ -196,10 +204,11 @@ int Stats(int argc, char** argv) {
 }
 
 int Download(int argc, char** argv) {
-  mtc::Flags flags(kProgram, "mtc-scenarios download --manifest CSV --out DIR [--base-url URL]",
-                   "Downloads the benchmark maps from their public source (each row's upstream_path "
-                   "under --base-url) and verifies them against the manifest's sha256. Files already "
-                   "present with the right checksum are kept.");
+  mtc::Flags flags(
+      kProgram, "mtc-scenarios download --manifest CSV --out DIR [--base-url URL]",
+      "Downloads the benchmark maps from their public source (each row's upstream_path "
+      "under --base-url) and verifies them against the manifest's sha256. Files already "
+      "present with the right checksum are kept.");
   flags.Add("manifest", BenchmarkDir() + "/MANIFEST.csv", "benchmark manifest");
   flags.Add("out", "", "directory for the maps (required)");
   flags.Add("base-url", kDefaultBaseUrl, "URL the upstream paths are relative to");
@@ -217,19 +226,22 @@ int Download(int argc, char** argv) {
   auto rows = ReadManifest(flags.Get("manifest"));
   if (!rows.ok()) return Fail(rows.status());
   std::string only = flags.Get("only");
-  std::erase_if(*rows, [&](const ManifestRow& r) { return !only.empty() && r.file.find(only) == std::string::npos; });
+  std::erase_if(*rows, [&](const ManifestRow& r) {
+    return !only.empty() && r.file.find(only) == std::string::npos;
+  });
   auto summary = DownloadMaps(*rows, o);
   if (!summary.ok()) return Fail(summary.status());
-  std::cout << summary->downloaded << " downloaded, " << summary->already_present << " already present, "
-            << summary->failures.size() << " failed\n";
+  std::cout << summary->downloaded << " downloaded, " << summary->already_present
+            << " already present, " << summary->failures.size() << " failed\n";
   for (const auto& f : summary->failures) std::cout << "failed " << f << "\n";
   return summary->failures.empty() ? 0 : 3;
 }
 
 int Check(int argc, char** argv) {
-  mtc::Flags flags(kProgram, "mtc-scenarios check --catalog DIR [--steps 300] [options]",
-                   "Loads every selected scenario in the sumo binary and runs it for --steps steps; "
-                   "each must have vehicles entering and leaving. Exit 3 when any fails.");
+  mtc::Flags flags(
+      kProgram, "mtc-scenarios check --catalog DIR [--steps 300] [options]",
+      "Loads every selected scenario in the sumo binary and runs it for --steps steps; "
+      "each must have vehicles entering and leaving. Exit 3 when any fails.");
   flags.Add("catalog", "", "catalog directory (required)");
   flags.Add("steps", "300", "simulation steps (1 s)");
   flags.Add("split", "", "train, test or empty (all)");
@@ -248,7 +260,8 @@ int Check(int argc, char** argv) {
   if (!tools.ok()) return Fail(tools.status());
   auto selected = Select(*catalog, flags.Get("split"), flags.Get("category"), {}, {},
                          static_cast<uint32_t>(flags.GetInt("limit")));
-  std::string work = (fs::temp_directory_path() / ("mtc-check-" + std::to_string(getpid()))).string();
+  std::string work =
+      (fs::temp_directory_path() / ("mtc-check-" + std::to_string(getpid()))).string();
   fs::create_directories(work);
   std::atomic<size_t> next{0}, failed{0};
   std::mutex mu;
@@ -258,8 +271,9 @@ int Check(int argc, char** argv) {
       auto r = CheckScenario(*tools, dir, selected[i], steps, work);
       std::lock_guard<std::mutex> lock(mu);
       if (r.ok()) {
-        std::printf("ok   %-44s entered %5u left %5u waiting %5u teleports %u (%.1f s)\n", selected[i].id().c_str(),
-                    r->inserted, r->arrived, r->waiting, r->teleports, r->wall_s);
+        std::printf("ok   %-44s entered %5u left %5u waiting %5u teleports %u (%.1f s)\n",
+                    selected[i].id().c_str(), r->inserted, r->arrived, r->waiting, r->teleports,
+                    r->wall_s);
       } else {
         ++failed;
         std::printf("FAIL %-44s %s\n", selected[i].id().c_str(), r.status().message().c_str());
@@ -280,7 +294,8 @@ int Check(int argc, char** argv) {
 
 void PrintTopLevelHelp(std::ostream& os) {
   os << "usage: mtc-scenarios COMMAND [options]\n\n"
-        "The mixed-traffic benchmark: real junctions from OpenStreetMap to a SUMO scenario catalog.\n\n"
+        "The mixed-traffic benchmark: real junctions from OpenStreetMap to a SUMO scenario "
+        "catalog.\n\n"
         "commands:\n"
         "  build     build the benchmark (manifest + maps) into a catalog, incrementally\n"
         "  import    build one map file into a catalog\n"

@@ -76,12 +76,14 @@ StatusOr<std::vector<ManifestRow>> ParseManifest(const std::string& text, const 
     if (column.empty()) {
       std::set<std::string> known(ManifestColumns().begin(), ManifestColumns().end());
       for (size_t i = 0; i < f.size(); ++i) {
-        if (!known.count(f[i])) return InvalidArgument(where + ": unknown manifest column '" + f[i] + "'");
+        if (!known.count(f[i]))
+          return InvalidArgument(where + ": unknown manifest column '" + f[i] + "'");
         if (column.count(f[i])) return InvalidArgument(where + ": duplicate column '" + f[i] + "'");
         column[f[i]] = i;
       }
       for (const auto& name : ManifestColumns())
-        if (!column.count(name)) return InvalidArgument(where + ": missing manifest column '" + name + "'");
+        if (!column.count(name))
+          return InvalidArgument(where + ": missing manifest column '" + name + "'");
       width = f.size();
       continue;
     }
@@ -96,10 +98,12 @@ StatusOr<std::vector<ManifestRow>> ParseManifest(const std::string& text, const 
     if (row.file.empty() || row.file.find('/') != std::string::npos) {
       return InvalidArgument(where + ": column 'file': bad file name '" + row.file + "'");
     }
-    if (!files.insert(row.file).second) return InvalidArgument(where + ": duplicate file '" + row.file + "'");
+    if (!files.insert(row.file).second)
+      return InvalidArgument(where + ": duplicate file '" + row.file + "'");
     row.split = ParseSplit(get("split"));
     if (row.split == mtc::v1::SPLIT_UNSPECIFIED) {
-      return InvalidArgument(where + ": column 'split': expected train or test, got '" + get("split") + "'");
+      return InvalidArgument(where + ": column 'split': expected train or test, got '" +
+                             get("split") + "'");
     }
     row.source_category = get("source_category");
     if (row.source_category != "intersection" && row.source_category != "roundabout" &&
@@ -112,7 +116,8 @@ StatusOr<std::vector<ManifestRow>> ParseManifest(const std::string& text, const 
     const char* names[4] = {"minlat", "minlon", "maxlat", "maxlon"};
     for (int i = 0; i < 4; ++i) {
       if (!ParseDouble(get(names[i]), v[i])) {
-        return InvalidArgument(where + ": column '" + names[i] + "': not a number: '" + get(names[i]) + "'");
+        return InvalidArgument(where + ": column '" + names[i] + "': not a number: '" +
+                               get(names[i]) + "'");
       }
     }
     row.bounds.set_min_lat(v[0]);

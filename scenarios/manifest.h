@@ -12,15 +12,15 @@
 namespace mtc::scenarios {
 
 struct ManifestRow {
-  std::string file;             // name under the osm directory
+  std::string file;  // name under the osm directory
   mtc::v1::Split split = mtc::v1::SPLIT_UNSPECIFIED;
   std::string source_category;  // intersection | roundabout | ambiguous
   std::string country;
-  mtc::v1::Bounds bounds;       // geographic part only
+  mtc::v1::Bounds bounds;  // geographic part only
   uint64_t bytes = 0;
   std::string sha256;
   std::string upstream_path;
-  int line = 0;                 // 1-based line in the manifest
+  int line = 0;  // 1-based line in the manifest
 };
 
 // The columns, in the order the benchmark's manifest has them. Every one is

@@ -1,10 +1,9 @@
 #include "scenarios/net_reader.h"
 
-#include <pugixml.hpp>
-
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <pugixml.hpp>
 #include <sstream>
 
 namespace mtc::scenarios {
@@ -97,7 +96,8 @@ StatusOr<Network> ReadNetwork(const std::string& path) {
   }
   for (pugi::xml_node r : net.children("roundabout")) {
     NetRoundabout ra;
-    std::istringstream nodes(r.attribute("nodes").as_string()), edges(r.attribute("edges").as_string());
+    std::istringstream nodes(r.attribute("nodes").as_string()),
+        edges(r.attribute("edges").as_string());
     std::string w;
     while (nodes >> w) ra.nodes.push_back(w);
     while (edges >> w) ra.edges.push_back(w);

@@ -25,12 +25,12 @@ struct NetLane {
 
 struct NetEdge {
   std::string id, from, to;
-  std::vector<NetLane> lanes;      // all lanes, in index order
-  int PassengerLanes() const;      // lanes a passenger car may use
+  std::vector<NetLane> lanes;  // all lanes, in index order
+  int PassengerLanes() const;  // lanes a passenger car may use
 };
 
 struct NetJunction {
-  std::string id, type;            // type: priority, traffic_light, dead_end, ...
+  std::string id, type;  // type: priority, traffic_light, dead_end, ...
   Point position;
   std::vector<Point> shape;
 };
@@ -43,7 +43,7 @@ struct NetLocation {
   Point net_offset;
   double conv_min_x = 0, conv_min_y = 0, conv_max_x = 0, conv_max_y = 0;
   double orig_min_x = 0, orig_min_y = 0, orig_max_x = 0, orig_max_y = 0;  // lon/lat when projected
-  std::string proj_parameter;      // e.g. "+proj=utm +zone=31 ..."; "!" when not projected
+  std::string proj_parameter;  // e.g. "+proj=utm +zone=31 ..."; "!" when not projected
 };
 
 struct Network {
@@ -51,7 +51,7 @@ struct Network {
   std::vector<NetEdge> edges;          // normal edges only (no internal/crossing/walkingarea)
   std::vector<NetJunction> junctions;  // no internal junctions
   std::vector<NetRoundabout> roundabouts;
-  int traffic_lights = 0;              // tlLogic elements
+  int traffic_lights = 0;  // tlLogic elements
   std::map<std::string, size_t> edge_index, junction_index;
 };
 

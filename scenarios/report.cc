@@ -40,13 +40,15 @@ std::string Histogram(const BenchmarkFigures& f,
   std::set<uint32_t> values;
   for (const auto& [cat, m] : h)
     for (const auto& [v, n] : m) values.insert(v);
-  std::string out = "| " + what + " | intersection | roundabout | all |\n| ---: | ---: | ---: | ---: |\n";
+  std::string out =
+      "| " + what + " | intersection | roundabout | all |\n| ---: | ---: | ---: | ---: |\n";
   for (uint32_t v : values) {
     size_t a = 0, b = 0;
-    if (auto it = h.find("intersection"); it != h.end() && it->second.count(v)) a = it->second.at(v);
+    if (auto it = h.find("intersection"); it != h.end() && it->second.count(v))
+      a = it->second.at(v);
     if (auto it = h.find("roundabout"); it != h.end() && it->second.count(v)) b = it->second.at(v);
-    out += "| " + std::to_string(v) + " | " + std::to_string(a) + " | " + std::to_string(b) + " | " +
-           std::to_string(a + b) + " |\n";
+    out += "| " + std::to_string(v) + " | " + std::to_string(a) + " | " + std::to_string(b) +
+           " | " + std::to_string(a + b) + " |\n";
   }
   (void)f;
   return out;
@@ -91,7 +93,8 @@ BenchmarkFigures ComputeFigures(const mtc::v1::ScenarioCatalog& catalog) {
     ++f.legs[cat][st.legs()];
     ++f.incoming[cat][st.incoming_lanes()];
     ++f.outgoing[cat][st.outgoing_lanes()];
-    if (!st.source_category().empty()) f.disagreements[s.topology_id()] = {cat, st.source_category()};
+    if (!st.source_category().empty())
+      f.disagreements[s.topology_id()] = {cat, st.source_category()};
   }
   f.countries = countries.size();
   return f;
@@ -99,40 +102,51 @@ BenchmarkFigures ComputeFigures(const mtc::v1::ScenarioCatalog& catalog) {
 
 std::string FiguresMarkdown(const BenchmarkFigures& f, const std::string& name) {
   std::string categories;
-  size_t n_int = f.topologies_by_category.count("intersection") ? f.topologies_by_category.at("intersection") : 0;
-  size_t n_rb = f.topologies_by_category.count("roundabout") ? f.topologies_by_category.at("roundabout") : 0;
+  size_t n_int = f.topologies_by_category.count("intersection")
+                     ? f.topologies_by_category.at("intersection")
+                     : 0;
+  size_t n_rb =
+      f.topologies_by_category.count("roundabout") ? f.topologies_by_category.at("roundabout") : 0;
   categories = (n_int && n_rb) ? "Both" : n_int ? "Intersection" : n_rb ? "Roundabout" : "-";
   std::string real = f.real_world_topologies == f.topologies && f.topologies > 0 ? "Yes"
-                     : f.real_world_topologies == 0                               ? "No"
-                                                                                  : "Partly";
+                     : f.real_world_topologies == 0                              ? "No"
+                                                                                 : "Partly";
   std::string md = "## Table I row\n\n";
-  md += "| Methods | Scenarios # | Real-world | Scenario Categories | Incoming lanes # | Outgoing lanes # "
-        "| Legs # | Traffic demand (veh/hr) | Countries # |\n";
+  md +=
+      "| Methods | Scenarios # | Real-world | Scenario Categories | Incoming lanes # | Outgoing "
+      "lanes # "
+      "| Legs # | Traffic demand (veh/hr) | Countries # |\n";
   md += "| --- | ---: | --- | --- | --- | --- | --- | --- | ---: |\n";
-  md += "| " + name + " | " + std::to_string(f.scenarios) + " | " + real + " | " + categories + " | " +
-        Range(f.min_incoming, f.max_incoming) + " | " + Range(f.min_outgoing, f.max_outgoing) + " | " +
-        Range(f.min_legs, f.max_legs) + " | " + Range(f.min_demand, f.max_demand) + " | " +
-        std::to_string(f.countries) + " |\n\n";
+  md += "| " + name + " | " + std::to_string(f.scenarios) + " | " + real + " | " + categories +
+        " | " + Range(f.min_incoming, f.max_incoming) + " | " +
+        Range(f.min_outgoing, f.max_outgoing) + " | " + Range(f.min_legs, f.max_legs) + " | " +
+        Range(f.min_demand, f.max_demand) + " | " + std::to_string(f.countries) + " |\n\n";
   md += "## Composition\n\n";
-  md += std::to_string(f.topologies) + " topologies, " + std::to_string(f.scenarios) + " scenarios (" +
-        std::to_string(f.train_scenarios) + " train, " + std::to_string(f.test_scenarios) + " test; " +
-        std::to_string(f.test_topologies) + " test topologies).\n\n";
+  md += std::to_string(f.topologies) + " topologies, " + std::to_string(f.scenarios) +
+        " scenarios (" + std::to_string(f.train_scenarios) + " train, " +
+        std::to_string(f.test_scenarios) + " test; " + std::to_string(f.test_topologies) +
+        " test topologies).\n\n";
   md += "| category | topologies | share |\n| --- | ---: | ---: |\n";
   for (const char* c : kCategories) {
     size_t n = f.topologies_by_category.count(c) ? f.topologies_by_category.at(c) : 0;
-    md += std::string("| ") + c + " | " + std::to_string(n) + " | " + Percent(n, f.topologies) + " |\n";
+    md += std::string("| ") + c + " | " + std::to_string(n) + " | " + Percent(n, f.topologies) +
+          " |\n";
   }
   md += "\n## Distribution (Fig. 4): topologies by legs\n\n" + Histogram(f, f.legs, "legs");
-  md += "\n## Distribution (Fig. 4): topologies by incoming lanes\n\n" + Histogram(f, f.incoming, "incoming lanes");
-  md += "\n## Distribution (Fig. 4): topologies by outgoing lanes\n\n" + Histogram(f, f.outgoing, "outgoing lanes");
+  md += "\n## Distribution (Fig. 4): topologies by incoming lanes\n\n" +
+        Histogram(f, f.incoming, "incoming lanes");
+  md += "\n## Distribution (Fig. 4): topologies by outgoing lanes\n\n" +
+        Histogram(f, f.outgoing, "outgoing lanes");
   md += "\n## Computed category differs from the label\n\n";
-  md += "Category computed from the network (roundabout elements, one-way rings); the label is "
-        "upstream's.\n\n";
+  md +=
+      "Category computed from the network (roundabout elements, one-way rings); the label is "
+      "upstream's.\n\n";
   if (f.disagreements.empty()) {
     md += "None.\n";
   } else {
     md += "| topology | computed | label |\n| --- | --- | --- |\n";
-    for (const auto& [id, p] : f.disagreements) md += "| " + id + " | " + p.first + " | " + p.second + " |\n";
+    for (const auto& [id, p] : f.disagreements)
+      md += "| " + id + " | " + p.first + " | " + p.second + " |\n";
   }
   if (f.real_world_topologies > 0) md += "\n" + std::string(kAttribution) + "\n";
   return md;
@@ -153,12 +167,17 @@ Status PlotFigures(const BenchmarkFigures& f, const std::string& png_path) {
   std::string script =
       "# Fig. 4-style distribution of the benchmark, written by mtc-scenarios stats\n"
       "set terminal pngcairo size 1500,480 font 'Sans,11'\n"
-      "set output '" + png.string() + "'\n"
+      "set output '" +
+      png.string() +
+      "'\n"
       "set multiplot layout 1,3 title \"Benchmark topologies by legs and lanes (" +
       std::to_string(f.topologies) + " topologies)" +
-      (f.real_world_topologies > 0 ? std::string("\\n") + kAttribution : std::string()) + "\"\n"
-      "set style data histograms\nset style histogram rowstacked\nset style fill solid 0.85 border -1\n"
-      "set boxwidth 0.8\nset ylabel 'topologies'\nset key top right\nset grid ytics\nset yrange [0:*]\n";
+      (f.real_world_topologies > 0 ? std::string("\\n") + kAttribution : std::string()) +
+      "\"\n"
+      "set style data histograms\nset style histogram rowstacked\nset style fill solid 0.85 border "
+      "-1\n"
+      "set boxwidth 0.8\nset ylabel 'topologies'\nset key top right\nset grid ytics\nset yrange "
+      "[0:*]\n";
   for (const Panel& p : panels) {
     std::set<uint32_t> values;
     for (const auto& [cat, m] : *p.h)
@@ -178,7 +197,8 @@ Status PlotFigures(const BenchmarkFigures& f, const std::string& png_path) {
     std::string dat_path = base.string() + "-" + p.key + ".dat";
     MTC_RETURN_IF_ERROR(WriteFileAtomic(dat_path, dat));
     script += std::string("set title '") + p.title + "'\nset xlabel '" + p.title + "'\n" +
-              "plot '" + dat_path + "' using 2:xtic(1) title 'intersection' lc rgb '#4477aa', '' using 3 title "
+              "plot '" + dat_path +
+              "' using 2:xtic(1) title 'intersection' lc rgb '#4477aa', '' using 3 title "
               "'roundabout' lc rgb '#ee6677'\n";
   }
   script += "unset multiplot\n";

@@ -15,7 +15,7 @@ namespace mtc::scenarios {
 struct BenchmarkFigures {
   size_t scenarios = 0, topologies = 0, train_scenarios = 0, test_scenarios = 0;
   size_t test_topologies = 0;
-  size_t real_world_topologies = 0;  // with a country or geographic bounds
+  size_t real_world_topologies = 0;                      // with a country or geographic bounds
   std::map<std::string, size_t> topologies_by_category;  // "intersection", "roundabout"
   uint32_t min_incoming = 0, max_incoming = 0, min_outgoing = 0, max_outgoing = 0;
   uint32_t min_legs = 0, max_legs = 0, min_demand = 0, max_demand = 0;
@@ -23,7 +23,8 @@ struct BenchmarkFigures {
   // Per category: value -> number of topologies.
   std::map<std::string, std::map<uint32_t, size_t>> legs, incoming, outgoing;
   // Topologies whose computed category differs from their label: id -> label.
-  std::map<std::string, std::pair<std::string, std::string>> disagreements;  // id -> (computed, label)
+  std::map<std::string, std::pair<std::string, std::string>>
+      disagreements;  // id -> (computed, label)
 };
 
 // Counts per topology (its scenarios share one topology). Pure.

@@ -164,8 +164,8 @@ StatusOr<ProcessResult> RunTool(const std::string& what, const std::vector<std::
   const ProcessResult& r = *result;
   if (r.timed_out) {
     return Unavailable(what + ": " + argv[0] + " timed out after " +
-                       std::to_string(static_cast<int>(options.timeout_s)) + " s: " +
-                       TailLines(r.err));
+                       std::to_string(static_cast<int>(options.timeout_s)) +
+                       " s: " + TailLines(r.err));
   }
   if (r.exit_code != 0) {
     std::string how = r.signal != 0 ? "was killed by signal " + std::to_string(r.signal)

@@ -12,18 +12,18 @@
 namespace mtc::scenarios {
 
 struct ProcessOptions {
-  std::string cwd;                           // empty: inherit
-  std::map<std::string, std::string> env;    // added to / overriding the parent environment
-  double timeout_s = 300;                    // SIGKILL after this long
-  size_t max_capture_bytes = 1 << 20;        // per stream; the tail is kept
+  std::string cwd;                         // empty: inherit
+  std::map<std::string, std::string> env;  // added to / overriding the parent environment
+  double timeout_s = 300;                  // SIGKILL after this long
+  size_t max_capture_bytes = 1 << 20;      // per stream; the tail is kept
 };
 
 struct ProcessResult {
-  int exit_code = -1;     // -1 when killed by a signal
-  int signal = 0;         // the signal that ended it, 0 if none
+  int exit_code = -1;  // -1 when killed by a signal
+  int signal = 0;      // the signal that ended it, 0 if none
   bool timed_out = false;
-  std::string out;        // captured stdout (tail)
-  std::string err;        // captured stderr (tail)
+  std::string out;  // captured stdout (tail)
+  std::string err;  // captured stderr (tail)
 };
 
 // Runs argv[0] (looked up on PATH when it has no '/') to completion. Returns

@@ -1,9 +1,8 @@
 #include "scenarios/sumo_check.h"
 
-#include <pugixml.hpp>
-
 #include <chrono>
 #include <filesystem>
+#include <pugixml.hpp>
 
 #include "scenarios/catalog.h"
 #include "scenarios/subprocess.h"
@@ -19,23 +18,34 @@ StatusOr<SumoRunStats> RunSumo(const SumoTools& tools, const std::string& catalo
   std::string summary_path =
       (std::filesystem::path(work_dir) / (scenario.id() + ".summary.xml")).string();
   std::vector<std::string> argv = {tools.sumo,
-                                   "--net-file", NetPath(catalog_dir, scenario),
-                                   "--route-files", RoutePath(catalog_dir, scenario),
-                                   "--begin", "0",
-                                   "--end", std::to_string(steps),
-                                   "--step-length", "1",
-                                   "--no-step-log", "true",
-                                   "--no-warnings", "true",
-                                   "--seed", std::to_string(scenario.seed()),
-                                   "--statistic-output", stats_path,
-                                   "--summary-output", summary_path};
+                                   "--net-file",
+                                   NetPath(catalog_dir, scenario),
+                                   "--route-files",
+                                   RoutePath(catalog_dir, scenario),
+                                   "--begin",
+                                   "0",
+                                   "--end",
+                                   std::to_string(steps),
+                                   "--step-length",
+                                   "1",
+                                   "--no-step-log",
+                                   "true",
+                                   "--no-warnings",
+                                   "true",
+                                   "--seed",
+                                   std::to_string(scenario.seed()),
+                                   "--statistic-output",
+                                   stats_path,
+                                   "--summary-output",
+                                   summary_path};
   ProcessOptions opts;
   opts.env = tools.Env();
   opts.timeout_s = 300;
   auto r = RunTool(scenario.id() + ": sumo", argv, opts);
   if (!r.ok()) return r.status();
   pugi::xml_document doc;
-  if (!doc.load_file(stats_path.c_str())) return DataLoss(stats_path + ": unreadable sumo statistics");
+  if (!doc.load_file(stats_path.c_str()))
+    return DataLoss(stats_path + ": unreadable sumo statistics");
   pugi::xml_node st = doc.child("statistics");
   SumoRunStats out;
   pugi::xml_node v = st.child("vehicles");
@@ -47,7 +57,8 @@ StatusOr<SumoRunStats> RunSumo(const SumoTools& tools, const std::string& catalo
   out.collisions = st.child("safety").attribute("collisions").as_uint();
   // Vehicles that reached their destination: the last summary step.
   pugi::xml_document summary;
-  if (!summary.load_file(summary_path.c_str())) return DataLoss(summary_path + ": unreadable sumo summary");
+  if (!summary.load_file(summary_path.c_str()))
+    return DataLoss(summary_path + ": unreadable sumo summary");
   pugi::xml_node last = summary.child("summary").last_child();
   while (last && std::string(last.name()) != "step") last = last.previous_sibling();
   out.arrived = last.attribute("arrived").as_uint();

@@ -47,11 +47,14 @@ StatusOr<SyntheticSpec> ParseSyntheticSpec(const std::string& text) {
   std::stringstream ss(text);
   std::string p;
   while (std::getline(ss, p, ':')) parts.push_back(p);
-  if (parts.size() < 2) return InvalidArgument("synthetic spec '" + text + "': expected KIND:LEGS[:LANES][:SPLIT][:tl]");
+  if (parts.size() < 2)
+    return InvalidArgument("synthetic spec '" + text +
+                           "': expected KIND:LEGS[:LANES][:SPLIT][:tl]");
   SyntheticSpec spec;
   spec.category = ParseCategory(parts[0]);
   if (spec.category == mtc::v1::TOPOLOGY_CATEGORY_UNSPECIFIED) {
-    return InvalidArgument("synthetic spec '" + text + "': kind must be intersection or roundabout");
+    return InvalidArgument("synthetic spec '" + text +
+                           "': kind must be intersection or roundabout");
   }
   auto number = [&](const std::string& s, uint32_t& out) {
     char* end = nullptr;
@@ -60,7 +63,8 @@ StatusOr<SyntheticSpec> ParseSyntheticSpec(const std::string& text) {
     out = static_cast<uint32_t>(v);
     return true;
   };
-  if (!number(parts[1], spec.legs)) return InvalidArgument("synthetic spec '" + text + "': bad leg count '" + parts[1] + "'");
+  if (!number(parts[1], spec.legs))
+    return InvalidArgument("synthetic spec '" + text + "': bad leg count '" + parts[1] + "'");
   for (size_t i = 2; i < parts.size(); ++i) {
     if (parts[i] == "train" || parts[i] == "test") {
       spec.split = ParseSplit(parts[i]);
@@ -92,11 +96,11 @@ StatusOr<TopologyInput> WriteSyntheticSource(const SyntheticSpec& spec, const st
     double a = 2 * M_PI * i / spec.legs;
     std::string arm = Name("a", i);
     std::string hub = ring ? Name("r", i) : "c";
-    nodes += "  <node id=\"" + arm + "\" x=\"" + Num((r + spec.arm_length_m) * std::cos(a)) + "\" y=\"" +
-             Num((r + spec.arm_length_m) * std::sin(a)) + "\" type=\"priority\"/>\n";
+    nodes += "  <node id=\"" + arm + "\" x=\"" + Num((r + spec.arm_length_m) * std::cos(a)) +
+             "\" y=\"" + Num((r + spec.arm_length_m) * std::sin(a)) + "\" type=\"priority\"/>\n";
     if (ring) {
-      nodes += "  <node id=\"" + hub + "\" x=\"" + Num(r * std::cos(a)) + "\" y=\"" + Num(r * std::sin(a)) +
-               "\" type=\"priority\"/>\n";
+      nodes += "  <node id=\"" + hub + "\" x=\"" + Num(r * std::cos(a)) + "\" y=\"" +
+               Num(r * std::sin(a)) + "\" type=\"priority\"/>\n";
     }
     edges += "  <edge id=\"in" + std::to_string(i) + "\" from=\"" + arm + "\" to=\"" + hub +
              "\" numLanes=\"" + lanes + "\" speed=\"" + speed + "\" priority=\"1\"/>\n";
@@ -113,9 +117,9 @@ StatusOr<TopologyInput> WriteSyntheticSource(const SyntheticSpec& spec, const st
         if (k) shape += ' ';
         shape += Xy(r * std::cos(t), r * std::sin(t));
       }
-      edges += "  <edge id=\"" + rid + "\" from=\"" + hub + "\" to=\"" + next + "\" numLanes=\"" + lanes +
-               "\" speed=\"" + Num(std::min(spec.speed_m_s, 8.33)) + "\" priority=\"2\" shape=\"" + shape +
-               "\"/>\n";
+      edges += "  <edge id=\"" + rid + "\" from=\"" + hub + "\" to=\"" + next + "\" numLanes=\"" +
+               lanes + "\" speed=\"" + Num(std::min(spec.speed_m_s, 8.33)) +
+               "\" priority=\"2\" shape=\"" + shape + "\"/>\n";
       ring_nodes += (i ? " " : "") + hub;
       ring_edges += (i ? " " : "") + rid;
     }
@@ -135,7 +139,8 @@ StatusOr<TopologyInput> WriteSyntheticSource(const SyntheticSpec& spec, const st
   return in;
 }
 
-StatusOr<BuildSummary> BuildSynthetic(const std::vector<SyntheticSpec>& specs, const BuildOptions& options) {
+StatusOr<BuildSummary> BuildSynthetic(const std::vector<SyntheticSpec>& specs,
+                                      const BuildOptions& options) {
   if (specs.empty()) return InvalidArgument("no synthetic topology asked for");
   std::vector<TopologyInput> inputs;
   for (const auto& spec : specs) {

@@ -16,12 +16,12 @@ namespace mtc::scenarios {
 
 struct SyntheticSpec {
   mtc::v1::TopologyCategory category = mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION;
-  uint32_t legs = 4;            // 3..12
-  uint32_t lanes = 1;           // lanes per direction on each arm, 1..4
+  uint32_t legs = 4;   // 3..12
+  uint32_t lanes = 1;  // lanes per direction on each arm, 1..4
   mtc::v1::Split split = mtc::v1::SPLIT_TRAIN;
-  bool signals = false;         // intersection centre as a traffic light
+  bool signals = false;  // intersection centre as a traffic light
   double arm_length_m = 200;
-  double ring_radius_m = 25;    // roundabouts
+  double ring_radius_m = 25;  // roundabouts
   double speed_m_s = 13.89;
   // "synth-intersection-4leg", "synth-roundabout-5leg-2lane", ...
   std::string Id() const;

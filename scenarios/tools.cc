@@ -32,7 +32,9 @@ std::string Env(const char* name) {
   return v == nullptr ? "" : v;
 }
 
-bool IsExecutable(const std::string& path) { return !path.empty() && access(path.c_str(), X_OK) == 0; }
+bool IsExecutable(const std::string& path) {
+  return !path.empty() && access(path.c_str(), X_OK) == 0;
+}
 
 // First of: $override, the build-time path (when it still exists), `name` on PATH.
 std::string Resolve(const char* override_env, const std::string& built, const std::string& name) {
@@ -63,8 +65,10 @@ StatusOr<SumoTools> FindSumoTools() {
   if (t.sumo_home.empty()) t.sumo_home = MTC_SUMO_HOME;
   if (t.sumo_home.empty()) t.sumo_home = "/usr/share/sumo";
   t.random_trips = t.sumo_home + "/tools/randomTrips.py";
-  if (t.netconvert.empty()) return FailedPrecondition("netconvert not found (install sumo or set MTC_NETCONVERT)");
-  if (t.duarouter.empty()) return FailedPrecondition("duarouter not found (install sumo or set MTC_DUAROUTER)");
+  if (t.netconvert.empty())
+    return FailedPrecondition("netconvert not found (install sumo or set MTC_NETCONVERT)");
+  if (t.duarouter.empty())
+    return FailedPrecondition("duarouter not found (install sumo or set MTC_DUAROUTER)");
   if (t.sumo.empty()) return FailedPrecondition("sumo not found (install sumo or set MTC_SUMO)");
   if (t.python.empty()) return FailedPrecondition("python3 not found (set MTC_PYTHON)");
   std::error_code ec;

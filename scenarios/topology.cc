@@ -1,5 +1,7 @@
 #include "scenarios/topology.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -10,20 +12,18 @@
 #include <unordered_map>
 #include <unordered_set>
 
-#include <spdlog/spdlog.h>
-
 #include "scenarios/geo.h"
 
 namespace mtc::scenarios {
 namespace {
 
 // Tuning constants of the zone search, in metres unless said otherwise.
-constexpr double kMaxRingPerimeter = 1200;   // larger one-way cycles are city blocks
+constexpr double kMaxRingPerimeter = 1200;  // larger one-way cycles are city blocks
 constexpr double kMinRingPerimeter = 15;
 constexpr double kMaxNodeTurnFraction = 0.8;  // of 360°, turned at nodes rather than along edges
-constexpr double kRingSearchSlack = 60;      // ring centroid may be this far beyond its radius
-constexpr double kIntersectionSearch = 60;   // junctions this close to the centre compete by size
-constexpr double kClusterEdge = 25;          // unjoined junction parts linked by shorter edges
+constexpr double kRingSearchSlack = 60;       // ring centroid may be this far beyond its radius
+constexpr double kIntersectionSearch = 60;    // junctions this close to the centre compete by size
+constexpr double kClusterEdge = 25;           // unjoined junction parts linked by shorter edges
 constexpr double kZoneMargin = 5;
 constexpr double kLegProbe = 10;             // legs are told apart this far outside the zone
 constexpr double kLegMerge = 16;             // carriageways closer than this at both
@@ -33,7 +33,7 @@ constexpr double kArmSide = M_PI / 3;        // ... seen from the centre within 
 constexpr double kMaxMedian = 40;            // ... and at most this far apart
 constexpr double kLegFarProbe = 45;          // the arms' direction is taken between the probes
 constexpr double kArmStraight = 15;          // ... when the arm runs that far between them
-constexpr double kMaxSmoothTurn = M_PI / 3;   // a ring does not turn sharper at a node
+constexpr double kMaxSmoothTurn = M_PI / 3;  // a ring does not turn sharper at a node
 constexpr double kFarRing = 250;             // rings this far away still beat far junctions
 constexpr size_t kMaxCandidates = 200;
 
@@ -72,7 +72,6 @@ std::optional<Point> ProbeAlong(const std::vector<Point>& shape, Point centre, d
   }
   return std::nullopt;
 }
-
 
 struct Ring {
   std::vector<std::string> nodes;
@@ -126,7 +125,8 @@ class ZoneFinder {
       r.centroid.x += Junction(id).position.x / r.nodes.size();
       r.centroid.y += Junction(id).position.y / r.nodes.size();
     }
-    for (const auto& id : r.nodes) r.radius = std::max(r.radius, Dist(r.centroid, Junction(id).position));
+    for (const auto& id : r.nodes)
+      r.radius = std::max(r.radius, Dist(r.centroid, Junction(id).position));
     return r;
   }
 
@@ -146,7 +146,6 @@ class ZoneFinder {
   bool IsOneWay(const NetEdge& e) const { return !pairs_.count(e.to + "\n" + e.from); }
 
  private:
-
   // Shortest one-way path from `start` back to `goal` (Dijkstra over one-way
   // edges, bounded by `budget` metres); returns edge indices, empty if none.
   std::vector<size_t> ShortestOneWayPath(const std::string& start, const std::string& goal,
@@ -262,8 +261,8 @@ class ZoneFinder {
         }
         node_turn += std::fabs(WrapAngle(Heading(b[0], b[1]) - Heading(a[a.size() - 2], a.back())));
       }
-      spdlog::debug("one-way cycle from {}: {} edges, perimeter {:.0f} m, node turn {:.2f} turns", first.id,
-                    cycle.size(), perimeter, node_turn / (2 * M_PI));
+      spdlog::debug("one-way cycle from {}: {} edges, perimeter {:.0f} m, node turn {:.2f} turns",
+                    first.id, cycle.size(), perimeter, node_turn / (2 * M_PI));
       if (!ok || perimeter < kMinRingPerimeter || perimeter > kMaxRingPerimeter) continue;
       if (node_turn > kMaxNodeTurnFraction * 2 * M_PI) continue;
       std::vector<std::string> nodes;
@@ -297,7 +296,8 @@ class ZoneFinder {
       for (size_t cand : it->second) {
         std::vector<Point> cs = EdgeShape(net_.edges[cand]);
         const NetEdge& ce = net_.edges[cand];
-        if (cs.size() < 2 || visited.count(cand) || zone.count(ce.from) || zone.count(ce.to)) continue;
+        if (cs.size() < 2 || visited.count(cand) || zone.count(ce.from) || zone.count(ce.to))
+          continue;
         if (incoming) std::reverse(cs.begin(), cs.end());
         if (Dist(cs.back(), centre) < Dist(cs.front(), centre)) continue;  // heads back in
         double turn = std::fabs(WrapAngle(Heading(cs[0], cs[1]) - heading));
@@ -329,7 +329,8 @@ bool SameArm(Point anchor_a, Point probe_a, Point anchor_b, Point probe_b, Point
   if (la < kArmStraight || lb < kArmStraight) return false;
   double ha = Heading(anchor_a, probe_a), hb = Heading(anchor_b, probe_b);
   if (std::fabs(WrapAngle(ha - hb)) > kArmParallel) return false;
-  if (std::fabs(WrapAngle(Heading(centre, probe_a) - Heading(centre, probe_b))) > kArmSide) return false;
+  if (std::fabs(WrapAngle(Heading(centre, probe_a) - Heading(centre, probe_b))) > kArmSide)
+    return false;
   // Distance of b's probe from the line through a.
   double ux = (probe_a.x - anchor_a.x) / la, uy = (probe_a.y - anchor_a.y) / la;
   double offset = std::fabs((probe_b.x - anchor_a.x) * uy - (probe_b.y - anchor_a.y) * ux);
@@ -375,7 +376,8 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
   Point centre{(loc.conv_min_x + loc.conv_max_x) / 2, (loc.conv_min_y + loc.conv_max_y) / 2};
   if (hints.geo_bounds) {
     const auto& b = *hints.geo_bounds;
-    auto projected = LonLatToNet(loc, (b.min_lon() + b.max_lon()) / 2, (b.min_lat() + b.max_lat()) / 2);
+    auto projected =
+        LonLatToNet(loc, (b.min_lon() + b.max_lon()) / 2, (b.min_lat() + b.max_lat()) / 2);
     if (projected.ok()) centre = *projected;
   }
 
@@ -393,8 +395,9 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
   });
   for (const Ring& ring : rings) {
     double d = Dist(ring.centroid, centre);
-    spdlog::debug("ring candidate ({}) at {}: {} nodes, radius {:.0f} m, {:.0f} m from ({:.0f},{:.0f})",
-                  ring.kind, ring.nodes.front(), ring.nodes.size(), ring.radius, d, centre.x, centre.y);
+    spdlog::debug(
+        "ring candidate ({}) at {}: {} nodes, radius {:.0f} m, {:.0f} m from ({:.0f},{:.0f})",
+        ring.kind, ring.nodes.front(), ring.nodes.size(), ring.radius, d, centre.x, centre.y);
     if (d <= std::max(kIntersectionSearch, ring.radius + kRingSearchSlack))
       candidates.push_back({ring.nodes, ring.kind});
   }
@@ -489,8 +492,8 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
       size_t edge;
       bool incoming;
       std::string outside;
-      Point probe;   // on the arm, just outside the zone
-      Point far;     // further out on the same arm
+      Point probe;  // on the arm, just outside the zone
+      Point far;    // further out on the same arm
     };
     std::vector<Boundary> boundary;
     for (size_t ei : finder.drivable_) {
@@ -511,7 +514,8 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
         if (boundary[x].outside == boundary[y].outside ||
             (Dist(boundary[x].probe, boundary[y].probe) < kLegMerge &&
              Dist(boundary[x].far, boundary[y].far) < kLegMergeFar) ||
-            (boundary[x].incoming != boundary[y].incoming && finder.IsOneWay(net.edges[boundary[x].edge]) &&
+            (boundary[x].incoming != boundary[y].incoming &&
+             finder.IsOneWay(net.edges[boundary[x].edge]) &&
              finder.IsOneWay(net.edges[boundary[y].edge]) &&
              SameArm(boundary[x].probe, boundary[x].far, boundary[y].probe, boundary[y].far, zc)))
           legs.Join(x, y);
@@ -534,8 +538,8 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
       break;
     }
     if (first_failure.empty()) {
-      first_failure = "the zone at junction '" + zone.front() + "' has " + std::to_string(leg_count) +
-                      " legs";
+      first_failure =
+          "the zone at junction '" + zone.front() + "' has " + std::to_string(leg_count) + " legs";
     }
   }
   if (analysis.zone_kind.empty()) {

@@ -18,8 +18,8 @@ struct TopologyHints {
   // their centre, projected, is where the control zone is looked for.
   // Without them the centre of the network's boundary is used.
   std::optional<mtc::v1::Bounds> geo_bounds;
-  std::string country;         // ISO alpha-2 or empty
-  std::string source_label;    // upstream category label, may be empty
+  std::string country;       // ISO alpha-2 or empty
+  std::string source_label;  // upstream category label, may be empty
 };
 
 struct TopologyAnalysis {

@@ -120,12 +120,14 @@ TEST(Build, IncrementalRebuildSkipsUnchangedInputs) {
 TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
   TempDir maps, out;
   testing::WriteText(maps / "empty.osm", "");
-  testing::WriteText(maps / "nonroad.osm",
-                     "<osm version='0.6'><node id='1' lat='48' lon='2'/><node id='2' lat='48.001' lon='2'/>"
-                     "<way id='3'><nd ref='1'/><nd ref='2'/><tag k='waterway' v='river'/></way></osm>");
-  testing::WriteText(maps / "single-road.osm",
-                     "<osm version='0.6'><node id='1' lat='48' lon='2'/><node id='2' lat='48.002' lon='2'/>"
-                     "<way id='3'><nd ref='1'/><nd ref='2'/><tag k='highway' v='primary'/></way></osm>");
+  testing::WriteText(
+      maps / "nonroad.osm",
+      "<osm version='0.6'><node id='1' lat='48' lon='2'/><node id='2' lat='48.001' lon='2'/>"
+      "<way id='3'><nd ref='1'/><nd ref='2'/><tag k='waterway' v='river'/></way></osm>");
+  testing::WriteText(
+      maps / "single-road.osm",
+      "<osm version='0.6'><node id='1' lat='48' lon='2'/><node id='2' lat='48.002' lon='2'/>"
+      "<way id='3'><nd ref='1'/><nd ref='2'/><tag k='highway' v='primary'/></way></osm>");
   std::vector<TopologyInput> inputs;
   for (const char* id : {"empty", "nonroad", "single-road", "missing"}) {
     TopologyInput in;
@@ -146,13 +148,18 @@ TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
   std::map<std::string, std::string> reason;
   for (const auto& r : summary->rejections) reason[r.topology_id] = r.reason;
   EXPECT_NE(reason["empty"].find("empty.osm: empty file"), std::string::npos) << reason["empty"];
-  EXPECT_NE(reason["nonroad"].find("nonroad.osm: no drivable roads"), std::string::npos) << reason["nonroad"];
-  EXPECT_NE(reason["single-road"].find("single-road.osm: network has no junction"), std::string::npos)
+  EXPECT_NE(reason["nonroad"].find("nonroad.osm: no drivable roads"), std::string::npos)
+      << reason["nonroad"];
+  EXPECT_NE(reason["single-road"].find("single-road.osm: network has no junction"),
+            std::string::npos)
       << reason["single-road"];
-  EXPECT_NE(reason["missing"].find("missing.osm: no such file"), std::string::npos) << reason["missing"];
+  EXPECT_NE(reason["missing"].find("missing.osm: no such file"), std::string::npos)
+      << reason["missing"];
   if (testing::HaveBenchmark()) {
     const std::string& r = reason["truncated-train-intersection-map_81"];
-    EXPECT_NE(r.find("truncated-train-intersection-map_81.osm: not well-formed XML"), std::string::npos) << r;
+    EXPECT_NE(r.find("truncated-train-intersection-map_81.osm: not well-formed XML"),
+              std::string::npos)
+        << r;
     EXPECT_NE(r.find("truncated?"), std::string::npos) << r;
     EXPECT_NE(r.find("line "), std::string::npos) << r;
   }
@@ -170,7 +177,8 @@ TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
 TEST(Build, HashSplitIsStratifiedAndStable) {
   TempDir out;
   std::vector<SyntheticSpec> specs;
-  for (auto category : {mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT}) {
+  for (auto category :
+       {mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT}) {
     for (uint32_t legs : {3u, 4u}) {
       SyntheticSpec spec;
       spec.category = category;
@@ -202,10 +210,13 @@ TEST(Build, HashSplitIsStratifiedAndStable) {
     EXPECT_EQ(c1->scenarios(i).split(), c2->scenarios(i).split());
     // Rebuilt from scratch, the files are byte-identical (fixed seeds, no
     // generator comment with dates and paths).
-    EXPECT_EQ(c1->scenarios(i).net_sha256(), c2->scenarios(i).net_sha256()) << c1->scenarios(i).id();
-    EXPECT_EQ(c1->scenarios(i).route_sha256(), c2->scenarios(i).route_sha256()) << c1->scenarios(i).id();
+    EXPECT_EQ(c1->scenarios(i).net_sha256(), c2->scenarios(i).net_sha256())
+        << c1->scenarios(i).id();
+    EXPECT_EQ(c1->scenarios(i).route_sha256(), c2->scenarios(i).route_sha256())
+        << c1->scenarios(i).id();
   }
-  EXPECT_EQ(testing::ReadText(RoutePath(out.path(), c2->scenarios(0))).find("generated on"), std::string::npos);
+  EXPECT_EQ(testing::ReadText(RoutePath(out.path(), c2->scenarios(0))).find("generated on"),
+            std::string::npos);
   opts.split_policy = "alphabetical";
   EXPECT_FALSE(BuildSynthetic(specs, opts).ok());
 }
@@ -263,7 +274,8 @@ TEST(Build, RealMapsFromTheManifest) {
   ASSERT_TRUE(catalog.ok()) << catalog.status().ToString();
   for (const auto& s : catalog->scenarios()) {
     // The manifest's split, country and bounds; computed category.
-    EXPECT_EQ(s.split(), s.id().rfind("test-", 0) == 0 ? mtc::v1::SPLIT_TEST : mtc::v1::SPLIT_TRAIN);
+    EXPECT_EQ(s.split(),
+              s.id().rfind("test-", 0) == 0 ? mtc::v1::SPLIT_TEST : mtc::v1::SPLIT_TRAIN);
     EXPECT_EQ(s.stats().country(), s.id().rfind("test-", 0) == 0 ? "PK" : "FR") << s.id();
     EXPECT_NE(s.stats().bounds().max_lat(), 0.0);
     EXPECT_NEAR(s.realized_veh_h(), s.demand_veh_h(), 0.05 * s.demand_veh_h()) << s.id();

@@ -29,8 +29,10 @@ mtc::v1::Scenario Make(const std::string& topo, uint32_t demand, mtc::v1::Split 
 mtc::v1::ScenarioCatalog Sample() {
   mtc::v1::ScenarioCatalog c;
   for (uint32_t d : {400, 1000, 3000, 5000}) {
-    *c.add_scenarios() = Make("b-int", d, mtc::v1::SPLIT_TRAIN, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION);
-    *c.add_scenarios() = Make("a-rb", d, mtc::v1::SPLIT_TEST, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
+    *c.add_scenarios() =
+        Make("b-int", d, mtc::v1::SPLIT_TRAIN, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION);
+    *c.add_scenarios() =
+        Make("a-rb", d, mtc::v1::SPLIT_TEST, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
   }
   return c;
 }
@@ -49,9 +51,11 @@ TEST(Select, FiltersAreAndedAndSortedById) {
   EXPECT_EQ(Ids(Select(c, "train", "intersection", {}, {3000, 400})),
             (std::vector<std::string>{"b-int-3000", "b-int-400"}));
   EXPECT_TRUE(Select(c, "train", "roundabout", {}, {}).empty());
-  EXPECT_EQ(Ids(Select(c, "", "", {}, {}, 3)), (std::vector<std::string>{"a-rb-1000", "a-rb-3000", "a-rb-400"}));
+  EXPECT_EQ(Ids(Select(c, "", "", {}, {}, 3)),
+            (std::vector<std::string>{"a-rb-1000", "a-rb-3000", "a-rb-400"}));
   // ids override the other filters.
-  EXPECT_EQ(Ids(Select(c, "test", "roundabout", {"b-int-400"}, {5000})), (std::vector<std::string>{"b-int-400"}));
+  EXPECT_EQ(Ids(Select(c, "test", "roundabout", {"b-int-400"}, {5000})),
+            (std::vector<std::string>{"b-int-400"}));
   mtc::v1::ScenarioSelector sel;
   sel.set_category("roundabout");
   sel.add_demands(5000);
@@ -66,7 +70,8 @@ TEST(Select, ValidateSelectorNamesTheField) {
   EXPECT_NE(ValidateSelector(c, sel).message().find("selector.split"), std::string::npos);
   sel.set_split("");
   sel.add_ids("nope-400");
-  EXPECT_NE(ValidateSelector(c, sel).message().find("unknown scenario 'nope-400'"), std::string::npos);
+  EXPECT_NE(ValidateSelector(c, sel).message().find("unknown scenario 'nope-400'"),
+            std::string::npos);
   mtc::v1::ScenarioSelector none;
   none.add_demands(123);
   EXPECT_FALSE(ValidateSelector(c, none).ok());
@@ -91,7 +96,8 @@ TEST(Catalog, RoundTripAndValidation) {
   auto missing = LoadCatalog(dir.path());
   ASSERT_FALSE(missing.ok());
   EXPECT_NE(missing.status().message().find("catalog.json"), std::string::npos);
-  EXPECT_NE(missing.status().message().find("a-rb-400"), std::string::npos) << missing.status().message();
+  EXPECT_NE(missing.status().message().find("a-rb-400"), std::string::npos)
+      << missing.status().message();
   testing::WriteText(RoutePath(dir.path(), c.scenarios(1)), "<routes/>");
 
   auto dup = c;

@@ -89,7 +89,8 @@ TEST(Download, FetchesAndVerifiesAgainstTheManifest) {
   ManifestRow tampered = wanted[0];
   tampered.file = "tampered.osm";
   tampered.upstream_path = "x/tampered.osm";
-  testing::WriteText(www / "x/tampered.osm", testing::ReadText(testing::BenchmarkDir() + "/osm/" + wanted[0].file) + " ");
+  testing::WriteText(www / "x/tampered.osm",
+                     testing::ReadText(testing::BenchmarkDir() + "/osm/" + wanted[0].file) + " ");
   // Not served at all.
   ManifestRow absent = wanted[0];
   absent.file = "absent.osm";
@@ -115,7 +116,8 @@ TEST(Download, FetchesAndVerifiesAgainstTheManifest) {
   EXPECT_NE(s->failures[1].find("404"), std::string::npos) << s->failures[1];
   for (const auto& r : wanted) EXPECT_EQ(*Sha256File(out / r.file), r.sha256);
   // Nothing but the verified maps is left (no partial or rejected file).
-  EXPECT_EQ(testing::ListDir(out.path()), "test-roundabout-map-19-new.osm train-intersection-map_47.osm");
+  EXPECT_EQ(testing::ListDir(out.path()),
+            "test-roundabout-map-19-new.osm train-intersection-map_47.osm");
   // Again: nothing to fetch.
   auto again = DownloadMaps(wanted, o);
   ASSERT_TRUE(again.ok());
@@ -124,7 +126,8 @@ TEST(Download, FetchesAndVerifiesAgainstTheManifest) {
 }
 
 TEST(Download, DefaultSourceIsTheUpstreamCommit) {
-  EXPECT_NE(std::string(kDefaultBaseUrl).find("xiaochy/MixedTraffic-Benchmark/54b0efe4feb6c1ff0e5d6975abaa97022a3765e3"),
+  EXPECT_NE(std::string(kDefaultBaseUrl)
+                .find("xiaochy/MixedTraffic-Benchmark/54b0efe4feb6c1ff0e5d6975abaa97022a3765e3"),
             std::string::npos);
 }
 

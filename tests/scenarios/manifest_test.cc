@@ -47,7 +47,8 @@ void ExpectError(const std::string& text, const std::string& needle) {
 
 TEST(Manifest, RejectsBadInput) {
   std::string header = kHeader;
-  ExpectError(header.substr(0, header.size() - 1) + ",surprise\n" + std::string(kRow).substr(0, std::string(kRow).size() - 1) + ",1\n",
+  ExpectError(header.substr(0, header.size() - 1) + ",surprise\n" +
+                  std::string(kRow).substr(0, std::string(kRow).size() - 1) + ",1\n",
               "unknown manifest column 'surprise'");
   ExpectError("file,split\na.osm,test\n", "missing manifest column 'source_category'");
   ExpectError(header + "a.osm,test\n", "2 fields");

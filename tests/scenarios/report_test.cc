@@ -7,8 +7,9 @@
 namespace mtc::scenarios {
 namespace {
 
-mtc::v1::Scenario Make(const std::string& topo, uint32_t demand, mtc::v1::TopologyCategory cat, uint32_t legs,
-                       uint32_t in, uint32_t out, const std::string& country, const std::string& label = "") {
+mtc::v1::Scenario Make(const std::string& topo, uint32_t demand, mtc::v1::TopologyCategory cat,
+                       uint32_t legs, uint32_t in, uint32_t out, const std::string& country,
+                       const std::string& label = "") {
   mtc::v1::Scenario s;
   s.set_id(topo + "-" + std::to_string(demand));
   s.set_topology_id(topo);
@@ -28,7 +29,8 @@ mtc::v1::ScenarioCatalog Sample() {
   mtc::v1::ScenarioCatalog c;
   for (uint32_t d : {400, 5000}) {
     *c.add_scenarios() = Make("t1", d, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 4, 8, 6, "FR");
-    *c.add_scenarios() = Make("t2", d, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 5, 5, 5, "ES", "intersection");
+    *c.add_scenarios() =
+        Make("t2", d, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 5, 5, 5, "ES", "intersection");
     *c.add_scenarios() = Make("t3", d, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 3, 2, 9, "FR");
   }
   return c;
@@ -54,7 +56,9 @@ TEST(Report, FiguresCountTopologiesOnce) {
   ASSERT_EQ(f.disagreements.size(), 1u);
   EXPECT_EQ(f.disagreements["t2"].second, "intersection");
   std::string md = FiguresMarkdown(f, "ours");
-  EXPECT_NE(md.find("| ours | 6 | Yes | Both | [2,8] | [5,9] | [3,5] | [400,5000] | 2 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| ours | 6 | Yes | Both | [2,8] | [5,9] | [3,5] | [400,5000] | 2 |"),
+            std::string::npos)
+      << md;
   EXPECT_NE(md.find("| t2 | roundabout | intersection |"), std::string::npos);
 }
 

@@ -22,9 +22,12 @@ TEST(Sha256, KnownVectors) {
 
 TEST(Sha256, PaddingBoundaries) {
   // 55, 56 and 64 bytes straddle the one/two-block padding cases.
-  EXPECT_EQ(Sha256Hex(std::string(55, 'a')), "9f4390f8d30c2dd92ec9f095b65e2b9ae9b0a925a5258e241c9f1e910f734318");
-  EXPECT_EQ(Sha256Hex(std::string(56, 'a')), "b35439a4ac6f0948b6d6f9e3c6af0f5f590ce20f1bde7090ef7970686ec6738a");
-  EXPECT_EQ(Sha256Hex(std::string(64, 'a')), "ffe054fe7ae0cb6dc65c3af9b61d5209f439851db43d0ba5997337df154668eb");
+  EXPECT_EQ(Sha256Hex(std::string(55, 'a')),
+            "9f4390f8d30c2dd92ec9f095b65e2b9ae9b0a925a5258e241c9f1e910f734318");
+  EXPECT_EQ(Sha256Hex(std::string(56, 'a')),
+            "b35439a4ac6f0948b6d6f9e3c6af0f5f590ce20f1bde7090ef7970686ec6738a");
+  EXPECT_EQ(Sha256Hex(std::string(64, 'a')),
+            "ffe054fe7ae0cb6dc65c3af9b61d5209f439851db43d0ba5997337df154668eb");
 }
 
 TEST(Sha256, IncrementalEqualsOneShot) {
@@ -32,7 +35,8 @@ TEST(Sha256, IncrementalEqualsOneShot) {
   for (int i = 0; i < 5000; ++i) data += static_cast<char>((i * 131 + 7) & 0xff);
   for (size_t chunk : {1u, 3u, 63u, 64u, 65u, 1000u}) {
     Sha256 h;
-    for (size_t pos = 0; pos < data.size(); pos += chunk) h.Update(std::string_view(data).substr(pos, chunk));
+    for (size_t pos = 0; pos < data.size(); pos += chunk)
+      h.Update(std::string_view(data).substr(pos, chunk));
     auto digest = h.Final();
     char hex[65];
     for (int i = 0; i < 32; ++i) std::snprintf(hex + 2 * i, 3, "%02x", digest[i]);

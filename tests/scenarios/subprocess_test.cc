@@ -26,7 +26,8 @@ TEST(Subprocess, PassesEnvironmentAndDirectory) {
 }
 
 TEST(Subprocess, ToolErrorCarriesStderrTail) {
-  auto r = RunTool("frobnicate map.osm", {"/bin/sh", "-c", "echo line1 >&2; echo 'Error: broken' >&2; exit 1"});
+  auto r = RunTool("frobnicate map.osm",
+                   {"/bin/sh", "-c", "echo line1 >&2; echo 'Error: broken' >&2; exit 1"});
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().message().find("frobnicate map.osm"), std::string::npos);
   EXPECT_NE(r.status().message().find("exited with 1"), std::string::npos);

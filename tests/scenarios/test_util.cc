@@ -26,7 +26,8 @@ TempDir::~TempDir() {
 }
 
 std::string BenchmarkDir() {
-  if (const char* env = std::getenv("MTC_BENCHMARK_DIR"); env != nullptr && *env != '\0') return env;
+  if (const char* env = std::getenv("MTC_BENCHMARK_DIR"); env != nullptr && *env != '\0')
+    return env;
   const char* src = std::getenv("MTC_SOURCE_DIR");
   return std::string(src != nullptr ? src : ".") + "/../shared/benchmark";
 }
@@ -49,7 +50,8 @@ std::string ReadText(const std::string& path) {
 std::string ListDir(const std::string& path) {
   std::vector<std::string> names;
   std::error_code ec;
-  for (const auto& e : fs::directory_iterator(path, ec)) names.push_back(e.path().filename().string());
+  for (const auto& e : fs::directory_iterator(path, ec))
+    names.push_back(e.path().filename().string());
   std::sort(names.begin(), names.end());
   std::string out;
   for (const auto& n : names) out += (out.empty() ? "" : " ") + n;

@@ -5,9 +5,8 @@
 
 #include <gtest/gtest.h>
 
-#include <pugixml.hpp>
-
 #include <cmath>
+#include <pugixml.hpp>
 
 #include "scenarios/geo.h"
 #include "scenarios/import.h"
@@ -73,14 +72,13 @@ TEST_P(SyntheticTopology, StatsMatchTheGeometry) {
   EXPECT_FALSE(s.has_signals());
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    Shapes, SyntheticTopology,
-    ::testing::Values(Case{mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 3, 1},
-                      Case{mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 4, 2},
-                      Case{mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 6, 1},
-                      Case{mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 3, 1},
-                      Case{mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 4, 1},
-                      Case{mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 6, 2}));
+INSTANTIATE_TEST_SUITE_P(Shapes, SyntheticTopology,
+                         ::testing::Values(Case{mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 3, 1},
+                                           Case{mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 4, 2},
+                                           Case{mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, 6, 1},
+                                           Case{mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 3, 1},
+                                           Case{mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 4, 1},
+                                           Case{mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT, 6, 2}));
 
 TEST(Topology, SignalsAreDetected) {
   TempDir dir;
@@ -107,7 +105,8 @@ TEST(Topology, RealMapsAgreeWithTheirLabels) {
       if (r.file == file) row = &r;
     ASSERT_NE(row, nullptr) << file;
     TempDir dir;
-    auto net = BuildNet({SourceKind::kOsm, {testing::BenchmarkDir() + "/osm/" + file}}, dir / "net.net.xml");
+    auto net = BuildNet({SourceKind::kOsm, {testing::BenchmarkDir() + "/osm/" + file}},
+                        dir / "net.net.xml");
     ASSERT_TRUE(net.ok()) << net.status().ToString();
     TopologyHints hints;
     hints.geo_bounds = row->bounds;
@@ -144,7 +143,8 @@ TEST(Geo, MatchesNetconvertProjection) {
     if (it == net->junction_index.end()) continue;
     const NetJunction& j = net->junctions[it->second];
     if (j.type != "dead_end") continue;  // others may be moved by junction joining
-    auto p = LonLatToNet(net->location, node.attribute("lon").as_double(), node.attribute("lat").as_double());
+    auto p = LonLatToNet(net->location, node.attribute("lon").as_double(),
+                         node.attribute("lat").as_double());
     ASSERT_TRUE(p.ok()) << p.status().ToString();
     EXPECT_NEAR(p->x, j.position.x, 0.05) << j.id;
     EXPECT_NEAR(p->y, j.position.y, 0.05) << j.id;
@@ -168,8 +168,10 @@ TEST(Topology, MapWithoutJunctionIsRejected) {
   TempDir dir;
   std::string osm = dir / "road.osm";
   // Two roads meeting end to end: roads, but no junction.
-  testing::WriteText(osm, OsmWithWays(" <way id='10'><nd ref='1'/><nd ref='2'/><tag k='highway' v='residential'/></way>\n"
-                                      " <way id='11'><nd ref='2'/><nd ref='3'/><tag k='highway' v='primary'/></way>\n"));
+  testing::WriteText(
+      osm, OsmWithWays(
+               " <way id='10'><nd ref='1'/><nd ref='2'/><tag k='highway' v='residential'/></way>\n"
+               " <way id='11'><nd ref='2'/><nd ref='3'/><tag k='highway' v='primary'/></way>\n"));
   auto bounds = ValidateOsm(osm);
   ASSERT_TRUE(bounds.ok()) << bounds.status().ToString();
   ASSERT_TRUE(bounds->has_value());
@@ -178,8 +180,7 @@ TEST(Topology, MapWithoutJunctionIsRejected) {
   ASSERT_TRUE(net.ok()) << net.status().ToString();
   auto a = AnalyzeTopology(*net, {});
   ASSERT_FALSE(a.ok());
-  EXPECT_NE(a.status().message().find("no junction"), std::string::npos)
-      << a.status().message();
+  EXPECT_NE(a.status().message().find("no junction"), std::string::npos) << a.status().message();
 }
 
 TEST(Topology, MapWithoutDrivableRoadsIsRejected) {
@@ -190,7 +191,8 @@ TEST(Topology, MapWithoutDrivableRoadsIsRejected) {
   auto v = ValidateOsm(osm);
   ASSERT_FALSE(v.ok());
   EXPECT_NE(v.status().message().find(osm), std::string::npos);
-  EXPECT_NE(v.status().message().find("no drivable roads"), std::string::npos) << v.status().message();
+  EXPECT_NE(v.status().message().find("no drivable roads"), std::string::npos)
+      << v.status().message();
   // And an empty network (as netconvert makes of it) fails the analysis too.
   Network empty;
   EXPECT_FALSE(AnalyzeTopology(empty, {}).ok());
@@ -201,12 +203,14 @@ TEST(Topology, BadOsmFilesNameTheProblem) {
   testing::WriteText(dir / "empty.osm", "");
   auto empty = ValidateOsm(dir / "empty.osm");
   ASSERT_FALSE(empty.ok());
-  EXPECT_NE(empty.status().message().find("empty.osm: empty file"), std::string::npos) << empty.status().message();
+  EXPECT_NE(empty.status().message().find("empty.osm: empty file"), std::string::npos)
+      << empty.status().message();
   testing::WriteText(dir / "cut.osm", "<?xml version='1.0'?>\n<osm>\n <node id='1' lat='4");
   auto cut = ValidateOsm(dir / "cut.osm");
   ASSERT_FALSE(cut.ok());
   EXPECT_EQ(cut.status().code(), StatusCode::kDataLoss);
-  EXPECT_NE(cut.status().message().find("cut.osm: not well-formed XML"), std::string::npos) << cut.status().message();
+  EXPECT_NE(cut.status().message().find("cut.osm: not well-formed XML"), std::string::npos)
+      << cut.status().message();
   EXPECT_NE(cut.status().message().find("line 3"), std::string::npos) << cut.status().message();
   testing::WriteText(dir / "other.osm", "<gpx/>");
   EXPECT_NE(ValidateOsm(dir / "other.osm").status().message().find("not <osm>"), std::string::npos);
