@@ -11,7 +11,7 @@
 #   5. the comparison table (the paper's Table III layout)
 #
 # Knobs (environment): MTC_HOME (default ./mtc-data/demo), MTC_DEMO_TRAIN_S
-# (training seconds, default 300), MTC_DEMO_HORIZON (eval steps, default 600),
+# (training seconds, default 180), MTC_DEMO_HORIZON (eval steps, default 600),
 # MTC_DEMO_REPEATS (default 2), MTC_DEMO_WORKERS (default 2),
 # MTC_BENCHMARK_DIR (default ../shared/benchmark), MTC_DEMO_MAPS (regular
 # expression of the topology ids to build).
@@ -19,7 +19,7 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
 export MTC_HOME="${MTC_HOME:-$here/mtc-data/demo}"
-train_s="${MTC_DEMO_TRAIN_S:-300}"
+train_s="${MTC_DEMO_TRAIN_S:-180}"
 horizon="${MTC_DEMO_HORIZON:-600}"
 repeats="${MTC_DEMO_REPEATS:-2}"
 workers="${MTC_DEMO_WORKERS:-2}"

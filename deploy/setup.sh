@@ -24,7 +24,7 @@ packages=(
   libzmq3-dev cppzmq-dev libsodium-dev
   libeigen3-dev libspdlog-dev libfmt-dev libsqlite3-dev libgtest-dev libgmock-dev
   libpugixml-dev
-  sumo sumo-tools python3
+  sumo sumo-tools python3 curl
   gnuplot-nox
 )
 bench_packages=(python3-torch libopenblas0-pthread)
