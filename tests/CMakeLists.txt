@@ -43,3 +43,10 @@ foreach(exe mtc mtc-server mtc-worker mtc-learner mtc-scenarios)
     mtc_add_cli_smoke(${exe})
   endif()
 endforeach()
+
+# The thin client links neither SUMO nor SQLite (Eigen is header-only: the
+# client's sources include none of it, see client/CMakeLists.txt).
+if(TARGET mtc)
+  add_test(NAME cli.mtc.links_no_sumo_or_sqlite
+           COMMAND sh -c "ldd '$<TARGET_FILE:mtc>' | grep -E 'sumo|sqlite|eigen' && exit 1 || exit 0")
+endif()
