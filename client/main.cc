@@ -160,7 +160,8 @@ void FillSelector(const mtc::Flags& f, mtc::v1::ScenarioSelector* sel) {
   if (f.IsSet("split")) sel->set_split(f.Get("split"));
   if (f.IsSet("category")) sel->set_category(f.Get("category"));
   for (const auto& id : SplitList(f.Get("ids"))) sel->add_ids(id);
-  for (double d : NumberList("demands", f.Get("demands"))) sel->add_demands(static_cast<uint32_t>(d));
+  for (double d : NumberList("demands", f.Get("demands")))
+    sel->add_demands(static_cast<uint32_t>(d));
   if (f.IsSet("limit")) sel->set_limit(static_cast<uint32_t>(f.GetInt("limit")));
 }
 
@@ -239,13 +240,17 @@ int Submit(int argc, char** argv) {
     if (f.IsSet("max-wall-s") || spec_json.empty()) t->set_max_wall_s(f.GetDouble("max-wall-s"));
     set_u64("workers", [&](uint64_t v) { t->set_workers(static_cast<uint32_t>(v)); });
     set_u64("seed", [&](uint64_t v) { t->set_seed(v); });
-    set_u64("checkpoint-every", [&](uint64_t v) { t->set_checkpoint_every(static_cast<uint32_t>(v)); });
+    set_u64("checkpoint-every",
+            [&](uint64_t v) { t->set_checkpoint_every(static_cast<uint32_t>(v)); });
     set_u64("episode-steps", [&](uint64_t v) { t->set_episode_steps(static_cast<uint32_t>(v)); });
-    if (f.GetInt("batch-size") > 0) t->mutable_sac()->set_batch_size(static_cast<uint32_t>(f.GetInt("batch-size")));
-    if (f.GetInt("replay-capacity") > 0) t->mutable_sac()->set_replay_capacity(static_cast<uint64_t>(f.GetInt("replay-capacity")));
+    if (f.GetInt("batch-size") > 0)
+      t->mutable_sac()->set_batch_size(static_cast<uint32_t>(f.GetInt("batch-size")));
+    if (f.GetInt("replay-capacity") > 0)
+      t->mutable_sac()->set_replay_capacity(static_cast<uint64_t>(f.GetInt("replay-capacity")));
     if (!f.Get("hidden").empty()) {
       t->mutable_sac()->clear_hidden();
-      for (double h : NumberList("hidden", f.Get("hidden"))) t->mutable_sac()->add_hidden(static_cast<uint32_t>(h));
+      for (double h : NumberList("hidden", f.Get("hidden")))
+        t->mutable_sac()->add_hidden(static_cast<uint32_t>(h));
     }
   } else {
     auto* e = submit.mutable_eval();
@@ -264,9 +269,12 @@ int Submit(int argc, char** argv) {
       e->clear_penetrations();
       for (double p : NumberList("penetrations", f.Get("penetrations"))) e->add_penetrations(p);
     }
-    if (spec_json.empty() || f.IsSet("repeats")) e->set_repeats(static_cast<uint32_t>(f.GetInt("repeats")));
-    if (spec_json.empty() || f.IsSet("horizon")) e->set_horizon_steps(static_cast<uint32_t>(f.GetInt("horizon")));
-    if (spec_json.empty() || f.IsSet("workers")) e->set_workers(static_cast<uint32_t>(f.GetInt("workers")));
+    if (spec_json.empty() || f.IsSet("repeats"))
+      e->set_repeats(static_cast<uint32_t>(f.GetInt("repeats")));
+    if (spec_json.empty() || f.IsSet("horizon"))
+      e->set_horizon_steps(static_cast<uint32_t>(f.GetInt("horizon")));
+    if (spec_json.empty() || f.IsSet("workers"))
+      e->set_workers(static_cast<uint32_t>(f.GetInt("workers")));
     if (spec_json.empty() || f.IsSet("seed")) e->set_seed(static_cast<uint64_t>(f.GetInt("seed")));
   }
   Client client(f.Get("server"));
@@ -322,8 +330,8 @@ int Events(Client& client, const std::string& job_id) {
       }
       std::cout << e.seq() << "," << e.unix_ms() << "," << StateName(e.state()) << ","
                 << e.updates() << "," << e.env_steps() << "," << e.episode_return() << ","
-                << e.collisions() << "," << e.updates_per_s() << "," << e.progress() << ",\""
-                << msg << "\"\n";
+                << e.collisions() << "," << e.updates_per_s() << "," << e.progress() << ",\"" << msg
+                << "\"\n";
       after = e.seq();
     }
   }

@@ -36,7 +36,7 @@ std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMe
     if (e.failed()) continue;
     int cat = e.category() == mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION ? 1
               : e.category() == mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT ? 2
-                                                                       : -1;
+                                                                      : -1;
     for (int s : {0, cat}) {
       if (s < 0) continue;
       Acc& a = acc[Key{MethodRank(e.method()), e.method(), e.penetration(), s}];
@@ -105,12 +105,12 @@ std::string FormatMarkdown(const mtc::v1::EvalReport& report, bool per_scenario)
              std::make_tuple(b->scenario_id(), b->method(), b->penetration(), b->seed());
     });
     for (const auto* e : eps) {
-      os << "| " << e->scenario_id() << " | " << e->method() << " | " << Fmt(e->penetration() * 100, 0)
-         << " | " << e->seed() << " | " << Fmt(e->throughput_rate() * 1e3, 2) << " | "
-         << Fmt(e->avg_wait_s(), 2) << " | " << Fmt(e->collisions_per_1000(), 1) << " | "
-         << Fmt(e->arrivals_per_hour(), 0) << " | " << Fmt(e->mean_trip_wait_s(), 1) << " | "
-         << e->teleports() << " | " << e->not_inserted() << " | "
-         << (e->failed() ? "failed: " + e->error() : "ok") << " |\n";
+      os << "| " << e->scenario_id() << " | " << e->method() << " | "
+         << Fmt(e->penetration() * 100, 0) << " | " << e->seed() << " | "
+         << Fmt(e->throughput_rate() * 1e3, 2) << " | " << Fmt(e->avg_wait_s(), 2) << " | "
+         << Fmt(e->collisions_per_1000(), 1) << " | " << Fmt(e->arrivals_per_hour(), 0) << " | "
+         << Fmt(e->mean_trip_wait_s(), 1) << " | " << e->teleports() << " | " << e->not_inserted()
+         << " | " << (e->failed() ? "failed: " + e->error() : "ok") << " |\n";
     }
   }
   return os.str();

@@ -15,7 +15,8 @@ Flags::Flags(std::string program, std::string usage, std::string summary)
   Add("log", "", "log level: trace|debug|info|warn|error|off (default: $MTC_LOG or info)");
 }
 
-void Flags::Add(const std::string& name, const std::string& default_value, const std::string& help) {
+void Flags::Add(const std::string& name, const std::string& default_value,
+                const std::string& help) {
   if (!specs_.count(name)) order_.push_back(name);
   specs_[name] = Spec{default_value, help, false, false};
 }
@@ -32,8 +33,10 @@ std::string Flags::HelpText() const {
     const Spec& s = specs_.at(name);
     std::string lhs = "  --" + name + (s.is_bool ? "" : " VALUE");
     os << lhs;
-    if (lhs.size() < 28) os << std::string(28 - lhs.size(), ' ');
-    else os << "\n" << std::string(28, ' ');
+    if (lhs.size() < 28)
+      os << std::string(28 - lhs.size(), ' ');
+    else
+      os << "\n" << std::string(28, ' ');
     os << s.help;
     if (!s.is_bool && !s.value.empty()) os << " (default: " << s.value << ")";
     os << "\n";
@@ -108,7 +111,8 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
 std::string Flags::Get(const std::string& name) const {
   auto it = specs_.find(name);
   if (it == specs_.end()) {
-    std::fprintf(stderr, "%s: internal error: undeclared flag --%s\n", program_.c_str(), name.c_str());
+    std::fprintf(stderr, "%s: internal error: undeclared flag --%s\n", program_.c_str(),
+                 name.c_str());
     std::exit(2);
   }
   return it->second.value;
@@ -119,7 +123,8 @@ double Flags::GetDouble(const std::string& name) const {
   char* end = nullptr;
   double d = std::strtod(v.c_str(), &end);
   if (v.empty() || *end != '\0') {
-    std::fprintf(stderr, "%s: --%s expects a number, got '%s'\n", program_.c_str(), name.c_str(), v.c_str());
+    std::fprintf(stderr, "%s: --%s expects a number, got '%s'\n", program_.c_str(), name.c_str(),
+                 v.c_str());
     std::exit(2);
   }
   return d;
@@ -130,7 +135,8 @@ int64_t Flags::GetInt(const std::string& name) const {
   char* end = nullptr;
   long long n = std::strtoll(v.c_str(), &end, 10);
   if (v.empty() || *end != '\0') {
-    std::fprintf(stderr, "%s: --%s expects an integer, got '%s'\n", program_.c_str(), name.c_str(), v.c_str());
+    std::fprintf(stderr, "%s: --%s expects an integer, got '%s'\n", program_.c_str(), name.c_str(),
+                 v.c_str());
     std::exit(2);
   }
   return n;

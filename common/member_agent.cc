@@ -144,7 +144,8 @@ Status MemberAgent::Run(const WorkFn& work, const std::atomic<bool>* stop) {
     rel.set_assignment_id(next->assignment_id());
     rel.set_failed(!result.ok());
     rel.set_reason(result.ok() ? "" : result.ToString());
-    if (!result.ok()) spdlog::warn("assignment {} failed: {}", next->assignment_id(), result.ToString());
+    if (!result.ok())
+      spdlog::warn("assignment {} failed: {}", next->assignment_id(), result.ToString());
     mtc::v1::Ack ack;
     for (int attempt = 0; attempt < 5 && !(stop && *stop); ++attempt) {
       if (client_.Call(rel, &ack, options_.request_timeout).ok()) break;

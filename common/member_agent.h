@@ -23,9 +23,9 @@
 namespace mtc::cluster {
 
 struct MemberOptions {
-  std::string server;            // cluster API endpoint of mtc-server
+  std::string server;  // cluster API endpoint of mtc-server
   mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_WORKER;
-  std::string member_id;         // unique per process; default host:pid:role
+  std::string member_id;  // unique per process; default host:pid:role
   std::chrono::milliseconds request_timeout{3000};
 };
 
@@ -82,7 +82,7 @@ class MemberAgent {
   std::atomic<uint32_t> interval_ms_{500};
   mutable std::mutex mu_;
   std::optional<mtc::v1::Assignment> latest_;  // guarded by mu_
-  std::string running_job_;                   // guarded by mu_
+  std::string running_job_;                    // guarded by mu_
   const std::atomic<bool>* stop_ = nullptr;
   uint64_t assignments_run_ = 0;
 };

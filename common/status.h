@@ -16,8 +16,8 @@ enum class StatusCode {
   kInvalidArgument,
   kNotFound,
   kNotReady,
-  kDataLoss,        // corrupt or truncated file/frame
-  kUnavailable,     // peer gone, timeout, overloaded
+  kDataLoss,     // corrupt or truncated file/frame
+  kUnavailable,  // peer gone, timeout, overloaded
   kFailedPrecondition,
   kInternal,
   kCancelled,
@@ -43,12 +43,16 @@ class [[nodiscard]] Status {
   std::string message_;
 };
 
-inline Status InvalidArgument(std::string m) { return {StatusCode::kInvalidArgument, std::move(m)}; }
+inline Status InvalidArgument(std::string m) {
+  return {StatusCode::kInvalidArgument, std::move(m)};
+}
 inline Status NotFound(std::string m) { return {StatusCode::kNotFound, std::move(m)}; }
 inline Status NotReady(std::string m) { return {StatusCode::kNotReady, std::move(m)}; }
 inline Status DataLoss(std::string m) { return {StatusCode::kDataLoss, std::move(m)}; }
 inline Status Unavailable(std::string m) { return {StatusCode::kUnavailable, std::move(m)}; }
-inline Status FailedPrecondition(std::string m) { return {StatusCode::kFailedPrecondition, std::move(m)}; }
+inline Status FailedPrecondition(std::string m) {
+  return {StatusCode::kFailedPrecondition, std::move(m)};
+}
 inline Status Internal(std::string m) { return {StatusCode::kInternal, std::move(m)}; }
 inline Status Cancelled(std::string m) { return {StatusCode::kCancelled, std::move(m)}; }
 
@@ -56,8 +60,8 @@ inline Status Cancelled(std::string m) { return {StatusCode::kCancelled, std::mo
 template <typename T>
 class [[nodiscard]] StatusOr {
  public:
-  StatusOr(T value) : v_(std::move(value)) {}         // NOLINT: implicit by design
-  StatusOr(Status status) : v_(std::move(status)) {   // NOLINT
+  StatusOr(T value) : v_(std::move(value)) {}        // NOLINT: implicit by design
+  StatusOr(Status status) : v_(std::move(status)) {  // NOLINT
     if (std::get<Status>(v_).ok()) v_ = Status(StatusCode::kInternal, "StatusOr from OK status");
   }
   bool ok() const { return std::holds_alternative<T>(v_); }
@@ -88,8 +92,8 @@ class [[nodiscard]] StatusOr {
   } while (0)
 
 // Propagate a non-OK Status.
-#define MTC_RETURN_IF_ERROR(expr)          \
-  do {                                     \
-    ::mtc::Status _st = (expr);            \
-    if (!_st.ok()) return _st;             \
+#define MTC_RETURN_IF_ERROR(expr) \
+  do {                            \
+    ::mtc::Status _st = (expr);   \
+    if (!_st.ok()) return _st;    \
   } while (0)

@@ -62,8 +62,8 @@ std::string Encode(const google::protobuf::Message& msg, uint64_t request_id,
   return env.SerializeAsString();
 }
 
-std::string EncodeError(mtc::v1::ErrorCode code, const std::string& message,
-                        uint64_t request_id, const std::string& sender_id) {
+std::string EncodeError(mtc::v1::ErrorCode code, const std::string& message, uint64_t request_id,
+                        const std::string& sender_id) {
   mtc::v1::Envelope env;
   env.set_version(static_cast<mtc::v1::ProtocolVersion>(kProtocolVersion));
   env.set_request_id(request_id);
@@ -95,30 +95,51 @@ Status StatusFromError(const mtc::v1::Error& error) {
   using mtc::v1::ErrorCode;
   StatusCode code = StatusCode::kInternal;
   switch (error.code()) {
-    case mtc::v1::ERROR_CODE_MALFORMED: code = StatusCode::kDataLoss; break;
-    case mtc::v1::ERROR_CODE_VERSION_MISMATCH: code = StatusCode::kFailedPrecondition; break;
+    case mtc::v1::ERROR_CODE_MALFORMED:
+      code = StatusCode::kDataLoss;
+      break;
+    case mtc::v1::ERROR_CODE_VERSION_MISMATCH:
+      code = StatusCode::kFailedPrecondition;
+      break;
     case mtc::v1::ERROR_CODE_UNKNOWN_TYPE:
     case mtc::v1::ERROR_CODE_INVALID_ARGUMENT:
-    case mtc::v1::ERROR_CODE_UNAUTHENTICATED: code = StatusCode::kInvalidArgument; break;
-    case mtc::v1::ERROR_CODE_NOT_FOUND: code = StatusCode::kNotFound; break;
-    case mtc::v1::ERROR_CODE_NOT_READY: code = StatusCode::kNotReady; break;
+    case mtc::v1::ERROR_CODE_UNAUTHENTICATED:
+      code = StatusCode::kInvalidArgument;
+      break;
+    case mtc::v1::ERROR_CODE_NOT_FOUND:
+      code = StatusCode::kNotFound;
+      break;
+    case mtc::v1::ERROR_CODE_NOT_READY:
+      code = StatusCode::kNotReady;
+      break;
     case mtc::v1::ERROR_CODE_UNAVAILABLE:
-    case mtc::v1::ERROR_CODE_TIMEOUT: code = StatusCode::kUnavailable; break;
-    default: break;
+    case mtc::v1::ERROR_CODE_TIMEOUT:
+      code = StatusCode::kUnavailable;
+      break;
+    default:
+      break;
   }
   return Status(code, mtc::v1::ErrorCode_Name(error.code()) + ": " + error.message());
 }
 
 mtc::v1::ErrorCode ErrorCodeFromStatus(const Status& status) {
   switch (status.code()) {
-    case StatusCode::kOk: return mtc::v1::ERROR_CODE_UNSPECIFIED;
-    case StatusCode::kInvalidArgument: return mtc::v1::ERROR_CODE_INVALID_ARGUMENT;
-    case StatusCode::kNotFound: return mtc::v1::ERROR_CODE_NOT_FOUND;
-    case StatusCode::kNotReady: return mtc::v1::ERROR_CODE_NOT_READY;
-    case StatusCode::kDataLoss: return mtc::v1::ERROR_CODE_MALFORMED;
-    case StatusCode::kUnavailable: return mtc::v1::ERROR_CODE_UNAVAILABLE;
-    case StatusCode::kFailedPrecondition: return mtc::v1::ERROR_CODE_INVALID_ARGUMENT;
-    default: return mtc::v1::ERROR_CODE_INTERNAL;
+    case StatusCode::kOk:
+      return mtc::v1::ERROR_CODE_UNSPECIFIED;
+    case StatusCode::kInvalidArgument:
+      return mtc::v1::ERROR_CODE_INVALID_ARGUMENT;
+    case StatusCode::kNotFound:
+      return mtc::v1::ERROR_CODE_NOT_FOUND;
+    case StatusCode::kNotReady:
+      return mtc::v1::ERROR_CODE_NOT_READY;
+    case StatusCode::kDataLoss:
+      return mtc::v1::ERROR_CODE_MALFORMED;
+    case StatusCode::kUnavailable:
+      return mtc::v1::ERROR_CODE_UNAVAILABLE;
+    case StatusCode::kFailedPrecondition:
+      return mtc::v1::ERROR_CODE_INVALID_ARGUMENT;
+    default:
+      return mtc::v1::ERROR_CODE_INTERNAL;
   }
 }
 
@@ -183,8 +204,7 @@ StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Messa
   const uint64_t id = next_id_++;
   std::string frame = Encode(request, id, sender_id_);
   try {
-    std::array<zmq::const_buffer, 2> parts{zmq::const_buffer(nullptr, 0),
-                                           zmq::buffer(frame)};
+    std::array<zmq::const_buffer, 2> parts{zmq::const_buffer(nullptr, 0), zmq::buffer(frame)};
     if (!zmq::send_multipart(*socket_, parts, zmq::send_flags::dontwait)) {
       Reset();
       return Unavailable("request queue to " + endpoint_ + " is full");
@@ -237,8 +257,10 @@ RouterServer::RouterServer(zmq::context_t& ctx, const std::string& endpoint, std
     : socket_(ctx, zmq::socket_type::router), name_(std::move(name)), rejects_(name_) {
   ConfigureSocket(socket_, hwm);
   auto bound = Bind(socket_, endpoint);
-  if (bound.ok()) endpoint_ = *bound;
-  else status_ = bound.status();
+  if (bound.ok())
+    endpoint_ = *bound;
+  else
+    status_ = bound.status();
 }
 
 void RouterServer::SendFrames(const std::string& identity, const std::string& frame) {
@@ -309,8 +331,10 @@ Publisher::Publisher(zmq::context_t& ctx, const std::string& endpoint, int hwm)
     : socket_(ctx, zmq::socket_type::pub) {
   ConfigureSocket(socket_, hwm);
   auto bound = Bind(socket_, endpoint);
-  if (bound.ok()) endpoint_ = *bound;
-  else status_ = bound.status();
+  if (bound.ok())
+    endpoint_ = *bound;
+  else
+    status_ = bound.status();
 }
 
 void Publisher::Publish(const google::protobuf::Message& msg, const std::string& sender_id) {
@@ -332,8 +356,10 @@ Receiver::Receiver(zmq::context_t& ctx, Kind kind, const std::string& endpoint, 
   if (kind == Kind::kSubscribe) socket_.set(zmq::sockopt::subscribe, "");
   if (bind) {
     auto bound = Bind(socket_, endpoint);
-    if (bound.ok()) endpoint_ = *bound;
-    else status_ = bound.status();
+    if (bound.ok())
+      endpoint_ = *bound;
+    else
+      status_ = bound.status();
   } else {
     try {
       socket_.connect(endpoint);
@@ -385,8 +411,10 @@ Pusher::Pusher(zmq::context_t& ctx, const std::string& endpoint, bool bind, Over
   }
   if (bind) {
     auto bound = Bind(socket_, endpoint);
-    if (bound.ok()) endpoint_ = *bound;
-    else status_ = bound.status();
+    if (bound.ok())
+      endpoint_ = *bound;
+    else
+      status_ = bound.status();
   } else {
     try {
       socket_.connect(endpoint);
@@ -399,8 +427,8 @@ Pusher::Pusher(zmq::context_t& ctx, const std::string& endpoint, bool bind, Over
 
 bool Pusher::Send(const google::protobuf::Message& msg, const std::string& sender_id) {
   std::string frame = Encode(msg, ++seq_, sender_id);
-  auto flags = policy_ == OverflowPolicy::kBlock ? zmq::send_flags::none
-                                                 : zmq::send_flags::dontwait;
+  auto flags =
+      policy_ == OverflowPolicy::kBlock ? zmq::send_flags::none : zmq::send_flags::dontwait;
   try {
     if (socket_.send(zmq::buffer(frame), flags)) {
       ++sent_;

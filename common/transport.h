@@ -104,7 +104,7 @@ class RequestClient {
 
 // One request received by a RouterServer.
 struct Request {
-  std::string identity;      // ROUTER routing id of the peer
+  std::string identity;  // ROUTER routing id of the peer
   mtc::v1::Envelope envelope;
 };
 
@@ -166,8 +166,8 @@ class Receiver {
  public:
   enum class Kind { kSubscribe, kPull };
   // bind=true binds `endpoint` (read back with endpoint()); else connects.
-  Receiver(zmq::context_t& ctx, Kind kind, const std::string& endpoint, bool bind,
-           std::string name, int hwm = kDefaultHwm);
+  Receiver(zmq::context_t& ctx, Kind kind, const std::string& endpoint, bool bind, std::string name,
+           int hwm = kDefaultHwm);
   const Status& status() const { return status_; }
   const std::string& endpoint() const { return endpoint_; }
   // Waits up to `timeout` for one valid envelope; nullopt on timeout.

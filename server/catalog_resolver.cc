@@ -7,8 +7,8 @@
 namespace mtc::server {
 
 ScenarioResolver MakeCatalogResolver(const std::string& catalog_dir) {
-  return [catalog_dir](const mtc::v1::ScenarioSelector& sel)
-             -> StatusOr<std::vector<ResolvedScenario>> {
+  return [catalog_dir](
+             const mtc::v1::ScenarioSelector& sel) -> StatusOr<std::vector<ResolvedScenario>> {
     if (catalog_dir.empty()) {
       return FailedPrecondition("the server has no scenario catalog (start it with --catalog DIR)");
     }

@@ -88,8 +88,7 @@ Status JobStore::Exec(const std::string& sql) {
   return Status::Ok();
 }
 
-StatusOr<mtc::v1::JobStatus> JobStore::CreateJob(const mtc::v1::SubmitJob& submit,
-                                                 int64_t now_ms) {
+StatusOr<mtc::v1::JobStatus> JobStore::CreateJob(const mtc::v1::SubmitJob& submit, int64_t now_ms) {
   MTC_RETURN_IF_ERROR(Exec("BEGIN IMMEDIATE"));
   int64_t n = 1;
   {
@@ -135,7 +134,8 @@ StatusOr<mtc::v1::JobStatus> JobStore::GetJob(const std::string& job_id) const {
   q.BindText(1, job_id);
   if (q.Step() != SQLITE_ROW) return NotFound("no job '" + job_id + "'");
   mtc::v1::JobStatus status;
-  if (!status.ParseFromString(q.Blob(0))) return DataLoss("stored status of " + job_id + " is corrupt");
+  if (!status.ParseFromString(q.Blob(0)))
+    return DataLoss("stored status of " + job_id + " is corrupt");
   return status;
 }
 

@@ -21,17 +21,19 @@ std::string SelfDir() {
 
 int main(int argc, char** argv) {
   const char* home_env = std::getenv("MTC_HOME");
-  mtc::Flags flags("mtc-server", "mtc-server [options]",
-                   "Serves the mtc client API (jobs) and cluster API (learners, workers), keeps the "
-                   "job store in $MTC_HOME/jobs.sqlite and artifacts in $MTC_HOME/artifacts/, and "
-                   "optionally starts and supervises local learner and worker processes.");
+  mtc::Flags flags(
+      "mtc-server", "mtc-server [options]",
+      "Serves the mtc client API (jobs) and cluster API (learners, workers), keeps the "
+      "job store in $MTC_HOME/jobs.sqlite and artifacts in $MTC_HOME/artifacts/, and "
+      "optionally starts and supervises local learner and worker processes.");
   flags.Add("home", home_env ? home_env : "./mtc-data", "data directory (MTC_HOME)");
   flags.Add("client-bind", "tcp://127.0.0.1:7700", "client API endpoint (port * = ephemeral)");
   flags.Add("cluster-bind", "tcp://127.0.0.1:7701", "cluster API endpoint (port * = ephemeral)");
   flags.Add("catalog", "", "scenario catalog directory (built by mtc-scenarios)");
   flags.Add("local-workers", "0", "start and supervise N local mtc-worker processes");
   flags.Add("local-learners", "-1", "local mtc-learner processes (default: 1 when local workers)");
-  flags.Add("bin-dir", "", "directory of mtc-worker and mtc-learner (default: next to this binary)");
+  flags.Add("bin-dir", "",
+            "directory of mtc-worker and mtc-learner (default: next to this binary)");
   flags.Add("heartbeat-ms", "500", "heartbeat interval asked of members");
   flags.Add("liveness", "6", "missed heartbeats before a member is declared dead");
   if (auto rc = flags.Parse(argc, argv)) return *rc;
@@ -62,16 +64,16 @@ int main(int argc, char** argv) {
   std::string bin = flags.Get("bin-dir").empty() ? SelfDir() : flags.Get("bin-dir");
   std::string log = flags.Get("log");
   for (int64_t i = 0; i < learners; ++i) {
-    std::vector<std::string> args = {bin + "/mtc-learner", "serve", "--server",
-                                     server.cluster_endpoint(), "--member-id",
-                                     "local-learner-" + std::to_string(i)};
+    std::vector<std::string> args = {bin + "/mtc-learner", "serve",
+                                     "--server",           server.cluster_endpoint(),
+                                     "--member-id",        "local-learner-" + std::to_string(i)};
     if (!log.empty()) args.push_back("--log=" + log);
     server.supervisor().Add("local-learner-" + std::to_string(i), args);
   }
   for (int64_t i = 0; i < workers; ++i) {
-    std::vector<std::string> args = {bin + "/mtc-worker", "serve", "--server",
-                                     server.cluster_endpoint(), "--member-id",
-                                     "local-worker-" + std::to_string(i)};
+    std::vector<std::string> args = {bin + "/mtc-worker", "serve",
+                                     "--server",          server.cluster_endpoint(),
+                                     "--member-id",       "local-worker-" + std::to_string(i)};
     if (!log.empty()) args.push_back("--log=" + log);
     server.supervisor().Add("local-worker-" + std::to_string(i), args);
   }

@@ -65,8 +65,8 @@ Status Server::Init() {
   MTC_RETURN_IF_ERROR(cluster_->status());
   client_endpoint_ = client_->endpoint();
   cluster_endpoint_ = cluster_->endpoint();
-  std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" +
-                     cluster_endpoint_ + "\",\"pid\":" + std::to_string(getpid()) + "}\n";
+  std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" + cluster_endpoint_ +
+                     "\",\"pid\":" + std::to_string(getpid()) + "}\n";
   MTC_RETURN_IF_ERROR(WriteFileAtomic((fs::path(options_.home) / "server.json").string(), json));
   // Jobs that were running when the server stopped are queued again at the
   // front: the scheduler resumes them (train from the last checkpoint, eval
@@ -163,7 +163,8 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     if (e.horizon_steps() > 1000000) return InvalidArgument("horizon_steps too large");
     for (int i = 0; i < e.methods_size(); ++i) {
       if (auto p = ResolvePolicy(e.methods(i)); !p.ok()) {
-        return Status(p.status().code(), "methods[" + std::to_string(i) + "]: " + p.status().message());
+        return Status(p.status().code(),
+                      "methods[" + std::to_string(i) + "]: " + p.status().message());
       }
     }
     mtc::v1::ScenarioSelector sel = e.scenarios();
@@ -234,7 +235,8 @@ void Server::HandleClient(const transport::Request& req) {
     if (!job.ok()) return reply_status(job.status());
     mtc::v1::WatchJobReply reply;
     *reply.mutable_status() = *job;
-    for (auto& e : store_->Events(q.job_id(), q.after_seq(), 200)) *reply.add_events() = std::move(e);
+    for (auto& e : store_->Events(q.job_id(), q.after_seq(), 200))
+      *reply.add_events() = std::move(e);
     return client_->Reply(req, reply);
   }
   if (type == "mtc.v1.GetResults") {
@@ -356,7 +358,8 @@ void Server::HandleCluster(const transport::Request& req) {
       if (!p.checkpoint_path().empty()) {
         (void)store_->PutArtifact(p.job_id(), "checkpoint", p.checkpoint_path());
       }
-      if (!p.policy_path().empty()) (void)store_->PutArtifact(p.job_id(), "policy", p.policy_path());
+      if (!p.policy_path().empty())
+        (void)store_->PutArtifact(p.job_id(), "policy", p.policy_path());
       run_->updates = p.metrics().updates();
       run_->updates_per_s = p.metrics().updates_per_s();
       auto job = store_->GetJob(p.job_id());
@@ -611,7 +614,8 @@ StatusOr<std::string> Server::ResolvePolicy(const std::string& method) const {
     return *path;
   }
   if (!fs::exists(method)) {
-    return NotFound("policy '" + method + "' is neither a baseline (notl, tl, random), a job "
+    return NotFound("policy '" + method +
+                    "' is neither a baseline (notl, tl, random), a job "
                     "reference (job:<id>) nor an existing policy file on the server");
   }
   return method;
@@ -707,8 +711,10 @@ void Server::Schedule() {
     }
   }
   if (!run_) return;
-  if (run_->is_train) ScheduleTrain();
-  else ScheduleEval();
+  if (run_->is_train)
+    ScheduleTrain();
+  else
+    ScheduleEval();
 }
 
 void Server::ScheduleTrain() {
@@ -742,7 +748,8 @@ void Server::ScheduleTrain() {
       auto* learn = a.mutable_learn();
       *learn->mutable_spec() = spec;
       learn->set_artifact_dir(ArtifactDir(run_->job_id));
-      if (spec.max_wall_s() > 0) learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
+      if (spec.max_wall_s() > 0)
+        learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
       if (auto ckpt = store_->GetArtifact(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {
         learn->set_checkpoint_path(*ckpt);
       }
@@ -778,8 +785,8 @@ void Server::ScheduleTrain() {
     m.env_steps = 0;
     m.episodes = 0;
     ++have;
-    Event(run_->job_id, "worker " + id + " assigned " + std::to_string(run_->scenarios.size()) +
-                            " scenarios");
+    Event(run_->job_id,
+          "worker " + id + " assigned " + std::to_string(run_->scenarios.size()) + " scenarios");
   }
 }
 

@@ -40,7 +40,7 @@ using ScenarioResolver =
     std::function<StatusOr<std::vector<ResolvedScenario>>(const mtc::v1::ScenarioSelector&)>;
 
 struct ServerOptions {
-  std::string home = "./mtc-data";                  // MTC_HOME
+  std::string home = "./mtc-data";  // MTC_HOME
   std::string client_endpoint = "tcp://127.0.0.1:7700";
   std::string cluster_endpoint = "tcp://127.0.0.1:7701";
   std::chrono::milliseconds heartbeat_interval{500};
@@ -90,7 +90,7 @@ class Server {
     std::vector<ResolvedScenario> scenarios;
     std::string learner;  // member id, empty when none
     bool learner_ready = false;
-    bool finishing = false;  // budget met: learner asked to wrap up
+    bool finishing = false;            // budget met: learner asked to wrap up
     std::string finishing_assignment;  // the learner assignment that was withdrawn
     mtc::v1::LearnerEndpoints endpoints;
     uint32_t learner_restarts = 0;

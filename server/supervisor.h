@@ -16,8 +16,8 @@ namespace mtc::server {
 class Supervisor {
  public:
   struct Child {
-    std::string name;                // e.g. "local-worker-0"
-    std::vector<std::string> argv;   // argv[0] is the executable path
+    std::string name;               // e.g. "local-worker-0"
+    std::vector<std::string> argv;  // argv[0] is the executable path
     pid_t pid = -1;
     int restarts = 0;
     std::chrono::steady_clock::time_point started, next_start;

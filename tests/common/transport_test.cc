@@ -162,7 +162,8 @@ TEST_P(TransportTest, GarbageFramesRejectedWhileServing) {
     auto n = zmq::recv_multipart(raw, std::back_inserter(frames));
     EXPECT_TRUE(n.has_value());
     mtc::v1::Envelope env;
-    if (!frames.empty()) EXPECT_TRUE(env.ParseFromArray(frames.back().data(), frames.back().size()));
+    if (!frames.empty())
+      EXPECT_TRUE(env.ParseFromArray(frames.back().data(), frames.back().size()));
     return env;
   };
 
@@ -273,8 +274,10 @@ TEST(PusherOverflow, BlockDeliversWhenReaderDrains) {
   std::atomic<uint64_t> got{0};
   std::thread reader([&] {
     while (got < 500) {
-      if (pull.Receive(2000ms)) ++got;
-      else break;
+      if (pull.Receive(2000ms))
+        ++got;
+      else
+        break;
     }
   });
   mtc::transport::Pusher push(ctx, pull.endpoint(), false, mtc::transport::OverflowPolicy::kBlock,

@@ -37,19 +37,28 @@ void Fill(Message* msg, int seed, int depth) {
     auto set_one = [&](bool repeated) {
       switch (f->cpp_type()) {
         case FieldDescriptor::CPPTYPE_INT32:
-          repeated ? r->AddInt32(msg, f, -v) : r->SetInt32(msg, f, -v); break;
+          repeated ? r->AddInt32(msg, f, -v) : r->SetInt32(msg, f, -v);
+          break;
         case FieldDescriptor::CPPTYPE_INT64:
-          repeated ? r->AddInt64(msg, f, -int64_t{v} * 1000000007LL) : r->SetInt64(msg, f, -int64_t{v} * 1000000007LL); break;
+          repeated ? r->AddInt64(msg, f, -int64_t{v} * 1000000007LL)
+                   : r->SetInt64(msg, f, -int64_t{v} * 1000000007LL);
+          break;
         case FieldDescriptor::CPPTYPE_UINT32:
-          repeated ? r->AddUInt32(msg, f, v) : r->SetUInt32(msg, f, v); break;
+          repeated ? r->AddUInt32(msg, f, v) : r->SetUInt32(msg, f, v);
+          break;
         case FieldDescriptor::CPPTYPE_UINT64:
-          repeated ? r->AddUInt64(msg, f, uint64_t{v} << 40) : r->SetUInt64(msg, f, uint64_t{v} << 40); break;
+          repeated ? r->AddUInt64(msg, f, uint64_t{v} << 40)
+                   : r->SetUInt64(msg, f, uint64_t{v} << 40);
+          break;
         case FieldDescriptor::CPPTYPE_DOUBLE:
-          repeated ? r->AddDouble(msg, f, v + 0.25) : r->SetDouble(msg, f, v + 0.25); break;
+          repeated ? r->AddDouble(msg, f, v + 0.25) : r->SetDouble(msg, f, v + 0.25);
+          break;
         case FieldDescriptor::CPPTYPE_FLOAT:
-          repeated ? r->AddFloat(msg, f, v - 0.5f) : r->SetFloat(msg, f, v - 0.5f); break;
+          repeated ? r->AddFloat(msg, f, v - 0.5f) : r->SetFloat(msg, f, v - 0.5f);
+          break;
         case FieldDescriptor::CPPTYPE_BOOL:
-          repeated ? r->AddBool(msg, f, true) : r->SetBool(msg, f, true); break;
+          repeated ? r->AddBool(msg, f, true) : r->SetBool(msg, f, true);
+          break;
         case FieldDescriptor::CPPTYPE_ENUM: {
           const auto* e = f->enum_type();
           const auto* val = e->value(e->value_count() - 1);

@@ -49,8 +49,9 @@ TEST(EvalReport, MeansPerMethodPenetrationAndSubset) {
   for (auto& e : eps) *report.add_episodes() = e;
   mtc::FillRows(&report);
   std::string md = mtc::FormatMarkdown(report, true);
-  EXPECT_NE(md.find("| tl | 0 | 15.00 | 200.00 | 1.0 | 10.00 | 100.00 | 0.0 | 20.00 | 300.00 | 2.0 |"),
-            std::string::npos)
+  EXPECT_NE(
+      md.find("| tl | 0 | 15.00 | 200.00 | 1.0 | 10.00 | 100.00 | 0.0 | 20.00 | 300.00 | 2.0 |"),
+      std::string::npos)
       << md;
   EXPECT_NE(md.find("failed"), std::string::npos);
   std::string csv = mtc::FormatCsv(report);

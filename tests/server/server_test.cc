@@ -45,7 +45,8 @@ void WriteCatalog(const fs::path& dir) {
     sc->set_net_path("net.net.xml");
     sc->set_route_path("routes.rou.xml");
     ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "net.net.xml").string(), "<net/>").ok());
-    ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "routes.rou.xml").string(), "<routes/>").ok());
+    ASSERT_TRUE(
+        mtc::WriteFileAtomic((dir / sc->dir() / "routes.rou.xml").string(), "<routes/>").ok());
     std::string json;
     ASSERT_TRUE(google::protobuf::util::MessageToJsonString(*sc, &json).ok());
     ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "scenario.json").string(), json).ok());
@@ -142,8 +143,8 @@ mtc::Status FakeLearnerWork(FakeMember* self, const mtc::v1::Assignment& a,
   }
   mtc::v1::PolicyWeights w;
   w.set_version(updates);
-  MTC_RETURN_IF_ERROR(mtc::WriteFileAtomic(a.learn().artifact_dir() + "/policy.pb",
-                                           w.SerializeAsString()));
+  MTC_RETURN_IF_ERROR(
+      mtc::WriteFileAtomic(a.learn().artifact_dir() + "/policy.pb", w.SerializeAsString()));
   ++self->tasks_run;
   return mtc::Status::Ok();
 }
@@ -176,7 +177,8 @@ class ServerTest : public ::testing::Test {
     ASSERT_TRUE(server_->Init().ok());
     stop_server_ = false;
     server_thread_ = std::thread([this] { server_->Run(&stop_server_); });
-    client_ = std::make_unique<mtc::transport::RequestClient>(ctx_, server_->client_endpoint(), "t");
+    client_ =
+        std::make_unique<mtc::transport::RequestClient>(ctx_, server_->client_endpoint(), "t");
   }
   void StopServer() {
     stop_server_ = true;
@@ -231,7 +233,8 @@ class ServerTest : public ::testing::Test {
     ADD_FAILURE() << "job " << id << " did not end: " << s.DebugString();
     return s;
   }
-  static mtc::v1::SubmitJob EvalJob(int repeats, std::vector<std::string> methods = {"notl", "tl"}) {
+  static mtc::v1::SubmitJob EvalJob(int repeats,
+                                    std::vector<std::string> methods = {"notl", "tl"}) {
     mtc::v1::SubmitJob s;
     auto* e = s.mutable_eval();
     for (auto& m : methods) e->add_methods(m);
