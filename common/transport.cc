@@ -159,6 +159,7 @@ void ConfigureSocket(zmq::socket_t& socket, int hwm) {
   socket.set(zmq::sockopt::linger, 0);
   socket.set(zmq::sockopt::sndhwm, hwm);
   socket.set(zmq::sockopt::rcvhwm, hwm);
+  socket.set(zmq::sockopt::maxmsgsize, kMaxFrameBytes);
 }
 
 StatusOr<std::string> Bind(zmq::socket_t& socket, const std::string& endpoint) {

@@ -33,6 +33,12 @@ using Millis = std::chrono::milliseconds;
 
 // Default high-water marks (messages) for data and control sockets.
 inline constexpr int kDefaultHwm = 1000;
+// Largest frame any mtc socket accepts (ZMQ_MAXMSGSIZE). A peer that sends a
+// larger one is disconnected by ZeroMQ before the frame is buffered, so no
+// peer can make a process allocate without bound. The largest legitimate
+// frames are artifact chunks (1 MiB) and policy weights (~0.3 MiB at
+// [256, 256]).
+inline constexpr int64_t kMaxFrameBytes = 64ll << 20;
 
 // Serializes `msg` into an Envelope frame of the current protocol version.
 std::string Encode(const google::protobuf::Message& msg, uint64_t request_id = 0,
@@ -59,7 +65,7 @@ mtc::v1::ErrorCode ErrorCodeFromStatus(const Status& status);
 // e.g. "tcp://127.0.0.1:40123". Unavailable when the bind fails.
 StatusOr<std::string> Bind(zmq::socket_t& socket, const std::string& endpoint);
 
-// Applies the mtc defaults: linger 0, send/receive HWM.
+// Applies the mtc defaults: linger 0, send/receive HWM, kMaxFrameBytes.
 void ConfigureSocket(zmq::socket_t& socket, int hwm = kDefaultHwm);
 
 // Counts rejected frames and rate-limits their log lines (one per peer per

@@ -224,6 +224,39 @@ TEST_P(TransportTest, PullDropsAndCountsGarbage) {
   EXPECT_EQ(pull.received(), 1u);
 }
 
+TEST(FrameLimit, OversizedFrameIsRefusedAndOthersStillServed) {
+  zmq::context_t ctx;
+  mtc::transport::Receiver pull(ctx, mtc::transport::Receiver::Kind::kPull, "tcp://127.0.0.1:*",
+                                true, "pull");
+  ASSERT_TRUE(pull.status().ok());
+  // A peer without the limit sends one frame just over it: ZeroMQ drops that
+  // peer's connection before buffering the frame.
+  zmq::socket_t big(ctx, zmq::socket_type::push);
+  big.set(zmq::sockopt::linger, 0);
+  big.connect(pull.endpoint());
+  // A valid envelope, so that without the limit it would be delivered.
+  mtc::v1::Envelope env_big;
+  env_big.set_version(mtc::v1::PROTOCOL_VERSION_CURRENT);
+  env_big.set_payload_type("mtc.v1.TransitionBatch");
+  env_big.set_payload(std::string(static_cast<size_t>(mtc::transport::kMaxFrameBytes), 'x'));
+  std::string huge = env_big.SerializeAsString();
+  ASSERT_GT(huge.size(), static_cast<size_t>(mtc::transport::kMaxFrameBytes));
+  ASSERT_TRUE(big.send(zmq::buffer(huge), zmq::send_flags::none));
+  EXPECT_FALSE(pull.Receive(300ms).has_value());
+  // A well-behaved peer is still served.
+  mtc::transport::Pusher ok(ctx, pull.endpoint(), false,
+                            mtc::transport::OverflowPolicy::kDropAndCount);
+  mtc::v1::TransitionBatch b;
+  b.set_worker_id("small");
+  ASSERT_TRUE(ok.Send(b));
+  auto env = pull.Receive(2000ms);
+  ASSERT_TRUE(env.has_value());
+  mtc::v1::TransitionBatch got;
+  ASSERT_TRUE(mtc::transport::Unpack(*env, &got).ok());
+  EXPECT_EQ(got.worker_id(), "small");
+  EXPECT_EQ(pull.received(), 1u);
+}
+
 INSTANTIATE_TEST_SUITE_P(Transports, TransportTest, ::testing::Values("tcp", "inproc"),
                          [](const auto& info) { return info.param; });
 
