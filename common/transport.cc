@@ -208,7 +208,8 @@ StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Messa
     std::array<zmq::const_buffer, 2> parts{zmq::const_buffer(nullptr, 0), zmq::buffer(frame)};
     if (!zmq::send_multipart(*socket_, parts, zmq::send_flags::dontwait)) {
       Reset();
-      return Unavailable("request queue to " + endpoint_ + " is full");
+      return Unavailable("cannot send to " + endpoint_ +
+                         ": no connected peer, or its queue is full");
     }
   } catch (const zmq::error_t& e) {
     if (e.num() == ETERM) return Cancelled("context shut down");

@@ -92,9 +92,14 @@ TEST_P(TransportTest, TimeoutWhenPeerGone) {
   auto st = client.Call(mtc::v1::WeightsRequest(), &w, 200ms);
   auto took = mtc::transport::Clock::now() - start;
   EXPECT_EQ(st.code(), mtc::StatusCode::kUnavailable) << st.ToString();
-  EXPECT_NE(st.message().find("no reply"), std::string::npos);
-  EXPECT_GE(took, 190ms);
+  EXPECT_NE(st.message().find(endpoint), std::string::npos) << st.ToString();
   EXPECT_LT(took, 2000ms);
+  if (st.message().find("no reply") != std::string::npos) {
+    EXPECT_GE(took, 190ms);  // waited for the whole timeout
+  } else {
+    // inproc: once the bound socket is gone ZeroMQ refuses the send at once.
+    EXPECT_NE(st.message().find("no connected peer"), std::string::npos) << st.ToString();
+  }
 }
 
 TEST_P(TransportTest, LateSubscriberGetsSnapshotThenStream) {
