@@ -46,7 +46,7 @@ mtc::v1::WorkerProgress Progress(const std::string& member, const std::string& j
   p.set_env_steps(s.env_steps);
   p.set_episodes(s.episodes);
   p.set_last_episode_return(s.last_episode_return);
-  p.set_collisions(s.collisions);
+  p.set_collisions(s.last_episode_collisions);
   return p;
 }
 

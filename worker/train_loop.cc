@@ -257,6 +257,7 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
       ++link.stats.episodes;
       link.stats.last_episode_return = env.sums().return_sum;
       link.stats.collisions += static_cast<uint32_t>(env.sums().collisions);
+      link.stats.last_episode_collisions = static_cast<uint32_t>(env.sums().collisions);
     } else {
       ++link.stats.failed_episodes;
       link.stats.last_error = st.message();

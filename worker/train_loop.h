@@ -57,7 +57,8 @@ struct TrainStats {
   uint64_t snapshot_requests = 0, snapshot_failures = 0;
   uint64_t policy_version = 0;
   double last_episode_return = 0;
-  uint32_t collisions = 0;
+  uint32_t collisions = 0;                 // all episodes so far
+  uint32_t last_episode_collisions = 0;    // the last finished episode
   std::string last_error;
 };
 
