@@ -83,35 +83,15 @@ int Rollout(int argc, char** argv) {
   req.steps = static_cast<int>(f.GetInt("steps"));
   req.penetration = f.GetDouble("penetration");
   const std::string policy = f.Get("policy");
-  std::unique_ptr<mtc::worker::ActionSource> actions;
-  if (policy == "notl" || policy == "tl") {
-    req.method = policy;
-  } else if (policy == "random") {
-    req.method = "random";
-    actions = std::make_unique<mtc::worker::RandomActions>(req.seed ^ 0x72616e64ull);
-  } else {
-    req.method = "policy";
-    req.policy_ref = policy;
-    auto weights = mtc::nn::LoadPolicyFile(policy);
-    if (!weights.ok()) {
-      std::cerr << "mtc-worker rollout: " << weights.status().ToString() << "\n";
-      return 1;
-    }
-    auto p = mtc::nn::Policy::FromWeights(*weights);
-    if (!p.ok()) {
-      std::cerr << "mtc-worker rollout: " << policy << ": " << p.status().ToString() << "\n";
-      return 1;
-    }
-    const int obs_dim = mtc::worker::EnvConfig().observation.dim();
-    if (p->obs_dim() != obs_dim || p->act_dim() != 1) {
-      std::cerr << "mtc-worker rollout: " << policy << ": policy maps " << p->obs_dim() << " -> "
-                << p->act_dim() << ", the environment needs " << obs_dim << " -> 1\n";
-      return 1;
-    }
-    req.policy_ref = policy + "@v" + std::to_string(p->version());
-    actions = std::make_unique<mtc::worker::PolicyActions>(
-        std::make_shared<const mtc::nn::Policy>(std::move(*p)), !f.GetBool("stochastic"), req.seed);
+  req.method = (policy == "notl" || policy == "tl" || policy == "random") ? policy : "policy";
+  if (req.method == "policy") req.policy_ref = policy;
+  auto made = mtc::worker::MakeEvalActions(&req, mtc::worker::EnvConfig().observation.dim(),
+                                           !f.GetBool("stochastic"));
+  if (!made.ok()) {
+    std::cerr << "mtc-worker rollout: " << made.status().ToString() << "\n";
+    return 1;
   }
+  std::unique_ptr<mtc::worker::ActionSource> actions = std::move(*made);
   if (req.penetration < 0 || req.penetration > 1) {
     std::cerr << "mtc-worker rollout: --penetration must be in [0, 1]\n";
     return 2;

@@ -1,6 +1,9 @@
 #include "worker/rollout.h"
 
+#include "nn/policy.h"
+
 #include <chrono>
+#include <memory>
 
 namespace mtc::worker {
 
@@ -55,6 +58,29 @@ mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
   m.set_collision_stoptime_s(config.collision_stoptime_s);
   m.set_wall_s(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   return m;
+}
+
+StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, int obs_dim,
+                                                        bool deterministic) {
+  MTC_RETURN_IF_ERROR(ValidateMethod(request->method));
+  if (request->method == "random") {
+    return std::unique_ptr<ActionSource>(
+        std::make_unique<RandomActions>(request->seed ^ 0x72616e64ull));
+  }
+  if (request->method != "policy") return std::unique_ptr<ActionSource>();
+  const std::string path = request->policy_ref;
+  auto weights = nn::LoadPolicyFile(path);
+  if (!weights.ok()) return weights.status();
+  auto p = nn::Policy::FromWeights(*weights);
+  if (!p.ok()) return Status(p.status().code(), path + ": " + p.status().message());
+  if (p->obs_dim() != obs_dim || p->act_dim() != 1) {
+    return InvalidArgument(path + ": policy maps " + std::to_string(p->obs_dim()) + " -> " +
+                           std::to_string(p->act_dim()) + ", the environment needs " +
+                           std::to_string(obs_dim) + " -> 1");
+  }
+  request->policy_ref = path + "@v" + std::to_string(p->version());
+  return std::unique_ptr<ActionSource>(std::make_unique<PolicyActions>(
+      std::make_shared<const nn::Policy>(std::move(*p)), deterministic, request->seed));
 }
 
 }  // namespace mtc::worker

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <functional>
+#include <memory>
 #include <string>
 
 #include "mtc/v1/eval.pb.h"
@@ -25,6 +26,13 @@ struct EvalRequest {
 
 // Method name check: InvalidArgument unless notl|tl|random|policy.
 Status ValidateMethod(const std::string& method);
+
+// The action source an evaluation request needs: nullptr for notl/tl, the
+// seeded random baseline, or the policy file named by request->policy_ref
+// (checked to map obs_dim -> 1; policy_ref then gets "@v<version>"). Errors
+// name the file. Blocking (reads the file).
+StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, int obs_dim,
+                                                        bool deterministic);
 
 // Runs one evaluation episode. `actions` chooses the RVs' actions (required
 // for random/policy, ignored for notl/tl). Never fails as a call: a SUMO error

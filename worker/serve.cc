@@ -121,24 +121,9 @@ mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
   req.steps = task.horizon_steps() > 0 ? static_cast<int>(task.horizon_steps()) : 3000;
   req.policy_ref = task.policy_path();
   if (Status st = ValidateMethod(req.method); !st.ok()) return fail(st);
-  std::unique_ptr<ActionSource> actions;
-  if (req.method == "random") {
-    actions = std::make_unique<RandomActions>(req.seed ^ 0x72616e64ull);
-  } else if (req.method == "policy") {
-    auto w = nn::LoadPolicyFile(task.policy_path());
-    if (!w.ok()) return fail(w.status());
-    auto p = nn::Policy::FromWeights(*w);
-    if (!p.ok()) return fail(p.status());
-    if (p->obs_dim() != env->observation.dim() || p->act_dim() != 1) {
-      return fail(InvalidArgument(task.policy_path() + ": policy maps " +
-                                  std::to_string(p->obs_dim()) + " -> " +
-                                  std::to_string(p->act_dim()) + ", the environment needs " +
-                                  std::to_string(env->observation.dim()) + " -> 1"));
-    }
-    req.policy_ref = task.policy_path() + "@v" + std::to_string(p->version());
-    actions = std::make_unique<PolicyActions>(std::make_shared<const nn::Policy>(std::move(*p)),
-                                              /*deterministic=*/true, req.seed);
-  }
+  auto made = MakeEvalActions(&req, env->observation.dim(), /*deterministic=*/true);
+  if (!made.ok()) return fail(made.status());
+  std::unique_ptr<ActionSource> actions = std::move(*made);
   mtc::v1::EpisodeMetrics m =
       RunEvalEpisode(sim, *env, *scenario, req, actions.get(), [&] { return ctx.cancelled(); });
   if (m.scenario_id().empty()) m.set_scenario_id(task.scenario_id());
