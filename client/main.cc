@@ -35,7 +35,7 @@ const char* kUsage =
     "  watch JOB                  follow a job's progress until it ends\n"
     "  cancel JOB                 cancel a queued or running job\n"
     "  results JOB [--format md|csv|json] [--per-scenario]   evaluation tables\n"
-    "  download JOB NAME [--out FILE]   fetch an artifact: policy, checkpoint, report\n"
+    "  download JOB NAME [--out FILE]   fetch an artifact: policy, best, checkpoint, report\n"
     "  events JOB                 a job's progress events as CSV (for learning curves)";
 
 std::string DefaultServer() {
@@ -195,6 +195,12 @@ int Submit(int argc, char** argv) {
     f.Add("batch-size", "0", "SAC minibatch (0 = 256)");
     f.Add("replay-capacity", "0", "replay capacity (0 = 5e4)");
     f.Add("hidden", "", "hidden layer sizes, e.g. 256,256");
+    f.Add("eval-every", "0",
+          "evaluate a policy snapshot every N updates on held-out scenarios (0 = never); "
+          "the best one becomes job:<id>:best");
+    f.Add("eval-split", "test", "periodic evaluation: scenario split");
+    f.Add("eval-ids", "", "periodic evaluation: comma list of scenario ids (overrides split)");
+    f.Add("eval-demands", "", "periodic evaluation: comma list of demand levels, veh/h");
   } else {
     f.Add("methods", "notl,tl", "comma list: notl, tl, random, job:<id>, or a policy file");
     f.Add("penetrations", "0.4,0.5,0.6,0.7,0.8,0.9,1.0", "RV penetrations for policies");
@@ -247,6 +253,17 @@ int Submit(int argc, char** argv) {
       t->mutable_sac()->set_batch_size(static_cast<uint32_t>(f.GetInt("batch-size")));
     if (f.GetInt("replay-capacity") > 0)
       t->mutable_sac()->set_replay_capacity(static_cast<uint64_t>(f.GetInt("replay-capacity")));
+    set_u64("eval-every",
+            [&](uint64_t v) { t->set_eval_every_updates(static_cast<uint32_t>(v)); });
+    if (spec_json.empty() || f.IsSet("eval-split") || f.IsSet("eval-ids") ||
+        f.IsSet("eval-demands")) {
+      auto* es = t->mutable_eval_scenarios();
+      es->Clear();
+      es->set_split(f.Get("eval-split"));
+      for (const auto& id : SplitList(f.Get("eval-ids"))) es->add_ids(id);
+      for (double d : NumberList("eval-demands", f.Get("eval-demands")))
+        es->add_demands(static_cast<uint32_t>(d));
+    }
     if (!f.Get("hidden").empty()) {
       t->mutable_sac()->clear_hidden();
       for (double h : NumberList("hidden", f.Get("hidden")))

@@ -1,6 +1,7 @@
 #include "common/eval_report.h"
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdio>
 #include <map>
 #include <sstream>
@@ -16,6 +17,19 @@ int MethodRank(const std::string& m) {
   return 3;
 }
 
+// Periodic evaluations of a train job label their policy "policy@<updates>":
+// those sort by the number, so the table reads as a learning curve.
+uint64_t MethodNumber(const std::string& m) {
+  const auto at = m.rfind('@');
+  if (at == std::string::npos || at + 1 >= m.size()) return 0;
+  uint64_t n = 0;
+  for (size_t i = at + 1; i < m.size(); ++i) {
+    if (m[i] < '0' || m[i] > '9') return 0;
+    n = n * 10 + static_cast<uint64_t>(m[i] - '0');
+  }
+  return n;
+}
+
 std::string Fmt(double v, int prec) {
   char buf[64];
   std::snprintf(buf, sizeof(buf), "%.*f", prec, v);
@@ -25,7 +39,8 @@ std::string Fmt(double v, int prec) {
 }  // namespace
 
 std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMetrics>& episodes) {
-  using Key = std::tuple<int, std::string, double, int>;  // rank, method, penetration, subset
+  // rank, base name, number after '@', method, penetration, subset
+  using Key = std::tuple<int, std::string, uint64_t, std::string, double, int>;
   struct Acc {
     double thr = 0, wait = 0, col = 0;
     uint32_t n = 0;
@@ -39,7 +54,9 @@ std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMe
                                                                       : -1;
     for (int s : {0, cat}) {
       if (s < 0) continue;
-      Acc& a = acc[Key{MethodRank(e.method()), e.method(), e.penetration(), s}];
+      const std::string& m = e.method();
+      Acc& a = acc[Key{MethodRank(m), m.substr(0, m.rfind('@')), MethodNumber(m), m,
+                       e.penetration(), s}];
       a.thr += e.throughput_rate() * 1e3;
       a.wait += e.avg_wait_s();
       a.col += e.collisions_per_1000();
@@ -49,9 +66,9 @@ std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMe
   std::vector<mtc::v1::EvalRow> rows;
   for (const auto& [key, a] : acc) {
     mtc::v1::EvalRow r;
-    r.set_method(std::get<1>(key));
-    r.set_penetration(std::get<2>(key));
-    r.set_subset(subsets[std::get<3>(key)]);
+    r.set_method(std::get<3>(key));
+    r.set_penetration(std::get<4>(key));
+    r.set_subset(subsets[std::get<5>(key)]);
     r.set_throughput_rate_e3(a.thr / a.n);
     r.set_avg_wait_s(a.wait / a.n);
     r.set_collisions_per_1000(a.col / a.n);

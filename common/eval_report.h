@@ -10,8 +10,8 @@
 
 namespace mtc {
 
-// Rows ordered by method (notl, tl, random, then policies by name), then
-// penetration, then subset. Failed episodes are left out of the means.
+// Rows ordered by method (notl, tl, random, then policies by name; labels
+// "name@N" of periodic evaluations by N), then penetration, then subset. Failed episodes are left out of the means.
 std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMetrics>& episodes);
 
 // Fills report->rows from report->episodes.

@@ -3,6 +3,8 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <cstdio>
+#include <filesystem>
 
 #include "nn/policy.h"
 
@@ -156,6 +158,10 @@ bool LearnerService::Step(Millis idle_wait) {
       auto path = WriteCheckpoint();
       if (!path.ok()) spdlog::error("learner: checkpoint failed: {}", path.status().ToString());
     }
+    if (options_.snapshot_every > 0 && !options_.snapshot_dir.empty() &&
+        u % options_.snapshot_every == 0) {
+      WriteSnapshot(u);
+    }
   } else if (read == 0 && idle_wait.count() > 0) {
     // Nothing to do: sleep until a socket is readable (or the wait ends).
     std::vector<zmq::pollitem_t> items;
@@ -241,6 +247,21 @@ StatusOr<std::string> LearnerService::WriteCheckpoint() {
       SaveCheckpointInDir(options_.checkpoint_dir, MakeCheckpoint(), options_.checkpoints_kept);
   if (path.ok()) last_checkpoint_ = *path;
   return path;
+}
+
+void LearnerService::WriteSnapshot(uint64_t updates) {
+  if (!has_weights_ || weights_.updates() != updates) PublishNow();
+  std::error_code ec;
+  std::filesystem::create_directories(options_.snapshot_dir, ec);
+  char name[48];
+  std::snprintf(name, sizeof(name), "policy-%010llu.pb", static_cast<unsigned long long>(updates));
+  const std::string path = (std::filesystem::path(options_.snapshot_dir) / name).string();
+  Status st = nn::SavePolicyFile(path, weights_);
+  if (!st.ok()) {
+    spdlog::error("learner: policy snapshot failed: {}", st.ToString());
+    return;
+  }
+  last_snapshot_ = path;
 }
 
 Status LearnerService::Finish() {

@@ -50,6 +50,11 @@ struct LearnerServiceOptions {
   std::string checkpoint_dir;  // empty: no checkpoints
   int checkpoints_kept = 3;
   std::string policy_out;  // final policy file written by Finish(); empty: none
+  // Every `snapshot_every` updates the current actor is also written as a
+  // policy file `snapshot_dir/policy-<updates>.pb` (for periodic evaluation
+  // by the server); 0 or an empty dir: none.
+  uint64_t snapshot_every = 0;
+  std::string snapshot_dir;
   double metrics_every_s = 10;
   // Per loop iteration, PULL is drained until it is empty, or this many
   // messages were read, or this much time was spent: one thread shares the
@@ -91,6 +96,9 @@ class LearnerService {
   // Publishes the current actor as version + 1 (and serves it on snapshots).
   void PublishNow();
   StatusOr<std::string> WriteCheckpoint();
+  // Writes the current actor as a policy snapshot (see snapshot_every);
+  // failures are logged, training goes on.
+  void WriteSnapshot(uint64_t updates);
   mtc::v1::Checkpoint MakeCheckpoint() const;
 
   // Metrics over the window since the previous call (rates), totals otherwise.
@@ -106,6 +114,8 @@ class LearnerService {
   uint64_t malformed() const;  // PULL frames that were not a TransitionBatch
   uint64_t snapshot_requests() const { return snapshot_requests_; }
   const std::string& last_checkpoint_path() const { return last_checkpoint_; }
+  // Newest policy snapshot written (see snapshot_every), empty when none.
+  const std::string& last_snapshot_path() const { return last_snapshot_; }
   const UpdateStats& last_stats() const { return last_stats_; }
   // Transitions inserted into the replay and updates run so far; thread-safe
   // (for monitoring from another thread; everything else is not).
@@ -134,6 +144,7 @@ class LearnerService {
   uint64_t unpack_failures_ = 0;
   uint64_t snapshot_requests_ = 0;
   std::string last_checkpoint_;
+  std::string last_snapshot_;
   UpdateStats last_stats_;
   uint64_t updates_at_start_ = 0;
   std::atomic<uint64_t> inserted_atomic_{0}, updates_atomic_{0};

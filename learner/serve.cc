@@ -35,6 +35,9 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   opt.max_wall_s = work.max_wall_s_left() > 0 ? work.max_wall_s_left() : spec.max_wall_s();
   opt.checkpoint_dir = (fs::path(work.artifact_dir()) / "checkpoints").string();
   opt.policy_out = (fs::path(work.artifact_dir()) / "policy.pb").string();
+  // Snapshots for the server's periodic evaluation (TrainSpec.eval_every_updates).
+  opt.snapshot_every = spec.eval_every_updates();
+  opt.snapshot_dir = (fs::path(work.artifact_dir()) / "snapshots").string();
   opt.metrics_every_s = 2;
   // Freshness over completeness for jobs: with "block", the ZeroMQ queues
   // between workers and learner fill up and the transitions that reach the
@@ -73,6 +76,7 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
     *p.mutable_metrics() = m;
     p.set_checkpoint_path(service->last_checkpoint_path());
     if (final_report && fs::exists(opt.policy_out)) p.set_policy_path(opt.policy_out);
+    p.set_snapshot_path(service->last_snapshot_path());
     (void)ctx.Report(p);  // best effort: the server may be restarting
   };
   // Runs on this thread (inside Run), so the cluster socket keeps one owner.

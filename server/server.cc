@@ -34,6 +34,38 @@ std::string PenetrationKey(double p) {
   return buf;
 }
 
+constexpr char kPeriodicPrefix[] = "periodic|";
+
+bool IsPeriodicKey(const std::string& key) { return key.rfind(kPeriodicPrefix, 0) == 0; }
+
+// "periodic|<updates>|..." -> updates.
+uint64_t PeriodicUpdates(const std::string& key) {
+  return std::strtoull(key.c_str() + sizeof(kPeriodicPrefix) - 1, nullptr, 10);
+}
+
+// policy-<updates>.pb -> updates (0 when the name has another form).
+uint64_t SnapshotUpdates(const std::string& path) {
+  const std::string name = fs::path(path).filename().string();
+  if (name.rfind("policy-", 0) != 0) return 0;
+  return std::strtoull(name.c_str() + 7, nullptr, 10);
+}
+
+// The scenarios of a periodic evaluation: the selector given, else the test
+// split; at most kMaxPeriodicScenarios of them, spread evenly over the
+// sorted list so that both categories stay represented.
+constexpr size_t kMaxPeriodicScenarios = 8;
+mtc::v1::ScenarioSelector PeriodicSelector(const mtc::v1::TrainSpec& spec) {
+  mtc::v1::ScenarioSelector sel = spec.eval_scenarios();
+  if (sel.ids_size() == 0 && sel.split().empty()) sel.set_split("test");
+  return sel;
+}
+std::vector<ResolvedScenario> Spread(std::vector<ResolvedScenario> all, size_t max) {
+  if (all.size() <= max) return all;
+  std::vector<ResolvedScenario> out;
+  for (size_t i = 0; i < max; ++i) out.push_back(all[i * all.size() / max]);
+  return out;
+}
+
 }  // namespace
 
 Server::Server(ServerOptions options, ScenarioResolver resolver)
@@ -150,6 +182,11 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     if (auto sc = resolver_(t.scenarios()); !sc.ok()) {
       return Status(sc.status().code(), "scenarios: " + sc.status().message());
     }
+    if (t.eval_every_updates() > 0) {
+      if (auto sc = resolver_(PeriodicSelector(t)); !sc.ok()) {
+        return Status(sc.status().code(), "eval_scenarios: " + sc.status().message());
+      }
+    }
     return Status::Ok();
   }
   if (submit.has_eval()) {
@@ -244,10 +281,13 @@ void Server::HandleClient(const transport::Request& req) {
     if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
     auto job = store_->GetJob(q.job_id());
     if (!job.ok()) return reply_status(job.status());
-    if (job->kind() != "eval") {
-      return reply_status(InvalidArgument(q.job_id() + " is a " + job->kind() +
-                                          " job; results belong to eval jobs"));
+    if (job->kind() == "train" && job->train().eval_every_updates() == 0) {
+      return reply_status(InvalidArgument(
+          q.job_id() + " is a train job without periodic evaluation (eval_every_updates 0); "
+                       "results belong to eval jobs"));
     }
+    // A train job's results are its periodic evaluations, one method row
+    // "policy@<updates>" per snapshot evaluated.
     mtc::v1::GetResultsReply reply;
     auto* report = reply.mutable_report();
     report->set_job_id(q.job_id());
@@ -360,6 +400,12 @@ void Server::HandleCluster(const transport::Request& req) {
       }
       if (!p.policy_path().empty())
         (void)store_->PutArtifact(p.job_id(), "policy", p.policy_path());
+      if (!p.snapshot_path().empty() && p.snapshot_path() != run_->newest_snapshot &&
+          !run_->eval_scenarios.empty()) {
+        run_->newest_snapshot = p.snapshot_path();
+        run_->newest_snapshot_updates = SnapshotUpdates(p.snapshot_path());
+        MaybeStartPeriodic();
+      }
       run_->updates = p.metrics().updates();
       run_->updates_per_s = p.metrics().updates_per_s();
       auto job = store_->GetJob(p.job_id());
@@ -410,7 +456,9 @@ void Server::HandleCluster(const transport::Request& req) {
     if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
     Member* m = member_of(p.member_id());
     if (!m) return bad(NotFound("unknown member " + p.member_id()));
-    if (current(p.job_id()) && run_->is_train) {
+    // A worker borrowed for a periodic evaluation may still send the last
+    // progress of its training assignment: only a training member counts.
+    if (current(p.job_id()) && run_->is_train && m->assignment && m->assignment->has_train()) {
       m->env_steps = p.env_steps();
       // Periodic reports only move the step count; an event per finished episode.
       if (p.episodes() == m->episodes) return cluster_->Reply(req, ack);
@@ -433,9 +481,27 @@ void Server::HandleCluster(const transport::Request& req) {
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
     if (!member_of(r.member_id())) return bad(NotFound("unknown member " + r.member_id()));
     if (r.task_key().empty()) return bad(InvalidArgument("EvalResult without task_key"));
+    mtc::v1::EpisodeMetrics metrics = r.metrics();
+    if (IsPeriodicKey(r.task_key())) {
+      metrics.set_method("policy@" + std::to_string(PeriodicUpdates(r.task_key())));
+    } else if (current(r.job_id()) && !run_->is_train) {
+      for (const auto& t : run_->tasks) {
+        if (t.task.task_key() == r.task_key() && !t.label.empty()) metrics.set_method(t.label);
+      }
+    }
     // Stored even when the job moved on: results are keyed and idempotent.
-    auto st = store_->PutResult(r.job_id(), r.task_key(), r.metrics());
+    auto st = store_->PutResult(r.job_id(), r.task_key(), metrics);
     if (!st.ok()) return bad(st);
+    if (current(r.job_id()) && run_->is_train && IsPeriodicKey(r.task_key())) {
+      bool all_done = !run_->periodic.empty();
+      for (auto& t : run_->periodic) {
+        if (t.task.task_key() == r.task_key()) t.done = true;
+        all_done &= t.done;
+      }
+      cluster_->Reply(req, ack);
+      if (all_done) CompletePeriodic();
+      return;
+    }
     if (current(r.job_id()) && !run_->is_train) {
       size_t done = 0;
       for (auto& t : run_->tasks) {
@@ -469,10 +535,8 @@ void Server::HandleCluster(const transport::Request& req) {
     if (current(r.job_id()) && run_->finishing && !run_->finishing_assignment.empty() &&
         r.assignment_id() == run_->finishing_assignment) {
       // The learner wrapped up after the server's budget was reached.
-      std::string policy = (fs::path(ArtifactDir(r.job_id())) / "policy.pb").string();
-      if (fs::exists(policy)) (void)store_->PutArtifact(r.job_id(), "policy", policy);
-      return r.failed() ? FinishJob(mtc::v1::JOB_STATE_FAILED, "learner failed: " + r.reason())
-                        : FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+      if (r.failed()) return FinishJob(mtc::v1::JOB_STATE_FAILED, "learner failed: " + r.reason());
+      return TrainingDone();
     }
     if (!m->assignment || m->assignment->assignment_id() != r.assignment_id()) return;  // stale
     mtc::v1::Assignment a = *m->assignment;
@@ -482,9 +546,7 @@ void Server::HandleCluster(const transport::Request& req) {
       run_->learner.clear();
       run_->learner_ready = false;
       if (!r.failed()) {
-        std::string policy = (fs::path(ArtifactDir(r.job_id())) / "policy.pb").string();
-        if (fs::exists(policy)) (void)store_->PutArtifact(r.job_id(), "policy", policy);
-        FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+        TrainingDone();
       } else if (++run_->learner_restarts > options_.max_learner_restarts) {
         FinishJob(mtc::v1::JOB_STATE_FAILED, "learner failed: " + r.reason());
       } else {
@@ -500,6 +562,23 @@ void Server::HandleCluster(const transport::Request& req) {
           FinishJob(mtc::v1::JOB_STATE_FAILED, "workers keep failing: " + r.reason());
         }
       }
+    } else if (a.has_eval() && run_->is_train) {
+      // A periodic evaluation task: retried, then given up (the training
+      // job goes on; the evaluation reports the episodes it has).
+      bool all_done = !run_->periodic.empty();
+      for (auto& t : run_->periodic) {
+        for (const auto& at : a.eval().tasks()) {
+          if (t.task.task_key() != at.task_key()) continue;
+          t.member.clear();
+          if (r.failed() && !t.done && ++t.attempts >= options_.max_task_attempts) {
+            Event(r.job_id(), "periodic evaluation task " + t.task.task_key() +
+                                  " given up: " + r.reason());
+            t.done = true;
+          }
+        }
+        all_done &= t.done;
+      }
+      if (all_done) CompletePeriodic();
     } else if (a.has_eval()) {
       for (auto& t : run_->tasks) {
         for (const auto& at : a.eval().tasks()) {
@@ -554,9 +633,11 @@ void Server::MemberLost(Member& m, const std::string& why) {
     run_->env_steps_done += m.env_steps;
     Event(a.job_id(), "worker " + m.id + " lost (" + why + "); its share goes to another worker");
   } else if (a.has_eval()) {
-    for (auto& t : run_->tasks) {
-      for (const auto& at : a.eval().tasks()) {
-        if (t.task.task_key() == at.task_key()) t.member.clear();
+    for (auto* tasks : {&run_->tasks, &run_->periodic}) {
+      for (auto& t : *tasks) {
+        for (const auto& at : a.eval().tasks()) {
+          if (t.task.task_key() == at.task_key()) t.member.clear();
+        }
       }
     }
     Event(a.job_id(), "worker " + m.id + " lost (" + why + "); its episodes are reassigned");
@@ -604,12 +685,22 @@ StatusOr<std::string> Server::ResolvePolicy(const std::string& method) const {
   if (IsBaseline(method)) return std::string();
   if (method.rfind("job:", 0) == 0) {
     std::string ref = method.substr(4);
-    std::string job_id = ref.substr(0, ref.find(':'));
+    const auto colon = ref.find(':');
+    std::string job_id = ref.substr(0, colon);
+    std::string which = colon == std::string::npos ? "" : ref.substr(colon + 1);
+    if (!which.empty() && which != "best") {
+      return InvalidArgument("policy " + method + ": unknown suffix '" + which +
+                             "' (use job:<id> for the final policy or job:<id>:best)");
+    }
     auto job = store_->GetJob(job_id);
     if (!job.ok()) return NotFound("policy " + method + ": no job '" + job_id + "'");
-    auto path = store_->GetArtifact(job_id, "policy");
+    const std::string artifact = which.empty() ? "policy" : "best";
+    auto path = store_->GetArtifact(job_id, artifact);
     if (!path || !fs::exists(*path)) {
-      return NotFound("policy " + method + ": job " + job_id + " has no policy yet");
+      return NotFound("policy " + method + ": job " + job_id +
+                      (which.empty() ? " has no policy yet"
+                                     : " has no best policy (it needs eval_every_updates and a "
+                                       "finished periodic evaluation)"));
     }
     return *path;
   }
@@ -633,6 +724,29 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
     auto sc = resolver_(job.train().scenarios());
     if (!sc.ok()) return sc.status();
     run.scenarios = std::move(sc).value();
+    if (job.train().eval_every_updates() > 0) {
+      auto ev = resolver_(PeriodicSelector(job.train()));
+      if (!ev.ok()) return Status(ev.status().code(), "eval_scenarios: " + ev.status().message());
+      run.eval_scenarios = Spread(std::move(ev).value(), kMaxPeriodicScenarios);
+      // A resumed job keeps the best score of the evaluations already stored.
+      std::map<std::string, std::vector<mtc::v1::EpisodeMetrics>> by_method;
+      for (auto& m : store_->Results(job.job_id())) by_method[m.method()].push_back(m);
+      for (const auto& [method, eps] : by_method) {
+        for (const auto& row : AggregateRows(eps)) {
+          if (row.subset() != "all") continue;
+          const auto at = method.rfind('@');
+          if (at != std::string::npos) {
+            run.evaluated_updates = std::max<uint64_t>(
+                run.evaluated_updates, std::strtoull(method.c_str() + at + 1, nullptr, 10));
+          }
+          if (!run.has_best || row.throughput_rate_e3() > run.best_throughput) {
+            run.has_best = true;
+            run.best_throughput = row.throughput_rate_e3();
+            run.best_wait = row.avg_wait_s();
+          }
+        }
+      }
+    }
     run_ = std::move(run);
     return Status::Ok();
   }
@@ -645,10 +759,14 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
   uint32_t horizon = spec.horizon_steps() ? spec.horizon_steps() : 3000;
   std::vector<double> pens(spec.penetrations().begin(), spec.penetrations().end());
   if (pens.empty()) pens = {1.0};
+  // Results name a policy "policy" when the job evaluates one; with several
+  // (e.g. job:<id> and job:<id>:best) each keeps its reference as its name.
+  size_t policies = 0;
+  for (const auto& method : spec.methods()) policies += !IsBaseline(method);
   for (const auto& method : spec.methods()) {
     auto policy = ResolvePolicy(method);
     if (!policy.ok()) return policy.status();
-    std::string label = IsBaseline(method) ? method : "policy";
+    std::string label = IsBaseline(method) ? method : policies > 1 ? method : "policy";
     std::vector<double> ps = (method == "notl" || method == "tl") ? std::vector<double>{0.0} : pens;
     for (const auto& s : *sc) {
       run.scenario_by_id[s.id] = s;
@@ -657,7 +775,8 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
           EvalTaskState t;
           t.task.set_scenario_id(s.id);
           t.task.set_scenario_dir(s.dir);
-          t.task.set_method(label == "policy" ? "policy" : method);
+          t.task.set_method(IsBaseline(method) ? method : "policy");
+          t.label = label;
           t.task.set_penetration(p);
           t.task.set_seed(spec.seed() + r);
           t.task.set_horizon_steps(horizon);
@@ -738,6 +857,7 @@ void Server::ScheduleTrain() {
       }
     }
   }
+  if (run_->final_eval) return SchedulePeriodic();
   if (run_->finishing) return;
   if (run_->learner.empty()) {
     for (auto& [id, m] : members_) {
@@ -765,6 +885,8 @@ void Server::ScheduleTrain() {
     return;
   }
   if (!run_->learner_ready) return;
+  SchedulePeriodic();
+  if (!run_) return;
   size_t want = spec.workers() ? spec.workers() : members_.size();
   size_t have = 0;
   for (auto& [id, m] : members_) {
@@ -822,6 +944,170 @@ void Server::ScheduleEval() {
     m.assignment = a;
     ++busy;
   }
+}
+
+void Server::MaybeStartPeriodic() {
+  if (!run_ || !run_->periodic.empty() || run_->newest_snapshot.empty() ||
+      run_->newest_snapshot_updates <= run_->evaluated_updates) {
+    return;
+  }
+  auto job = store_->GetJob(run_->job_id);
+  if (!job.ok()) return;
+  const auto& spec = job->train();
+  std::vector<double> pens(spec.penetrations().begin(), spec.penetrations().end());
+  if (pens.empty()) pens = {1.0};
+  run_->periodic_updates = run_->newest_snapshot_updates;
+  run_->periodic_policy = run_->newest_snapshot;
+  const std::string u = std::to_string(run_->periodic_updates);
+  for (const auto& s : run_->eval_scenarios) {
+    run_->scenario_by_id[s.id] = s;
+    for (double p : pens) {
+      EvalTaskState t;
+      t.task.set_scenario_id(s.id);
+      t.task.set_scenario_dir(s.dir);
+      t.task.set_method("policy");
+      t.task.set_penetration(p);
+      t.task.set_seed(spec.seed());
+      t.task.set_horizon_steps(spec.episode_steps() ? spec.episode_steps() : 1000);
+      t.task.set_policy_path(run_->periodic_policy);
+      *t.task.mutable_env() = spec.env();
+      t.task.set_task_key(std::string(kPeriodicPrefix) + u + "|" + s.id + "|" +
+                          PenetrationKey(p) + "|" + std::to_string(spec.seed()));
+      run_->periodic.push_back(std::move(t));
+    }
+  }
+  Event(run_->job_id, "periodic evaluation of the policy at " + u + " updates: " +
+                          std::to_string(run_->periodic.size()) + " episodes on " +
+                          std::to_string(run_->eval_scenarios.size()) + " scenarios");
+}
+
+void Server::SchedulePeriodic() {
+  if (run_->periodic.empty()) return;
+  EvalTaskState* next = nullptr;
+  for (auto& t : run_->periodic) {
+    if (!t.member.empty()) return;  // one episode at a time, on one worker
+    if (!t.done && !next) next = &t;
+  }
+  if (!next) return;
+  // An idle worker if there is one; else one is borrowed from training (its
+  // share of the env steps so far is kept) and given back afterwards.
+  Member* chosen = nullptr;
+  for (auto& [id, m] : members_) {
+    if (m.role == mtc::v1::MEMBER_ROLE_WORKER && !m.assignment) {
+      chosen = &m;
+      break;
+    }
+  }
+  if (!chosen) {
+    for (auto it = members_.rbegin(); it != members_.rend(); ++it) {
+      auto& m = it->second;
+      if (m.assignment && m.assignment->job_id() == run_->job_id && m.assignment->has_train()) {
+        chosen = &m;
+        break;
+      }
+    }
+    if (!chosen) return;
+    run_->env_steps_done += chosen->env_steps;
+    chosen->env_steps = 0;
+  }
+  auto job = store_->GetJob(run_->job_id);
+  if (!job.ok()) return;
+  mtc::v1::Assignment a;
+  a.set_job_id(run_->job_id);
+  a.set_assignment_id(NewAssignmentId());
+  auto* ew = a.mutable_eval();
+  ew->mutable_spec()->set_horizon_steps(next->task.horizon_steps());
+  *ew->mutable_spec()->mutable_env() = job->train().env();
+  *ew->add_tasks() = next->task;
+  next->member = chosen->id;
+  chosen->assignment = a;
+}
+
+void Server::CompletePeriodic() {
+  std::vector<mtc::v1::EpisodeMetrics> eps;
+  auto results = store_->Results(run_->job_id);
+  const std::string label = "policy@" + std::to_string(run_->periodic_updates);
+  for (auto& m : results) {
+    if (m.method() == label) eps.push_back(std::move(m));
+  }
+  const uint64_t updates = run_->periodic_updates;
+  const std::string policy = run_->periodic_policy;
+  run_->periodic.clear();
+  run_->evaluated_updates = std::max(run_->evaluated_updates, updates);
+  const mtc::v1::EvalRow* all = nullptr;
+  auto rows = AggregateRows(eps);
+  for (const auto& r : rows) {
+    if (r.subset() == "all") all = &r;
+  }
+  char msg[300];
+  if (!all) {
+    std::snprintf(msg, sizeof(msg),
+                  "periodic evaluation at %llu updates: no successful episode (%zu run)",
+                  static_cast<unsigned long long>(updates), eps.size());
+    Event(run_->job_id, msg);
+    return NextPeriodic();
+  }
+  const bool better = !run_->has_best || all->throughput_rate_e3() > run_->best_throughput ||
+                      (all->throughput_rate_e3() == run_->best_throughput &&
+                       all->avg_wait_s() < run_->best_wait);
+  std::snprintf(msg, sizeof(msg),
+                "periodic evaluation at %llu updates: throughput %.2f e-3, wait %.2f s, "
+                "collisions %.1f /1000 over %u episodes%s",
+                static_cast<unsigned long long>(updates), all->throughput_rate_e3(),
+                all->avg_wait_s(), all->collisions_per_1000(), all->episodes(),
+                better ? " (best so far)" : "");
+  mtc::v1::JobEvent e;
+  e.set_updates(updates);
+  Event(run_->job_id, msg, e);
+  if (better) {
+    // The best snapshot is copied (snapshots are the learner's files) and
+    // becomes the "best" artifact, resolvable as job:<id>:best.
+    const std::string best = (fs::path(ArtifactDir(run_->job_id)) / "best_policy.pb").string();
+    auto data = ReadFile(policy);
+    Status st = data.ok() ? WriteFileAtomic(best, *data) : data.status();
+    if (!st.ok()) {
+      return FinishJob(mtc::v1::JOB_STATE_FAILED,
+                       "cannot write the best policy " + best + ": " + st.message());
+    }
+    (void)store_->PutArtifact(run_->job_id, "best", best);
+    run_->has_best = true;
+    run_->best_throughput = all->throughput_rate_e3();
+    run_->best_wait = all->avg_wait_s();
+  }
+  NextPeriodic();
+}
+
+void Server::NextPeriodic() {
+  if (!run_) return;
+  MaybeStartPeriodic();
+  if (run_->final_eval && run_->periodic.empty()) FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+}
+
+void Server::TrainingDone() {
+  const std::string policy = (fs::path(ArtifactDir(run_->job_id)) / "policy.pb").string();
+  const bool has_policy = fs::exists(policy);
+  if (has_policy) (void)store_->PutArtifact(run_->job_id, "policy", policy);
+  run_->learner.clear();
+  run_->learner_ready = false;
+  if (!has_policy || run_->eval_scenarios.empty()) {
+    return FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+  }
+  // Training workers stop; an evaluation episode in flight goes on.
+  for (auto& [id, m] : members_) {
+    if (m.assignment && m.assignment->job_id() == run_->job_id && m.assignment->has_train()) {
+      run_->env_steps_done += m.env_steps;
+      m.env_steps = 0;
+      m.assignment.reset();
+    }
+  }
+  run_->final_eval = true;
+  if (run_->updates > run_->newest_snapshot_updates) {
+    run_->newest_snapshot = policy;
+    run_->newest_snapshot_updates = run_->updates;
+  }
+  Event(run_->job_id, "training finished after " + std::to_string(run_->updates) +
+                          " updates: evaluating the final policy");
+  NextPeriodic();
 }
 
 void Server::CompleteEval() {

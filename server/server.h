@@ -82,6 +82,7 @@ class Server {
     std::string member;  // running on, empty when pending
     uint32_t attempts = 0;
     bool done = false;
+    std::string label;  // the method as the results name it
   };
   struct RunState {
     std::string job_id;
@@ -99,6 +100,17 @@ class Server {
     double updates_per_s = 0;
     std::chrono::steady_clock::time_point started;
     uint64_t worker_seq = 0;
+    // periodic evaluation of a train job (TrainSpec.eval_every_updates)
+    std::vector<ResolvedScenario> eval_scenarios;
+    std::string newest_snapshot;      // newest policy snapshot the learner reported
+    uint64_t newest_snapshot_updates = 0;
+    std::vector<EvalTaskState> periodic;  // tasks of the evaluation in flight
+    uint64_t periodic_updates = 0;        // the snapshot they evaluate
+    std::string periodic_policy;
+    uint64_t evaluated_updates = 0;       // newest snapshot evaluated
+    bool has_best = false;
+    bool final_eval = false;          // training over: evaluating the final policy
+    double best_throughput = 0, best_wait = 0;
     // eval
     std::vector<EvalTaskState> tasks;
     std::map<std::string, ResolvedScenario> scenario_by_id;
@@ -122,6 +134,18 @@ class Server {
   Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
   StatusOr<std::string> ResolvePolicy(const std::string& method) const;
   void CompleteEval();
+  // Periodic evaluation: starts one on the newest snapshot when none is in
+  // flight, gives its tasks (one at a time, on one worker) and, when done,
+  // reports it and keeps the best snapshot as the job's "best" artifact.
+  void MaybeStartPeriodic();
+  void SchedulePeriodic();
+  void CompletePeriodic();
+  // The learner finished: registers the final policy and, with periodic
+  // evaluation on, evaluates it before the job succeeds.
+  void TrainingDone();
+  // After an evaluation: the next one on a newer snapshot, or the end of a
+  // job whose training is over.
+  void NextPeriodic();
 
   ServerOptions options_;
   ScenarioResolver resolver_;

@@ -25,19 +25,28 @@ for _ in $(seq 1 100); do [ -f "$MTC_HOME/server.json" ] && break; sleep 0.1; do
 
 # Train: small network and batch so that it runs in seconds on 2 cores.
 train=$("$bin/mtc" submit train --name e2e --split train --penetration 1.0 --max-updates 300 \
-  --episode-steps 150 --checkpoint-every 100 --batch-size 64 --hidden 32,32 --workers 2)
+  --episode-steps 150 --checkpoint-every 100 --batch-size 64 --hidden 32,32 --workers 2 \
+  --eval-every 150 --eval-split test)
 "$bin/mtc" watch "$train" > "$tmp/train.watch" || { cat "$tmp/train.watch"; fail "train job did not succeed"; }
 grep -q "updates" "$tmp/train.watch" || fail "no progress events"
 "$bin/mtc" download "$train" policy --out "$tmp/policy.pb" >/dev/null || fail "no policy artifact"
 "$bin/mtc" download "$train" checkpoint --out "$tmp/ckpt.pb" >/dev/null || fail "no checkpoint artifact"
 [ -s "$tmp/policy.pb" ] && [ -s "$tmp/ckpt.pb" ] || fail "empty artifacts"
+# Periodic evaluation: at least the final policy was evaluated on the test
+# split, the results of a train job are those evaluations, and the best one
+# is an artifact.
+grep -q "periodic evaluation at" "$tmp/train.watch" || fail "no periodic evaluation event"
+"$bin/mtc" results "$train" --format csv > "$tmp/periodic.csv" || fail "no periodic results"
+grep -q "^policy@[0-9]*,1.00,all," "$tmp/periodic.csv" || { cat "$tmp/periodic.csv"; fail "periodic rows"; }
+"$bin/mtc" download "$train" best --out "$tmp/best.pb" >/dev/null || fail "no best artifact"
+[ -s "$tmp/best.pb" ] || fail "empty best policy"
 
 # Evaluate the trained policy against the baselines.
-ev=$("$bin/mtc" submit eval --split test --methods "job:$train,notl,tl" --penetrations 1.0 \
+ev=$("$bin/mtc" submit eval --split test --methods "job:$train,job:$train:best,notl,tl" --penetrations 1.0 \
   --repeats 1 --horizon 150 --workers 2)
 "$bin/mtc" watch "$ev" > "$tmp/eval.watch" || { cat "$tmp/eval.watch"; fail "eval job did not succeed"; }
 "$bin/mtc" results "$ev" --format csv > "$tmp/results.csv"
-for m in policy notl tl; do
+for m in "job:$train" "job:$train:best" notl tl; do
   grep -q "^$m,.*,all," "$tmp/results.csv" || { cat "$tmp/results.csv"; fail "no '$m' row"; }
 done
 "$bin/mtc" results "$ev" --format md | grep -q '| tl |' || fail "markdown table"

@@ -264,6 +264,8 @@ TEST(LearnerServiceTest, RunStopsAtBudgetWritesPolicyAndCheckpointAndResumes) {
   opt.max_updates = 50;
   opt.checkpoint_dir = (dir / "ckpt").string();
   opt.policy_out = (dir / "policy.pb").string();
+  opt.snapshot_every = 25;
+  opt.snapshot_dir = (dir / "snapshots").string();
   auto svc = MakeService(ctx, opt);
   const auto ep = svc->endpoints();
   std::atomic<bool> done{false};
@@ -290,6 +292,17 @@ TEST(LearnerServiceTest, RunStopsAtBudgetWritesPolicyAndCheckpointAndResumes) {
   EXPECT_EQ(cp->policy_version(), pw->version());
   EXPECT_TRUE(fs::exists(CheckpointPath(opt.checkpoint_dir, 40)));  // periodic one
   EXPECT_EQ(cp->last_published().SerializeAsString(), pw->SerializeAsString());
+  // Policy snapshots for periodic evaluation, at 25 and 50 updates; the
+  // newest is the final actor.
+  auto s25 = nn::LoadPolicyFile((dir / "snapshots" / "policy-0000000025.pb").string());
+  ASSERT_TRUE(s25.ok()) << s25.status().ToString();
+  EXPECT_EQ(s25->updates(), 25u);
+  EXPECT_EQ(svc->last_snapshot_path(), (dir / "snapshots" / "policy-0000000050.pb").string());
+  auto s50 = nn::LoadPolicyFile(svc->last_snapshot_path());
+  ASSERT_TRUE(s50.ok()) << s50.status().ToString();
+  EXPECT_EQ(s50->updates(), 50u);
+  ASSERT_EQ(s50->params_size(), pw->params_size());
+  for (int i = 0; i < pw->params_size(); ++i) ASSERT_EQ(s50->params(i), pw->params(i));
 
   // Resume: same networks, versions continue strictly above the old ones.
   LearnerServiceOptions again;

@@ -8,6 +8,8 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <cmath>
+#include <map>
 #include <filesystem>
 #include <memory>
 #include <thread>
@@ -91,6 +93,14 @@ mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
       m->set_category(t.scenario_id()[0] == 'i' ? mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION
                                                 : mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
       m->set_throughput_rate(t.method() == "tl" ? 0.01 : t.penetration() / 100);
+      if (t.method() == "policy" && !t.policy_path().empty()) {
+        // A policy's quality is its file's version: best at 50 updates.
+        auto data = mtc::ReadFile(t.policy_path());
+        mtc::v1::PolicyWeights w;
+        if (!data.ok() || !w.ParseFromString(*data)) return mtc::DataLoss("bad policy file");
+        const double v = static_cast<double>(w.version());
+        m->set_throughput_rate(0.01 - std::abs(v - 50) * 1e-4);
+      }
       m->set_avg_wait_s(t.method() == "notl" ? 500 : 100);
       if (ctx.cancelled()) return mtc::Cancelled("withdrawn");
       MTC_RETURN_IF_ERROR(ctx.Report(r));
@@ -133,11 +143,24 @@ mtc::Status FakeLearnerWork(FakeMember* self, const mtc::v1::Assignment& a,
   while (!ctx.cancelled() && (max == 0 || updates < max)) {
     std::this_thread::sleep_for(10ms);
     ++updates;
-    if (updates % 5 == 0) {
+    const uint64_t every = a.learn().spec().eval_every_updates();
+    std::string snapshot;
+    if (every > 0 && updates % every == 0) {
+      // Snapshot named as the real learner names them; its version = updates.
+      char name[64];
+      std::snprintf(name, sizeof(name), "/snapshots/policy-%010llu.pb",
+                    static_cast<unsigned long long>(updates));
+      mtc::v1::PolicyWeights w;
+      w.set_version(updates);
+      snapshot = a.learn().artifact_dir() + name;
+      MTC_RETURN_IF_ERROR(mtc::WriteFileAtomic(snapshot, w.SerializeAsString()));
+    }
+    if (updates % 5 == 0 || !snapshot.empty()) {
       mtc::v1::LearnerProgress p;
       p.set_member_id(ctx.member_id());
       p.set_job_id(a.job_id());
       p.mutable_metrics()->set_updates(updates);
+      p.set_snapshot_path(snapshot);
       (void)ctx.Report(p);
     }
   }
@@ -401,6 +424,88 @@ TEST_F(ServerTest, TrainJobCompletesWithPolicyArtifact) {
   bool saw_updates = false;
   for (const auto& e : wr.events()) saw_updates |= e.updates() > 0;
   EXPECT_TRUE(saw_updates);
+}
+
+// Periodic evaluation with a single worker: it is borrowed from training for
+// each evaluation episode and given back. The "best" artifact is the
+// evaluated snapshot with the highest throughput, and job:<id>:best resolves.
+TEST_F(ServerTest, PeriodicEvaluationKeepsTheBestSnapshot) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  FakeMember* w = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  mtc::v1::SubmitJob s;
+  auto* t = s.mutable_train();
+  t->set_max_updates(150);  // ~1.5 s at the fake learner's 10 ms per update
+  t->add_penetrations(1.0);
+  t->set_eval_every_updates(25);
+  t->mutable_scenarios()->set_split("train");
+  t->mutable_eval_scenarios()->set_split("test");  // i1-1000 and r1-1000
+  t->set_episode_steps(10);
+  std::string id = Submit(s);
+  auto st = WaitDone(id);
+  ASSERT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+
+  mtc::v1::GetResults q;
+  q.set_job_id(id);
+  mtc::v1::GetResultsReply r;
+  ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+  std::map<std::string, double> thr;  // method -> all-subset throughput
+  for (const auto& row : r.report().rows()) {
+    if (row.subset() != "all") continue;
+    EXPECT_EQ(row.method().rfind("policy@", 0), 0u) << row.method();
+    EXPECT_EQ(row.episodes(), 2u) << row.method();  // both test scenarios
+    thr[row.method()] = row.throughput_rate_e3();
+  }
+  ASSERT_GE(thr.size(), 2u) << "expected at least two periodic evaluations";
+  // Rows are ordered by the number of updates.
+  uint64_t prev = 0;
+  for (const auto& row : r.report().rows()) {
+    uint64_t u = std::stoull(row.method().substr(7));
+    EXPECT_GE(u, prev);
+    prev = u;
+  }
+  std::string best_method;
+  for (const auto& [m, v] : thr) {
+    if (best_method.empty() || v > thr[best_method]) best_method = m;
+  }
+  mtc::v1::DownloadArtifact d;
+  d.set_job_id(id);
+  d.set_name("best");
+  mtc::v1::DownloadArtifactReply dr;
+  ASSERT_TRUE(client_->Call(d, &dr, 2000ms).ok());
+  mtc::v1::PolicyWeights best;
+  ASSERT_TRUE(best.ParseFromString(dr.data()));
+  EXPECT_EQ("policy@" + std::to_string(best.version()), best_method);
+  // The worker went back to training after each evaluation episode.
+  EXPECT_GT(w->tasks_run.load(), 2);
+
+  // job:<id>:best is a valid eval method; an unknown suffix is refused.
+  auto eval = EvalJob(1, {"job:" + id + ":best"});
+  EXPECT_FALSE(Submit(eval).empty());
+  mtc::v1::SubmitJob bad = EvalJob(1, {"job:" + id + ":worst"});
+  mtc::v1::SubmitJobReply reply;
+  auto call = client_->Call(bad, &reply, 2000ms);
+  ASSERT_FALSE(call.ok());
+  EXPECT_NE(call.message().find("worst"), std::string::npos) << call.message();
+}
+
+// Without periodic evaluation there is no best policy to evaluate.
+TEST_F(ServerTest, BestPolicyNeedsPeriodicEvaluation) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  mtc::v1::SubmitJob s;
+  s.mutable_train()->set_max_updates(10);
+  std::string id = Submit(s);
+  ASSERT_EQ(WaitDone(id).state(), mtc::v1::JOB_STATE_SUCCEEDED);
+  mtc::v1::SubmitJobReply reply;
+  auto call = client_->Call(EvalJob(1, {"job:" + id + ":best"}), &reply, 2000ms);
+  ASSERT_FALSE(call.ok());
+  EXPECT_NE(call.message().find("no best policy"), std::string::npos) << call.message();
+  mtc::v1::GetResults q;
+  q.set_job_id(id);
+  mtc::v1::GetResultsReply r;
+  auto res = client_->Call(q, &r, 2000ms);
+  ASSERT_FALSE(res.ok());
+  EXPECT_NE(res.message().find("eval_every_updates"), std::string::npos) << res.message();
 }
 
 TEST_F(ServerTest, EnvStepBudgetEndsTraining) {
