@@ -3,6 +3,8 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <fstream>
+
 #include "common/version.h"
 
 namespace mtc::cluster {
@@ -10,6 +12,20 @@ namespace mtc::cluster {
 using namespace std::chrono_literals;
 
 namespace {
+// Rewrites the health file (see MemberOptions::health_file); a failure is
+// logged once, the member goes on.
+void TouchHealthFile(const std::string& path, bool* warned) {
+  std::ofstream out(path, std::ios::trunc);
+  out << std::chrono::duration_cast<std::chrono::seconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+             .count()
+      << "\n";
+  if (!out && !*warned) {
+    spdlog::warn("cannot write health file {}", path);
+    *warned = true;
+  }
+}
+
 std::string DefaultMemberId(mtc::v1::MemberRole role) {
   char host[256] = {0};
   gethostname(host, sizeof(host) - 1);
@@ -66,6 +82,7 @@ Status MemberAgent::Register(transport::RequestClient& client) {
 void MemberAgent::HeartbeatLoop() {
   transport::RequestClient client(ctx_, options_.server, options_.member_id);
   bool registered = false;
+  bool health_warned = false;
   auto backoff = 100ms;
   while (!stopping_ && !(stop_ && *stop_)) {
     if (!registered) {
@@ -96,6 +113,7 @@ void MemberAgent::HeartbeatLoop() {
       registered = false;
       continue;
     } else {
+      if (!options_.health_file.empty()) TouchHealthFile(options_.health_file, &health_warned);
       std::lock_guard<std::mutex> lock(mu_);
       if (reply.has_assignment() && !reply.assignment().assignment_id().empty()) {
         latest_ = reply.assignment();

@@ -27,6 +27,9 @@ struct MemberOptions {
   mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_WORKER;
   std::string member_id;  // unique per process; default host:pid:role
   std::chrono::milliseconds request_timeout{3000};
+  // When set, rewritten (unix seconds) after every heartbeat the server
+  // answers: its mtime is the member's last contact, for container probes.
+  std::string health_file;
 };
 
 class MemberAgent;

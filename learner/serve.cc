@@ -108,7 +108,10 @@ int ServeMain(int argc, char** argv) {
           "SIGINT/SIGTERM.");
   f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
   f.Add("member-id", "", "member id (default host:pid:learner)");
-  f.Add("bind-host", "127.0.0.1", "interface the data sockets bind (advertised to workers)");
+  f.Add("bind-host", "127.0.0.1",
+        "interface (address or name, e.g. eth0) the data sockets bind; its address is advertised "
+        "to workers");
+  f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
@@ -117,6 +120,7 @@ int ServeMain(int argc, char** argv) {
   opt.server = f.Get("server");
   opt.role = mtc::v1::MEMBER_ROLE_LEARNER;
   opt.member_id = f.Get("member-id");
+  opt.health_file = f.Get("health-file");
   cluster::MemberAgent agent(ctx, opt);
   const std::string bind_host = f.Get("bind-host");
   auto st = agent.Run(

@@ -175,13 +175,14 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
   return c;
 }
 
-Status Serve(const std::string& server, const std::string& member_id,
-             const std::atomic<bool>* stop) {
+Status Serve(const std::string& server, const std::string& member_id, const std::atomic<bool>* stop,
+             const std::string& health_file) {
   zmq::context_t ctx;
   cluster::MemberOptions opt;
   opt.server = server;
   opt.role = mtc::v1::MEMBER_ROLE_WORKER;
   opt.member_id = member_id;
+  opt.health_file = health_file;
   cluster::MemberAgent agent(ctx, opt);
   LibsumoSimulator sim;
   return agent.Run(
@@ -199,10 +200,11 @@ int ServeMain(int argc, char** argv) {
           "assignments until SIGINT/SIGTERM.");
   f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
   f.Add("member-id", "", "member id (default host:pid:worker)");
+  f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
-  Status st = Serve(f.Get("server"), f.Get("member-id"), &g_stop);
+  Status st = Serve(f.Get("server"), f.Get("member-id"), &g_stop, f.Get("health-file"));
   if (!st.ok()) {
     std::cerr << "mtc-worker serve: " << st.ToString() << "\n";
     return 1;

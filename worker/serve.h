@@ -24,8 +24,9 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& proto);
 
 // Registers with the server at `server` and runs assignments until *stop.
 // Blocking; one per process (it owns the process's libsumo simulation).
-Status Serve(const std::string& server, const std::string& member_id,
-             const std::atomic<bool>* stop);
+// `health_file`: see cluster::MemberOptions::health_file (empty: none).
+Status Serve(const std::string& server, const std::string& member_id, const std::atomic<bool>* stop,
+             const std::string& health_file = "");
 
 // Entry point; argv[1] is "serve". Returns the exit code.
 int ServeMain(int argc, char** argv);
