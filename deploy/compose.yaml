@@ -1,0 +1,97 @@
+# mtc on one box: server + learner + N rollout workers, one image, every role
+# by its command. Works with podman-compose (Debian's 1.0.3) and docker compose.
+#
+#   MTC_IMAGE=localhost/mtc:latest podman-compose -p mtc -f deploy/compose.yaml up -d
+#   mtc --server tcp://127.0.0.1:7700 submit train ... --wait
+#
+# Scaling: workers register with the server by themselves (no ports of their
+# own). docker compose: `up -d --scale worker=N`. podman-compose 1.0.3 parses
+# --scale but ignores it; it reads deploy.replicas, so set MTC_WORKERS=N:
+#   MTC_WORKERS=3 podman-compose -p mtc -f deploy/compose.yaml up -d worker
+# (give both to stay portable: MTC_WORKERS=3 ... up -d --scale worker=3 worker).
+#
+# Storage: every role mounts the volume mtc-home at /var/lib/mtc (MTC_HOME).
+# The server's assignments name server-local paths (catalog scenarios,
+# policies, the learner's checkpoint directory), so all roles need the same
+# volume at the same path. The catalog service builds a small synthetic
+# scenario catalog there once; to use the benchmark maps instead, run
+#   podman-compose ... run --rm -v ../shared/benchmark:/bench:ro catalog \
+#     mtc-scenarios build --manifest /bench/MANIFEST.csv --osm-dir /bench/osm --out /var/lib/mtc/catalog
+#
+# Only the server's client API is published, on the host's loopback
+# (MTC_CLIENT_PORT, default 7700); the cluster API and the learner's data
+# sockets stay on the compose network.
+#
+# CURVE keys: the volume mtc-keys is mounted read-only at /etc/mtc/keys in
+# every role. KEYS-TODO(issue 7): the key flags are wired once `mtc keygen`
+# and the key-file flags have landed.
+
+x-mtc: &mtc
+  image: ${MTC_IMAGE:-localhost/mtc:latest}
+  environment:
+    MTC_LOG: ${MTC_LOG:-info}
+  volumes:
+    - mtc-home:/var/lib/mtc
+    - mtc-keys:/etc/mtc/keys:ro
+  restart: unless-stopped
+
+services:
+  # One-shot: the scenario catalog on the volume (skipped when present).
+  catalog:
+    <<: *mtc
+    restart: "no"
+    command:
+      - sh
+      - -c
+      - test -f /var/lib/mtc/catalog/catalog.json ||
+        exec mtc-scenarios synth --out /var/lib/mtc/catalog --demands ${MTC_DEMANDS:-1000}
+
+  server:
+    <<: *mtc
+    command:
+      - mtc-server
+      - --client-bind=tcp://0.0.0.0:7700
+      - --cluster-bind=tcp://0.0.0.0:7701
+      - --catalog=/var/lib/mtc/catalog
+    ports:
+      - "127.0.0.1:${MTC_CLIENT_PORT:-7700}:7700"
+    healthcheck:
+      # A real request: the client API lists (at most) one job.
+      test: ["CMD", "mtc", "--server", "tcp://127.0.0.1:7700", "list", "--limit", "1"]
+      interval: 10s
+      timeout: 12s
+      retries: 3
+
+  learner:
+    <<: *mtc
+    depends_on: [server]
+    command:
+      - mtc-learner
+      - serve
+      - --server=tcp://server:7701
+      # Binds its data sockets on the container's interface and advertises
+      # that address to workers.
+      - --bind-host=eth0
+      - --health-file=/tmp/mtc-health
+    healthcheck: &member-health
+      # The server answered this member's heartbeat in the last 20 s.
+      test: ["CMD", "sh", "-c", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/mtc-health) )) -lt 20"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+
+  worker:
+    <<: *mtc
+    depends_on: [server]
+    command:
+      - mtc-worker
+      - serve
+      - --server=tcp://server:7701
+      - --health-file=/tmp/mtc-health
+    healthcheck: *member-health
+    deploy:
+      replicas: ${MTC_WORKERS:-2}
+
+volumes:
+  mtc-home:
+  mtc-keys:

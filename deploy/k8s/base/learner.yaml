@@ -1,0 +1,77 @@
+# mtc-learner: SAC for the running training job. It binds its data sockets on
+# the pod's own address (downward API) and advertises them to the server,
+# which hands them to the workers; those ports are ephemeral, so no Service.
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: mtc-learner
+spec:
+  replicas: 1
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: mtc-learner
+  template:
+    metadata:
+      labels:
+        app.kubernetes.io/name: mtc-learner
+    spec:
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+      containers:
+        - name: learner
+          image: mtc
+          command: [mtc-learner]
+          args:
+            - serve
+            - --server=tcp://mtc-server:7701
+            - --bind-host=$(POD_IP)
+            - --health-file=$(MTC_HEALTH_FILE)
+          env:
+            - name: POD_IP
+              valueFrom:
+                fieldRef:
+                  fieldPath: status.podIP
+            - name: MTC_HEALTH_FILE
+              value: /tmp/mtc-health
+          volumeMounts:
+            - name: home
+              mountPath: /var/lib/mtc
+            - name: tmp
+              mountPath: /tmp
+            - name: curve-keys
+              mountPath: /etc/mtc/keys
+              readOnly: true
+          # The health file is rewritten after every heartbeat the server
+          # answers: its age is the time since the last contact.
+          startupProbe:
+            exec:
+              command: [sh, -c, 'test -f "$MTC_HEALTH_FILE"']
+            periodSeconds: 5
+            failureThreshold: 60
+          readinessProbe:
+            exec:
+              command: [sh, -c, 'test $(( $(date +%s) - $(stat -c %Y "$MTC_HEALTH_FILE") )) -lt 10']
+            periodSeconds: 10
+          livenessProbe:
+            exec:
+              command: [sh, -c, 'test $(( $(date +%s) - $(stat -c %Y "$MTC_HEALTH_FILE") )) -lt 60']
+            periodSeconds: 20
+            failureThreshold: 3
+          resources:
+            requests: {cpu: "1", memory: 512Mi}
+            limits: {memory: 1Gi}
+      volumes:
+        - name: home
+          persistentVolumeClaim:
+            claimName: mtc-home
+        - name: tmp
+          emptyDir: {}
+        # KEYS-TODO(issue 7): CURVE key files (mtc keygen), see ../README.md.
+        - name: curve-keys
+          secret:
+            secretName: mtc-curve-keys
+            optional: true
+            defaultMode: 0440

@@ -1,0 +1,72 @@
+# mtc-worker: one libsumo simulation per pod. Each registers with the server
+# by itself and gets training or evaluation work: `replicas` is the scaling
+# knob (overlays set it; `kubectl scale deployment/mtc-worker --replicas=N`).
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: mtc-worker
+spec:
+  replicas: 2
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: mtc-worker
+  template:
+    metadata:
+      labels:
+        app.kubernetes.io/name: mtc-worker
+    spec:
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+      # Gives the assignment back to the server on SIGTERM.
+      terminationGracePeriodSeconds: 30
+      containers:
+        - name: worker
+          image: mtc
+          command: [mtc-worker]
+          args:
+            - serve
+            - --server=tcp://mtc-server:7701
+            - --health-file=$(MTC_HEALTH_FILE)
+          env:
+            - name: MTC_HEALTH_FILE
+              value: /tmp/mtc-health
+          volumeMounts:
+            - name: home
+              mountPath: /var/lib/mtc
+            - name: tmp
+              mountPath: /tmp
+            - name: curve-keys
+              mountPath: /etc/mtc/keys
+              readOnly: true
+          startupProbe:
+            exec:
+              command: [sh, -c, 'test -f "$MTC_HEALTH_FILE"']
+            periodSeconds: 5
+            failureThreshold: 60
+          readinessProbe:
+            exec:
+              command: [sh, -c, 'test $(( $(date +%s) - $(stat -c %Y "$MTC_HEALTH_FILE") )) -lt 10']
+            periodSeconds: 10
+          livenessProbe:
+            exec:
+              command: [sh, -c, 'test $(( $(date +%s) - $(stat -c %Y "$MTC_HEALTH_FILE") )) -lt 60']
+            periodSeconds: 20
+            failureThreshold: 3
+          resources:
+            requests: {cpu: "1", memory: 256Mi}
+            limits: {memory: 512Mi}
+      volumes:
+        - name: home
+          persistentVolumeClaim:
+            claimName: mtc-home
+        - name: tmp
+          emptyDir: {}
+        # KEYS-TODO(issue 7): CURVE key files (mtc keygen), see ../README.md.
+        - name: curve-keys
+          secret:
+            secretName: mtc-curve-keys
+            optional: true
+            defaultMode: 0440
