@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Measures the footprint of each role (peak RSS, CPU) on this machine with the
 # real processes: mtc-server --local-workers 2 (one mtc-learner serve, two
-# mtc-worker serve) on a synthetic catalog, a training job with the default
+# mtc-worker serve) on the main job's four real maps (synthetic topologies
+# when ../shared/benchmark is absent), a training job with the default
 # SAC sizes (256,256 hidden, batch 256, replay 5e4), then an evaluation job.
 # The Kubernetes requests/limits (deploy/k8s/base) are sized from its output.
 #
@@ -26,7 +27,16 @@ trap cleanup EXIT
 export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
 log() { printf '\033[1m[footprint %s]\033[0m %s\n' "$(date +%H:%M:%S)" "$*" >&2; }
 
-"$bin/mtc-scenarios" synth --out "$tmp/catalog" --demands 1000,3000 --jobs 1 >/dev/null
+bench="${MTC_BENCHMARK_DIR:-$here/../shared/benchmark}"
+maps='^(train-intersection-map_47|train-roundabout-map_1|test-intersection-map-18-new|test-roundabout-map-19-new)$'
+if [ -f "$bench/MANIFEST.csv" ] && [ -d "$bench/osm" ]; then
+  log "catalog: the main job's four real maps from $bench, 1000 and 3000 veh/h"
+  "$bin/mtc-scenarios" build --manifest "$bench/MANIFEST.csv" --osm-dir "$bench/osm" \
+    --out "$tmp/catalog" --only "$maps" --demands 1000,3000 --jobs 1 >/dev/null 2>&1
+else
+  log "catalog: synthetic topologies (no benchmark maps at $bench), 1000 and 3000 veh/h"
+  "$bin/mtc-scenarios" synth --out "$tmp/catalog" --demands 1000,3000 --jobs 1 >/dev/null 2>&1
+fi
 export MTC_HOME="$tmp/home"
 "$bin/mtc-server" --home "$MTC_HOME" --catalog "$tmp/catalog" --local-workers 2 \
   --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' >"$tmp/server.log" 2>&1 &

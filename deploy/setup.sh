@@ -24,9 +24,14 @@ packages=(
   libzmq3-dev cppzmq-dev libsodium-dev
   libeigen3-dev libspdlog-dev libfmt-dev libsqlite3-dev libgtest-dev libgmock-dev
   libpugixml-dev
-  sumo sumo-tools python3 curl
+  sumo sumo-tools python3 python3-yaml curl
   gnuplot-nox
 )
+# `test` also renders the Kubernetes manifests (tests/deploy) with kubectl;
+# an existing kubectl (maybe another vendor's package) is kept.
+if [ "$mode" = "test" ] && ! command -v kubectl >/dev/null; then
+  packages+=(kubernetes-client)
+fi
 bench_packages=(python3-torch libopenblas0-pthread)
 
 log() { printf '\033[1m[setup]\033[0m %s\n' "$*" >&2; }

@@ -18,6 +18,7 @@
 import json
 import os
 import re
+import shlex
 import shutil
 import signal
 import subprocess
@@ -204,6 +205,16 @@ def compose_interpolate(text):
     return re.sub(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(:?-([^}]*))?\}", sub, text)
 
 
+def healthcheck_argv(service):
+    """The compose healthcheck as an argv (CMD list, or CMD-SHELL split like sh would)."""
+    test = service.get("healthcheck", {}).get("test", [])
+    if test[:1] == ["CMD"]:
+        return test[1:]
+    if test[:1] == ["CMD-SHELL"] and len(test) == 2:
+        return shlex.split(test[1])
+    return []
+
+
 def load_compose():
     return yaml.safe_load(compose_interpolate(COMPOSE.read_text()))
 
@@ -232,10 +243,10 @@ def check_compose(bin_dir):
         for p in s.get("ports", []):
             if name != "server":
                 fail(where, f"publishes {p}: a fixed host port breaks scaling")
-        hc = s.get("healthcheck", {}).get("test", [])
-        if hc[:1] == ["CMD"] and hc[1:2] and hc[1] in BINARIES:
-            run_flags(f"{where}/healthcheck", hc[1:], bin_dir)
-            host, port = endpoint(f"{where}/healthcheck", flag_value(hc[1:], "server"))
+        hc = healthcheck_argv(s)
+        if hc and hc[0] in BINARIES:
+            run_flags(f"{where}/healthcheck", hc, bin_dir)
+            host, port = endpoint(f"{where}/healthcheck", flag_value(hc, "server"))
             if port != client_port:
                 fail(f"{where}/healthcheck", f"asks port {port}, the client API is on {client_port}")
         if cmd[0] in ("mtc-learner", "mtc-worker"):
@@ -272,8 +283,9 @@ def member_probes():
     """(where, argv, env) of every shell health probe of the members."""
     out = []
     for s in ("learner", "worker"):
-        hc = load_compose()["services"][s]["healthcheck"]["test"]
-        out.append((f"compose/{s}", hc[1:], {}))
+        test = load_compose()["services"][s]["healthcheck"]["test"]
+        argv = ["sh", "-c", test[1]] if test[0] == "CMD-SHELL" else test[1:]
+        out.append((f"compose/{s}", argv, {}))
     for f in ("learner.yaml", "worker.yaml"):
         for o in yaml.safe_load_all((K8S / "base" / f).read_text()):
             if not o or o["kind"] != "Deployment":

@@ -69,7 +69,7 @@ spec:
             claimName: mtc-home
         - name: tmp
           emptyDir: {}
-        # KEYS-TODO(issue 7): CURVE key files (mtc keygen), see ../README.md.
+        # KEYS-TODO(issue 7): CURVE key files (see kustomization.yaml).
         - name: curve-keys
           secret:
             secretName: mtc-curve-keys

@@ -88,7 +88,7 @@ spec:
         - name: home
           persistentVolumeClaim:
             claimName: mtc-home
-        # KEYS-TODO(issue 7): CURVE key files (mtc keygen), see ../README.md.
+        # KEYS-TODO(issue 7): CURVE key files (see kustomization.yaml).
         - name: curve-keys
           secret:
             secretName: mtc-curve-keys
