@@ -244,6 +244,7 @@ mtc::v1::EpisodeMetrics Env::Metrics() {
   m.set_departed(static_cast<uint32_t>(sums_.departed));
   m.set_arrived(static_cast<uint32_t>(sums_.arrived));
   m.set_collision_stoptime_s(config_.collision_stoptime_s);
+  if (sums_.steps > 0) m.set_mean_reward(sums_.return_sum / sums_.steps);
   return m;
 }
 

@@ -163,10 +163,13 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
   if (p.reward_alpha() != 0) c.reward.alpha = p.reward_alpha();
   if (p.reward_beta() != 0) c.reward.beta = p.reward_beta();
   if (p.reward_gamma() != 0) c.reward.gamma = p.reward_gamma();
-  if (p.wait_low_s() > 0) c.reward.wait_low_s = p.wait_low_s();
-  if (p.wait_high_s() > 0) c.reward.wait_high_s = p.wait_high_s();
-  if (c.reward.wait_low_s > c.reward.wait_high_s) {
-    return InvalidArgument("env: wait_low_s > wait_high_s");
+  if (p.has_wait_low_s()) c.reward.wait_low_s = p.wait_low_s();
+  if (p.has_wait_high_s()) c.reward.wait_high_s = p.wait_high_s();
+  if (!(c.reward.wait_low_s >= 0) || !(c.reward.wait_high_s > 0) ||
+      c.reward.wait_low_s > c.reward.wait_high_s) {
+    return InvalidArgument("env: need 0 <= wait_low_s <= wait_high_s and wait_high_s > 0 (got " +
+                           std::to_string(c.reward.wait_low_s) + ", " +
+                           std::to_string(c.reward.wait_high_s) + ")");
   }
   if (p.human_speed_noise()) {
     return InvalidArgument(

@@ -111,6 +111,20 @@ TEST(ServeTest, EnvConfigFromProtoKeepsDefaultsAndRejectsNoise) {
   ASSERT_TRUE(c.ok());
   EXPECT_DOUBLE_EQ(c->reward.beta, 3.0);
   EXPECT_DOUBLE_EQ(c->collision_stoptime_s, 4.0);
+  EXPECT_DOUBLE_EQ(c->reward.wait_low_s, 20.0);  // absent: the paper's W_l, W_h
+  EXPECT_DOUBLE_EQ(c->reward.wait_high_s, 30.0);
+  // W_l = 0 is expressible (explicit presence), W_h must stay above it.
+  p.set_wait_low_s(0);
+  p.set_wait_high_s(4);
+  c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_DOUBLE_EQ(c->reward.wait_low_s, 0.0);
+  EXPECT_DOUBLE_EQ(c->reward.wait_high_s, 4.0);
+  p.set_wait_high_s(0);
+  auto bad = EnvConfigFromProto(p);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("wait_high_s"), std::string::npos);
+  p.set_wait_high_s(4);
   p.set_human_speed_noise(true);
   EXPECT_FALSE(EnvConfigFromProto(p).ok());
 }
