@@ -51,6 +51,17 @@ for m in "job:$train" "job:$train:best" notl tl; do
 done
 "$bin/mtc" results "$ev" --format md | grep -q '| tl |' || fail "markdown table"
 
+# Two jobs queued together run one after the other: the second starts only
+# after the first has ended (event timestamps from the store).
+qa=$("$bin/mtc" submit eval --split test --methods notl --repeats 1 --horizon 60)
+qb=$("$bin/mtc" submit eval --split test --methods tl --repeats 1 --horizon 60)
+"$bin/mtc" watch "$qb" > /dev/null || fail "second queued job did not succeed"
+"$bin/mtc" status "$qa" | grep -q succeeded || fail "first queued job did not succeed"
+a_end=$("$bin/mtc" events "$qa" | grep -m1 'job JOB_STATE_SUCCEEDED' | cut -d, -f2)
+b_start=$("$bin/mtc" events "$qb" | grep -m1 ',"job started"' | cut -d, -f2)
+[ -n "$a_end" ] && [ -n "$b_start" ] || fail "queued jobs: missing start/end events"
+[ "$a_end" -le "$b_start" ] || fail "queued jobs overlapped: $qa ended $a_end, $qb started $b_start"
+
 # Cancel mid-run.
 long=$("$bin/mtc" submit train --split train --max-updates 100000000 --batch-size 64 --hidden 32,32)
 for _ in $(seq 1 100); do
