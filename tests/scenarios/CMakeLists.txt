@@ -13,5 +13,6 @@ mtc_add_gtest(test_scenarios
     catalog_test.cc
     download_test.cc
     report_test.cc
+    roundabout_test.cc
   LIBS mtc_scenarios mtc_common pugixml::pugixml
   TIMEOUT 120)
