@@ -80,13 +80,11 @@ std::string BuildKey(const Context& ctx, const TopologyInput& in, const std::str
   return Sha256Hex(material);
 }
 
-// A previous build of `in` that is complete and has the same key, if any.
-std::optional<mtc::v1::TopologyBuild> Reusable(const Context& ctx, const std::string& key,
-                                               const TopologyInput& in) {
+// The complete previous build of `in` in the output directory, if any.
+std::optional<mtc::v1::TopologyBuild> PreviousBuild(const Context& ctx, const TopologyInput& in) {
   fs::path topo = fs::path(ctx.options.out_dir) / "topologies" / in.id;
   mtc::v1::TopologyBuild previous;
   if (!ReadJsonFile((topo / kTopologyFile).string(), &previous).ok()) return std::nullopt;
-  if (previous.build_key() != key) return std::nullopt;
   std::error_code ec;
   if (!fs::is_regular_file(topo / kNetFile, ec)) return std::nullopt;
   for (const auto& s : previous.scenarios()) {
@@ -94,6 +92,14 @@ std::optional<mtc::v1::TopologyBuild> Reusable(const Context& ctx, const std::st
     if (!fs::is_regular_file(dir / kScenarioFile, ec) || !fs::is_regular_file(dir / kRouteFile, ec))
       return std::nullopt;
   }
+  return previous;
+}
+
+// A previous build of `in` that is complete and has the same key, if any.
+std::optional<mtc::v1::TopologyBuild> Reusable(const Context& ctx, const std::string& key,
+                                               const TopologyInput& in) {
+  auto previous = PreviousBuild(ctx, in);
+  if (!previous || previous->build_key() != key) return std::nullopt;
   return previous;
 }
 
@@ -337,7 +343,7 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
 
   std::vector<std::optional<mtc::v1::TopologyBuild>> results(inputs.size());
   std::vector<std::string> errors(inputs.size());
-  std::vector<char> reused(inputs.size(), 0);
+  std::vector<char> reused(inputs.size(), 0), kept(inputs.size(), 0);
   std::atomic<size_t> next{0};
   Progress progress(inputs.size(), options.progress);
   auto work = [&] {
@@ -349,6 +355,12 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
         reused[i] = was_reused;
       } else {
         errors[i] = r.status().ToString();
+        // Bad input loses nothing already stored: a previous complete build
+        // of this topology stays in the catalog.
+        if (auto previous = PreviousBuild(ctx, inputs[i])) {
+          results[i] = std::move(*previous);
+          kept[i] = 1;
+        }
       }
       progress.Done(inputs[i].id, r.ok() ? (was_reused ? "reused" : "built") : "REJECTED");
     }
@@ -365,13 +377,14 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   std::vector<const TopologyInput*> ok_inputs;
   std::vector<mtc::v1::TopologyBuild> builds;
   for (size_t i = 0; i < inputs.size(); ++i) {
-    if (!results[i]) {
+    if (!errors[i].empty()) {
       summary.rejections.push_back(
           {inputs[i].id, inputs[i].source.files.empty() ? "" : inputs[i].source.files.back(),
-           errors[i]});
-      continue;
+           errors[i], kept[i] != 0});
+      if (!kept[i]) continue;
+    } else {
+      (reused[i] ? summary.reused : summary.built)++;
     }
-    (reused[i] ? summary.reused : summary.built)++;
     ok_inputs.push_back(&inputs[i]);
     builds.push_back(*results[i]);
   }
@@ -489,7 +502,10 @@ std::string FormatSummary(const BuildSummary& s) {
                 s.train_scenarios, s.test_scenarios, s.wall_s,
                 s.catalog_path.empty() ? "(none written)" : s.catalog_path.c_str());
   std::string out = buf;
-  for (const auto& r : s.rejections) out += "rejected " + r.topology_id + ": " + r.reason + "\n";
+  for (const auto& r : s.rejections) {
+    out += "rejected " + r.topology_id + ": " + r.reason +
+           (r.previous_kept ? " (its previous build stays in the catalog)" : "") + "\n";
+  }
   return out;
 }
 

@@ -49,6 +49,7 @@ struct BuildOptions {
 
 struct Rejection {
   std::string topology_id, file, reason;
+  bool previous_kept = false;  // a complete earlier build stays in the catalog
 };
 
 struct BuildSummary {
@@ -62,9 +63,11 @@ struct BuildSummary {
 
 // Builds `inputs` into options.out_dir and writes its catalog.json with the
 // scenarios of every input that succeeded (none when nothing was built and
-// there was no catalog; an out_dir it created stays only if used). A failing input is rejected (in
-// the summary, nothing left behind); a non-OK status only when nothing can be
-// built (tools missing, out_dir not writable, duplicate ids). Blocking.
+// there was no catalog; an out_dir it created stays only if used). A failing
+// input is rejected (in the summary, nothing left behind; a complete earlier
+// build of it in out_dir stays, in the catalog too); a non-OK status only when
+// nothing can be built (tools missing, out_dir not writable, duplicate ids).
+// Blocking.
 StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
                                        const BuildOptions& options);
 

@@ -258,6 +258,40 @@ TEST(Build, ManifestChecksumMismatchIsRejected) {
   EXPECT_NE(summary->rejections[0].reason.find("differs from the manifest"), std::string::npos);
 }
 
+// Bad input loses nothing already stored: when a map that was built before
+// turns bad, it is rejected and its previous build stays, in the catalog too.
+TEST(Build, RejectedRebuildKeepsThePreviousBuild) {
+  TempDir out;
+  auto in = WriteSyntheticSource(SyntheticSpec{}, out / "src");
+  ASSERT_TRUE(in.ok()) << in.status().ToString();
+  auto first = BuildTopologies({*in}, Options(out / "cat", {400}));
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  ASSERT_EQ(first->built, 1u);
+  auto before = LoadCatalog(out / "cat");
+  ASSERT_TRUE(before.ok());
+  ASSERT_EQ(before->scenarios_size(), 1);
+  const std::string edges = in->source.files.back();
+  std::string text = testing::ReadText(edges);
+  testing::WriteText(edges, text.substr(0, text.size() / 2));  // cut mid-element
+  auto second = BuildTopologies({*in}, Options(out / "cat", {400}));
+  ASSERT_TRUE(second.ok()) << second.status().ToString();
+  EXPECT_EQ(second->built, 0u);
+  ASSERT_EQ(second->rejections.size(), 1u);
+  EXPECT_TRUE(second->rejections[0].previous_kept);
+  EXPECT_NE(second->rejections[0].reason.find(fs::path(edges).filename().string()),
+            std::string::npos)
+      << second->rejections[0].reason;
+  EXPECT_NE(FormatSummary(*second).find("previous build stays"), std::string::npos);
+  auto after = LoadCatalog(out / "cat");
+  ASSERT_TRUE(after.ok()) << after.status().ToString();
+  ASSERT_EQ(after->scenarios_size(), 1);
+  const auto& s = after->scenarios(0);
+  EXPECT_EQ(s.route_sha256(), before->scenarios(0).route_sha256());
+  EXPECT_EQ(*Sha256File(RoutePath(out / "cat", s)), s.route_sha256());
+  EXPECT_EQ(*Sha256File(NetPath(out / "cat", s)), s.net_sha256());
+  ExpectNoTemporaries(out / "cat");
+}
+
 TEST(Build, RealMapsFromTheManifest) {
   if (!testing::HaveBenchmark()) GTEST_SKIP() << "no benchmark";
   TempDir out;
