@@ -258,6 +258,36 @@ TEST(Build, ManifestChecksumMismatchIsRejected) {
   EXPECT_NE(summary->rejections[0].reason.find("differs from the manifest"), std::string::npos);
 }
 
+// The demand check: a level the route file cannot realize within 5 % fails
+// with the level and the count named (here: 90 veh/h over one minute can
+// only be 1 or 2 vehicles, 33 % off), after the period corrections.
+TEST(Demand, RealizedDemandOutsideTheToleranceFails) {
+  TempDir dir;
+  auto in = WriteSyntheticSource(SyntheticSpec{}, dir / "src");
+  ASSERT_TRUE(in.ok()) << in.status().ToString();
+  auto tools = FindSumoTools();
+  ASSERT_TRUE(tools.ok()) << tools.status().ToString();
+  std::string log;
+  ASSERT_TRUE(ImportNetwork(*tools, in->source, dir / "net.net.xml", &log).ok()) << log;
+  DemandOptions o;
+  o.veh_per_hour = 90;
+  o.end_s = 60;
+  o.seed = 7;
+  auto r = GenerateDemand(*tools, dir / "net.net.xml", dir / "routes.rou.xml", o, &log);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(r.status().message().find("at 90 veh/h"), std::string::npos) << r.status().message();
+  EXPECT_NE(r.status().message().find("outside 5 % of 90 veh/h"), std::string::npos)
+      << r.status().message();
+  EXPECT_NE(log.find("attempt 3"), std::string::npos) << log;
+  // The same level over the full hour is realized.
+  o.end_s = 3600;
+  auto ok = GenerateDemand(*tools, dir / "net.net.xml", dir / "routes.rou.xml", o, &log);
+  ASSERT_TRUE(ok.ok()) << ok.status().ToString();
+  EXPECT_NEAR(ok->realized_veh_h, 90, 0.05 * 90);
+  EXPECT_EQ(ok->vehicles, *CountVehicles(dir / "routes.rou.xml"));
+}
+
 // Bad input loses nothing already stored: when a map that was built before
 // turns bad, it is rejected and its previous build stays, in the catalog too.
 TEST(Build, RejectedRebuildKeepsThePreviousBuild) {

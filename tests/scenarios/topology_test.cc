@@ -127,6 +127,37 @@ TEST(Topology, RealMapsAgreeWithTheirLabels) {
   }
 }
 
+// A map whose label the network contradicts keeps both: the computed
+// category, and the label beside it (the report lists such maps).
+TEST(Topology, RealMapWhoseLabelDiffersReportsBoth) {
+  if (!testing::HaveBenchmark()) GTEST_SKIP() << "no benchmark at " << testing::BenchmarkDir();
+  auto rows = ReadManifest(testing::BenchmarkDir() + "/MANIFEST.csv");
+  ASSERT_TRUE(rows.ok());
+  // Labelled ambiguous upstream; the network has no ring.
+  const std::string file = "train-ambiguous-map_60.osm";
+  const ManifestRow* row = nullptr;
+  for (const auto& r : *rows)
+    if (r.file == file) row = &r;
+  ASSERT_NE(row, nullptr) << file;
+  EXPECT_EQ(row->source_category, "ambiguous");
+  TempDir dir;
+  auto net =
+      BuildNet({SourceKind::kOsm, {testing::BenchmarkDir() + "/osm/" + file}}, dir / "net.net.xml");
+  ASSERT_TRUE(net.ok()) << net.status().ToString();
+  TopologyHints hints;
+  hints.geo_bounds = row->bounds;
+  hints.source_label = row->source_category;
+  auto a = AnalyzeTopology(*net, hints);
+  ASSERT_TRUE(a.ok()) << a.status().ToString();
+  EXPECT_EQ(a->stats.category(), mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION);
+  EXPECT_EQ(a->stats.source_category(), "ambiguous");
+  // The same network with a label it agrees with records none.
+  hints.source_label = "intersection";
+  auto agreed = AnalyzeTopology(*net, hints);
+  ASSERT_TRUE(agreed.ok());
+  EXPECT_EQ(agreed->stats.source_category(), "");
+}
+
 // The projection agrees with netconvert's: OSM nodes that kept their id as a
 // junction sit where LonLatToNet puts them.
 TEST(Geo, MatchesNetconvertProjection) {
