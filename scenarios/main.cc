@@ -241,13 +241,17 @@ int Check(int argc, char** argv) {
   mtc::Flags flags(
       kProgram, "mtc-scenarios check --catalog DIR [--steps 300] [options]",
       "Loads every selected scenario in the sumo binary and runs it for --steps steps; "
-      "each must have vehicles entering and leaving. Exit 3 when any fails.");
+      "each must have vehicles entering and leaving, and its route file must hold its demand "
+      "level within --demand-tolerance. Exit 3 when any fails.");
   flags.Add("catalog", "", "catalog directory (required)");
   flags.Add("steps", "300", "simulation steps (1 s)");
   flags.Add("split", "", "train, test or empty (all)");
   flags.Add("category", "", "intersection, roundabout or empty (all)");
   flags.Add("limit", "0", "first N scenarios (by id), 0 = all");
   flags.Add("jobs", "0", "parallel sumo runs (0 = number of cores)");
+  flags.Add("demand-tolerance", "0.05",
+            "largest share the route file's vehicles per hour may be "
+            "off the scenario's level");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
   std::string dir = flags.Get("catalog");
   if (dir.empty()) {
@@ -266,14 +270,20 @@ int Check(int argc, char** argv) {
   std::atomic<size_t> next{0}, failed{0};
   std::mutex mu;
   uint32_t steps = static_cast<uint32_t>(flags.GetInt("steps"));
+  const double tolerance = flags.GetDouble("demand-tolerance");
   auto worker = [&] {
     for (size_t i = next++; i < selected.size(); i = next++) {
-      auto r = CheckScenario(*tools, dir, selected[i], steps, work);
+      auto demand = CheckDemand(dir, selected[i], tolerance);
+      mtc::StatusOr<SumoRunStats> r = demand.ok()
+                                          ? CheckScenario(*tools, dir, selected[i], steps, work)
+                                          : mtc::StatusOr<SumoRunStats>(demand.status());
       std::lock_guard<std::mutex> lock(mu);
       if (r.ok()) {
-        std::printf("ok   %-44s entered %5u left %5u waiting %5u teleports %u (%.1f s)\n",
-                    selected[i].id().c_str(), r->inserted, r->arrived, r->waiting, r->teleports,
-                    r->wall_s);
+        std::printf(
+            "ok   %-44s demand %6.0f veh/h entered %5u left %5u waiting %5u teleports %u "
+            "(%.1f s)\n",
+            selected[i].id().c_str(), *demand, r->inserted, r->arrived, r->waiting, r->teleports,
+            r->wall_s);
       } else {
         ++failed;
         std::printf("FAIL %-44s %s\n", selected[i].id().c_str(), r.status().message().c_str());

@@ -1,10 +1,13 @@
 #include "scenarios/sumo_check.h"
 
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <pugixml.hpp>
 
 #include "scenarios/catalog.h"
+#include "scenarios/demand.h"
 #include "scenarios/subprocess.h"
 
 namespace mtc::scenarios {
@@ -68,6 +71,26 @@ StatusOr<SumoRunStats> RunSumo(const SumoTools& tools, const std::string& catalo
   out.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (!v) return DataLoss(stats_path + ": no <vehicles> element");
   return out;
+}
+
+StatusOr<double> CheckDemand(const std::string& catalog_dir, const mtc::v1::Scenario& scenario,
+                             double tolerance) {
+  auto count = CountVehicles(RoutePath(catalog_dir, scenario));
+  if (!count.ok()) return count.status();
+  const double per_hour = *count;  // the route files hold one hour of departures
+  const double asked = scenario.demand_veh_h();
+  char buf[256];
+  if (asked <= 0 || std::fabs(per_hour - asked) > tolerance * asked) {
+    std::snprintf(buf, sizeof(buf), ": %u vehicles in one hour, outside %.0f %% of %.0f veh/h",
+                  *count, tolerance * 100, asked);
+    return FailedPrecondition(scenario.id() + buf);
+  }
+  if (per_hour != scenario.realized_veh_h()) {
+    std::snprintf(buf, sizeof(buf), ": %u vehicles in one hour, but the catalog records %.1f veh/h",
+                  *count, scenario.realized_veh_h());
+    return FailedPrecondition(scenario.id() + buf);
+  }
+  return per_hour;
 }
 
 StatusOr<SumoRunStats> CheckScenario(const SumoTools& tools, const std::string& catalog_dir,

@@ -26,6 +26,15 @@ StatusOr<SumoRunStats> RunSumo(const SumoTools& tools, const std::string& catalo
                                const mtc::v1::Scenario& scenario, uint32_t steps,
                                const std::string& work_dir);
 
+// The demand check, from the files rather than the catalog's word: counts the
+// vehicles of the scenario's route file (one hour of departures) and returns
+// them per hour. FailedPrecondition names the scenario, the count and the
+// level when that is off the level by more than `tolerance` (a share) or
+// differs from the recorded realized_veh_h; DataLoss when the route file
+// does not parse. Blocking; thread-safe.
+StatusOr<double> CheckDemand(const std::string& catalog_dir, const mtc::v1::Scenario& scenario,
+                             double tolerance = 0.05);
+
 // RunSumo, then FailedPrecondition unless some vehicles entered and some left.
 StatusOr<SumoRunStats> CheckScenario(const SumoTools& tools, const std::string& catalog_dir,
                                      const mtc::v1::Scenario& scenario, uint32_t steps,

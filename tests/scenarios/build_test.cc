@@ -280,12 +280,48 @@ TEST(Demand, RealizedDemandOutsideTheToleranceFails) {
   EXPECT_NE(r.status().message().find("outside 5 % of 90 veh/h"), std::string::npos)
       << r.status().message();
   EXPECT_NE(log.find("attempt 3"), std::string::npos) << log;
-  // The same level over the full hour is realized.
-  o.end_s = 3600;
-  auto ok = GenerateDemand(*tools, dir / "net.net.xml", dir / "routes.rou.xml", o, &log);
+}
+
+// `mtc-scenarios check`'s demand check counts the route file itself.
+TEST(Demand, CheckCountsTheRouteFile) {
+  TempDir out;
+  auto summary = BuildSynthetic({SyntheticSpec{}}, Options(out.path(), {400}));
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  auto catalog = LoadCatalog(out.path());
+  ASSERT_TRUE(catalog.ok());
+  ASSERT_EQ(catalog->scenarios_size(), 1);
+  const auto& s = catalog->scenarios(0);
+  auto ok = CheckDemand(out.path(), s);
   ASSERT_TRUE(ok.ok()) << ok.status().ToString();
-  EXPECT_NEAR(ok->realized_veh_h, 90, 0.05 * 90);
-  EXPECT_EQ(ok->vehicles, *CountVehicles(dir / "routes.rou.xml"));
+  EXPECT_EQ(*ok, s.realized_veh_h());
+  // Drop vehicles from the route file: one (within 5 %, but not what the
+  // catalog records), then half (outside 5 %).
+  const std::string routes = RoutePath(out.path(), s);
+  std::string text = testing::ReadText(routes);
+  auto drop = [&](size_t n) {
+    std::string t = text;
+    for (size_t k = 0; k < n; ++k) {
+      size_t begin = t.find("<vehicle ");
+      size_t end = t.find("</vehicle>", begin);
+      ASSERT_NE(end, std::string::npos);
+      t.erase(begin, end + 10 - begin);
+    }
+    testing::WriteText(routes, t);
+  };
+  drop(1);
+  auto off_record = CheckDemand(out.path(), s);
+  ASSERT_FALSE(off_record.ok());
+  EXPECT_NE(off_record.status().message().find("catalog records"), std::string::npos)
+      << off_record.status().message();
+  drop(s.realized_veh_h() / 2);
+  auto off = CheckDemand(out.path(), s);
+  ASSERT_FALSE(off.ok());
+  EXPECT_EQ(off.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(off.status().message().find(s.id() + ": "), std::string::npos);
+  EXPECT_NE(off.status().message().find("outside 5 % of 400 veh/h"), std::string::npos)
+      << off.status().message();
+  testing::WriteText(routes, "<routes><vehicle");
+  EXPECT_EQ(CheckDemand(out.path(), s).status().code(), StatusCode::kDataLoss);
 }
 
 // Bad input loses nothing already stored: when a map that was built before
