@@ -56,9 +56,10 @@ services:
     ports:
       - "127.0.0.1:${MTC_CLIENT_PORT:-7700}:7700"
     healthcheck:
-      # A real request: the client API lists (at most) one job. (CMD-SHELL:
-      # podman-compose 1.0.3 mis-quotes the CMD list form.)
-      test: ["CMD-SHELL", "mtc --server tcp://127.0.0.1:7700 list --limit 1"]
+      # A real request: the client API lists (at most) one job. (A string,
+      # i.e. CMD-SHELL: podman-compose 1.0.3 mis-quotes the CMD list form and
+      # pops the list's first item in place, which breaks replicas.)
+      test: mtc --server tcp://127.0.0.1:7700 list --limit 1
       interval: 10s
       timeout: 12s
       retries: 3
@@ -76,7 +77,7 @@ services:
       - --health-file=/tmp/mtc-health
     healthcheck: &member-health
       # The server answered this member's heartbeat in the last 20 s.
-      test: ["CMD-SHELL", "test $$(( $$(date +%s) - $$(stat -c %Y /tmp/mtc-health) )) -lt 20"]
+      test: test $$(( $$(date +%s) - $$(stat -c %Y /tmp/mtc-health) )) -lt 20
       interval: 10s
       timeout: 5s
       retries: 3

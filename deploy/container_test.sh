@@ -39,6 +39,7 @@ cleanup() {
   podman rm -f -t 2 "$tag-server" "$tag-learner" "$tag-worker-1" "$tag-worker-2" >/dev/null 2>&1 || true
   podman volume rm -f "$tag-home" >/dev/null 2>&1 || true
   [ -z "${compose_port:-}" ] || compose down -v >/dev/null 2>&1 || true
+  podman network rm -f "${project}_default" >/dev/null 2>&1 || true
 }
 trap cleanup EXIT
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
@@ -46,15 +47,15 @@ elapsed() { echo $(( $(date +%s) - $1 )); }
 
 # 1. The image.
 t=$(date +%s)
-MTC_IMAGE="$MTC_IMAGE" bash "$here/deploy/container/image.sh" 2>&1 | tee "$work/image-build.log" | grep -E '^\S*\[image|Hits|Misses|hit rate|Cache size|Error|error:' >&2 || true
+MTC_IMAGE="$MTC_IMAGE" bash "$here/deploy/container/image.sh" 2>&1 | tee "$work/image-build.log" | grep -E 'STEP|\[image|Hits|Misses|Cache size|rror' >&2 || true
 podman image exists "$MTC_IMAGE" || fail "image build failed: see $work/image-build.log"
 log "image $MTC_IMAGE ready in $(elapsed "$t") s; size $(podman image inspect "$MTC_IMAGE" --format '{{.Size}}' | awk '{printf "%.0f MB", $1 / 1e6}')"
+podman volume create "$tag-home" >/dev/null
 run_image() { podman run --rm -v "$tag-home:/var/lib/mtc" "$MTC_IMAGE" "$@"; }
 [ "$(run_image id -u)" = "10001" ] || fail "the image does not run as uid 10001"
 
 # 2. One container per role, host network.
 t=$(date +%s)
-podman volume create "$tag-home" >/dev/null
 run_image mtc-scenarios synth --out /var/lib/mtc/catalog --demands 1000 --jobs 1 >/dev/null ||
   fail "mtc-scenarios synth in the container"
 log "catalog built in a container in $(elapsed "$t") s"
@@ -139,5 +140,20 @@ podman logs "$w3" 2>&1 | grep -q "starting assignment .* of $ev" ||
 log "eval job $ev on 3 workers succeeded in $(elapsed "$t") s; the third worker's work:"
 podman logs "$w3" 2>&1 | grep "assignment" >&2
 "$bin/mtc" results "$ev" --format md >&2
+# Training across the compose network: the learner's data sockets on its
+# eth0 address, three workers streaming to it.
+t=$(date +%s)
+train=$("$bin/mtc" submit train --name compose-train --split train --max-updates 200 \
+  --episode-steps 150 --batch-size 64 --hidden 32,32 --workers 3)
+"$bin/mtc" watch "$train" >"$work/train3.watch" || { cat "$work/train3.watch" >&2; fail "train job on compose"; }
+ready=$("$bin/mtc" events "$train" | grep -o 'learner [^ ]* ready at [^,"]*' | head -1)
+log "train job $train on compose (3 workers) succeeded in $(elapsed "$t") s; $ready"
+podman logs "$w3" 2>&1 | grep -q "starting assignment .* of $train" || fail "the third worker did not train"
+# The compose healthchecks, run once by hand (podman runs them from systemd
+# timers, which this host lacks).
+for c in server_1 learner_1 worker_3; do
+  podman healthcheck run "${project}_$c" >/dev/null || fail "healthcheck of ${project}_$c"
+done
+log "healthchecks of server, learner and worker 3: healthy"
 podman ps --filter "label=com.docker.compose.project=$project" --format '{{.Names}} {{.Status}}' >&2
 log "container test passed in $(elapsed "$t_start") s"

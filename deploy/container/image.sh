@@ -62,9 +62,18 @@ SOURCES
 }
 
 build_image() {
-  timed "podman build $image" podman build --build-arg "BASE=$base" \
-    --build-arg "JOBS=${MTC_JOBS:-}" \
-    -f "$here/deploy/container/Containerfile" -t "$image" "$here"
+  # Each output line gets the time, so that the steps' durations can be read.
+  local t0 rc ms
+  t0=$(date +%s%N)
+  set +e
+  podman build --build-arg "BASE=$base" --build-arg "JOBS=${MTC_JOBS:-}" \
+    -f "$here/deploy/container/Containerfile" -t "$image" "$here" 2>&1 |
+    while IFS= read -r line; do printf '%(%H:%M:%S)T %s\n' -1 "$line"; done
+  rc=${PIPESTATUS[0]}
+  set -e
+  ms=$(( ($(date +%s%N) - t0) / 1000000 ))
+  log "podman build $image: $((ms / 1000)).$(( (ms % 1000) / 100 )) s (exit $rc)"
+  [ "$rc" -eq 0 ] || exit "$rc"
   podman image ls --format '{{.Repository}}:{{.Tag}} {{.Size}}' | grep -E "^(localhost/)?(${image%%:*}|mtc-base)" >&2 || true
 }
 

@@ -208,6 +208,8 @@ def compose_interpolate(text):
 def healthcheck_argv(service):
     """The compose healthcheck as an argv (CMD list, or CMD-SHELL split like sh would)."""
     test = service.get("healthcheck", {}).get("test", [])
+    if isinstance(test, str):
+        return shlex.split(test)
     if test[:1] == ["CMD"]:
         return test[1:]
     if test[:1] == ["CMD-SHELL"] and len(test) == 2:
@@ -284,7 +286,10 @@ def member_probes():
     out = []
     for s in ("learner", "worker"):
         test = load_compose()["services"][s]["healthcheck"]["test"]
-        argv = ["sh", "-c", test[1]] if test[0] == "CMD-SHELL" else test[1:]
+        if isinstance(test, str):
+            argv = ["sh", "-c", test]
+        else:
+            argv = ["sh", "-c", test[1]] if test[0] == "CMD-SHELL" else test[1:]
         out.append((f"compose/{s}", argv, {}))
     for f in ("learner.yaml", "worker.yaml"):
         for o in yaml.safe_load_all((K8S / "base" / f).read_text()):
