@@ -2,7 +2,7 @@
 # by its command. Works with podman-compose (Debian's 1.0.3) and docker compose.
 #
 #   MTC_IMAGE=localhost/mtc:latest podman-compose -p mtc -f deploy/compose.yaml up -d
-#   mtc --server tcp://127.0.0.1:7700 submit train ... --wait
+#   mtc submit train --server tcp://127.0.0.1:7700 ... --wait
 #
 # Scaling: workers register with the server by themselves (no ports of their
 # own). docker compose: `up -d --scale worker=N`. podman-compose 1.0.3 parses
@@ -59,7 +59,7 @@ services:
       # A real request: the client API lists (at most) one job. (A string,
       # i.e. CMD-SHELL: podman-compose 1.0.3 mis-quotes the CMD list form and
       # pops the list's first item in place, which breaks replicas.)
-      test: mtc --server tcp://127.0.0.1:7700 list --limit 1
+      test: mtc list --server tcp://127.0.0.1:7700 --limit 1
       interval: 10s
       timeout: 12s
       retries: 3

@@ -11,7 +11,8 @@
 # Prints, per role and phase: peak RSS (VmHWM, MiB), mean CPU used (cores),
 # the highest CPU sample, and the demand: CPU time used plus time spent
 # waiting for a CPU (/proc/PID/task/*/schedstat), which on a shared machine
-# estimates what the role would use alone. The load average is printed too.
+# bounds from above what the role would use alone (a thread that wakes often
+# waits at each wake-up on a loaded machine). The load average is printed.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
@@ -96,7 +97,8 @@ awk -v hz="$hz" '
           c = (ticks - lk[pid]) / hz / dt
           key = role SUBSEP ph
           sum[key] += (ticks - lk[pid]) / hz; wall[key] += dt
-          dem[key] += (sched - ls[pid]) / 1e9
+          # A thread that exits takes its time with it: skip such intervals.
+          if (sched >= ls[pid]) dem[key] += (sched - ls[pid]) / 1e9
           if (c > mx[key]) mx[key] = c
           n[key]++
         }

@@ -43,14 +43,38 @@ def fail(where, what):
     failures.append(f"{where}: {what}")
 
 
+# Binaries whose first argument is a command (mtc-learner: optional "serve").
+SUBCOMMANDS = {"mtc", "mtc-worker", "mtc-scenarios"}
+
+
+def mtc_commands(bin_dir):
+    """The commands `mtc --help` lists (indented words under "commands:")."""
+    out = subprocess.run([f"{bin_dir}/mtc", "--help"], capture_output=True, text=True).stdout
+    return set(re.findall(r"^  ([a-z]+)\b", out.split("commands:", 1)[-1], re.M))
+
+
 def run_flags(where, argv, bin_dir):
-    """Runs argv[0] from bin_dir with argv[1:] + --help; the flag parser must accept all."""
+    """Runs argv[0] from bin_dir with argv[1:] + --help: the flag parser must accept every
+    argument, and the usage printed must be that of the (sub)command given."""
     exe = Path(bin_dir) / argv[0]
     if argv[0] not in BINARIES or not exe.exists():
         fail(where, f"command {argv[0]!r} is not an mtc binary in {bin_dir}")
         return
+    words = []
+    for a in argv[1:]:
+        if a.startswith("-"):
+            break
+        words.append(a)
+    if argv[0] in SUBCOMMANDS and not words:
+        fail(where, f"{' '.join(argv)}: {argv[0]} takes its command first")
+        return
+    if argv[0] == "mtc" and words[0] not in mtc_commands(bin_dir):
+        fail(where, f"{' '.join(argv)}: mtc has no command {words[0]!r}")
+        return
     p = subprocess.run([str(exe), *argv[1:], "--help"], capture_output=True, text=True, timeout=30)
-    if p.returncode != 0 or "usage:" not in p.stdout:
+    usage = " ".join(["usage:", argv[0], *words[:2 if argv[0] == "mtc" else 1]])
+    first = (p.stdout.splitlines() or [""])[0]
+    if p.returncode != 0 or not (first == usage or first.startswith(usage + " ")):
         err = (p.stderr or p.stdout).strip().splitlines()
         fail(where, f"{' '.join(argv)} is refused by {argv[0]} (exit {p.returncode}): "
              f"{err[0] if err else ''}")

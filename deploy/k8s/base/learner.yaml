@@ -60,8 +60,13 @@ spec:
               command: [sh, -c, 'test $(( $(date +%s) - $(stat -c %Y "$MTC_HEALTH_FILE") )) -lt 60']
             periodSeconds: 20
             failureThreshold: 3
+          # Measured (deploy/footprint.sh; default SAC: 256,256 hidden, batch
+          # 256; 2 shared cores, load 15-20): peak RSS 76 MiB with a part-full
+          # replay (a full 5e4 one adds ~25 MB); CPU used 0.13 cores (starved),
+          # used + waited 1.4 cores. One training thread: request one core.
+          # The limit leaves room for jobs that ask a 10x replay capacity.
           resources:
-            requests: {cpu: "1", memory: 512Mi}
+            requests: {cpu: "1", memory: 256Mi}
             limits: {memory: 1Gi}
       volumes:
         - name: home

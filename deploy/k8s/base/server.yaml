@@ -71,16 +71,20 @@ spec:
           # A real request on the client API (lists at most one job).
           readinessProbe:
             exec:
-              command: [mtc, --server=tcp://127.0.0.1:7700, list, --limit=1]
+              command: [mtc, list, --server=tcp://127.0.0.1:7700, --limit=1]
             periodSeconds: 10
             timeoutSeconds: 12
           livenessProbe:
             exec:
-              command: [mtc, --server=tcp://127.0.0.1:7700, list, --limit=1]
+              command: [mtc, list, --server=tcp://127.0.0.1:7700, --limit=1]
             initialDelaySeconds: 20
             periodSeconds: 20
             timeoutSeconds: 12
             failureThreshold: 6
+          # Measured (deploy/footprint.sh; 2 shared cores, load 15-20): peak RSS
+          # 12 MiB, 0.01 cores used while serving a train and an eval job. The
+          # limit leaves room for big evaluation reports. No CPU limits in
+          # this base: throttling only slows a role down.
           resources:
             requests: {cpu: 100m, memory: 64Mi}
             limits: {memory: 256Mi}

@@ -55,6 +55,10 @@ spec:
               command: [sh, -c, 'test $(( $(date +%s) - $(stat -c %Y "$MTC_HEALTH_FILE") )) -lt 60']
             periodSeconds: 20
             failureThreshold: 3
+          # Measured (deploy/footprint.sh; the main job's four real maps at
+          # 1000 and 3000 veh/h; 2 shared cores, load 15-20): peak RSS 109 MiB
+          # (67 MiB idle); CPU used 0.16 cores (starved), used + waited up to
+          # 2 cores (an upper bound). One SUMO thread: request one core.
           resources:
             requests: {cpu: "1", memory: 256Mi}
             limits: {memory: 512Mi}
