@@ -53,6 +53,7 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   records_.clear();
   states_.clear();
   rv_index_.clear();
+  rv_records_.clear();
   rv_ids_.clear();
   obs_.resize(oc.dim(), 0);
   sums_ = MetricSums();
@@ -94,9 +95,20 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     const double acc =
         std::clamp(static_cast<double>(a), -config_.action_limit, config_.action_limit);
     const VehicleState& v = states_[rv_index_[j]];
-    StatusOr<double> allowed = sim_->AllowedSpeed(v.id);
-    if (!allowed.ok()) return allowed.status();
-    MTC_RETURN_IF_ERROR(sim_->SetSpeed(v.id, std::clamp(v.speed + acc * dt, 0.0, *allowed)));
+    double target = v.speed + acc * dt;
+    if (target <= 0.0) {
+      target = 0.0;  // the clamp's result whatever the allowed speed
+    } else {
+      StatusOr<double> allowed = sim_->AllowedSpeed(v.id);
+      if (!allowed.ok()) return allowed.status();
+      target = std::min(target, *allowed);
+    }
+    // SUMO holds a speed command until it is changed: send only changes.
+    Record& r = *rv_records_[j];
+    if (target != r.last_command) {
+      MTC_RETURN_IF_ERROR(sim_->SetSpeed(v.id, target));
+      r.last_command = target;
+    }
   }
 
   timer.Lap(&profile_.commands_s);
@@ -159,6 +171,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   timer.Lap(&profile_.fetch_s);
   kin_.resize(states_.size());
   rv_index_.clear();
+  rv_records_.clear();
   double wait_sum = 0;
   for (size_t i = 0; i < states_.size(); ++i) {
     const VehicleState& v = states_[i];
@@ -169,7 +182,11 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     const bool in = InZone(v.x, v.y);
     if (r.in_zone && !in && !r.collided) ++passed;
     r.in_zone = in;
-    if (r.is_rv) rv_index_.push_back(static_cast<int>(i));
+    if (r.is_rv) {
+      rv_index_.push_back(static_cast<int>(i));
+      rv_records_.push_back(
+          &r);  // stable: records_ is not erased from until the next Step's arrivals
+    }
   }
   const double mean_wait = states_.empty() ? 0.0 : wait_sum / states_.size();
   if (!states_.empty() || arrived_now > 0) {

@@ -134,6 +134,7 @@ class Env {
     bool in_zone = false;
     bool collided = false;
     double trip_wait_s = 0;
+    double last_command = -1;  // last speed command sent (m/s); <0: none yet
   };
   bool InZone(double x, double y) const;
 
@@ -147,7 +148,8 @@ class Env {
   std::unordered_map<std::string, Record> records_;
   std::vector<VehicleState> states_;
   std::vector<Kinematics> kin_;
-  std::vector<int> rv_index_;  // indices of RVs into states_
+  std::vector<int> rv_index_;        // indices of RVs into states_
+  std::vector<Record*> rv_records_;  // records_ entries of the RVs, as rv_index_
   std::vector<std::string> rv_ids_;
   Eigen::MatrixXf obs_;
   std::unordered_map<std::string, int> rv_col_;  // scratch: id -> column of obs_

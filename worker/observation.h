@@ -8,7 +8,8 @@
 //
 // A vehicle is in the front region when 0 <= y <= front_m and |x| <= lateral_m,
 // in the rear region when -rear_m <= y < 0 and |x| <= lateral_m. Within each
-// region the nearest (Euclidean distance) come first; at most front_slots and
+// region the nearest (Euclidean distance; equal distances in the order of the
+// input) come first; at most front_slots and
 // rear_slots are kept. Each slot is (x / lateral_m, y / region length,
 // vx / max_speed, vy / max_speed), each clipped to [-1, 1]. Front slots come
 // first, then rear slots. Missing front slots are (1, 1, 1, 1), missing rear
@@ -39,7 +40,8 @@ struct Kinematics {
 };
 
 // Builds observations for vehicles `egos` (indices into `all`) against every
-// other vehicle in `all`, using a uniform grid for the neighbour search.
+// other vehicle in `all`. Neighbour search: vehicles sorted by grid cell;
+// per ego only the cells under the bounding box of its region are scanned.
 // Reusable (keeps its buffers); not thread-safe.
 class ObservationBuilder {
  public:
@@ -52,10 +54,11 @@ class ObservationBuilder {
 
  private:
   struct Candidate {
-    float dist2, x, y, vx, vy;
+    double dist2;
+    int id;                       // index into `all` (tie-break: SUMO's order)
+    double lat, lon, vlat, vlon;  // ego frame, not yet normalized
   };
   ObservationConfig config_;
-  double cell_m_;
   std::vector<std::pair<int64_t, int>> cells_;  // (cell key, vehicle) sorted by key
   std::vector<int64_t> keys_;                   // cells_[k].first, contiguous
   // Per vehicle in cell order (structure of arrays for the candidate scan).

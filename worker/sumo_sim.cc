@@ -8,6 +8,9 @@
 namespace mtc::worker {
 namespace {
 
+// SUMO_const_haltingSpeed: below it a vehicle counts as waiting.
+constexpr double kHaltingSpeed = 0.1;
+
 // libsumo holds one simulation per process.
 std::atomic<bool> g_libsumo_in_use{false};
 
@@ -121,7 +124,10 @@ Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
       v.y = p.y;
       v.angle_deg = libsumo::Vehicle::getAngle(ids[i]);
       v.speed = libsumo::Vehicle::getSpeed(ids[i]);
-      v.waiting_s = libsumo::Vehicle::getWaitingTime(ids[i]);
+      // SUMO resets the waiting time in any step that ends above the halting
+      // speed (0.1 m/s), so only slow vehicles can have one: one call less
+      // for every moving vehicle.
+      v.waiting_s = v.speed > kHaltingSpeed ? 0.0 : libsumo::Vehicle::getWaitingTime(ids[i]);
       v.id = std::move(ids[i]);
     }
   } catch (const std::exception& e) {

@@ -1,18 +1,37 @@
 // Worker throughput beside the plain `sumo` binary on the same scenario and
-// horizon: env steps per second at 0 % and 100 % RV (observation + inference +
-// speed commands for every RV), with a per-step cost breakdown. Prints a
-// table and one JSON line. Build the scenario with make_scenario.sh.
+// horizon, in one run, repetitions interleaved: env steps per second at 0 %
+// and 100 % RV (observation + inference + speed commands for every RV), with
+// a per-step cost breakdown. Build the scenario with make_scenario.sh or use a
+// catalog scenario (mtc-scenarios build).
+//
+// Configurations (--configs, comma-separated):
+//   sumo    the plain sumo binary, same options, --end = horizon
+//   w0      worker, 0 % RV, NoTL rules (lights off, no right of way)
+//   w100    worker, 100 % RV, NoTL rules, the (untrained) policy drives:
+//           the traffic differs from the plain run (more vehicles stay in the
+//           network), so SUMO's own step is slower there
+//   shadow  worker, 100 % RV under the plain run's rules (signals, SUMO's
+//           checks): every RV is observed, the policy acts for all of them,
+//           and a speed command per RV is sent - but it is SUMO's "release"
+//           (setSpeed -1), so SUMO keeps driving and the traffic is the plain
+//           run's. The equal-traffic comparison.
+// Ratios are taken within one repetition (same machine load), then medians.
 #include <fcntl.h>
 #include <spawn.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <ctime>
+#include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -33,7 +52,7 @@ double Since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
-// CPU time of this process (s): robust to other load on a shared machine.
+// CPU time of this process (s): less disturbed by other load on a shared machine.
 double CpuNow() {
   timespec ts;
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
@@ -54,13 +73,24 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-// Runs the sumo binary to `steps` and returns its wall time (s), or -1;
-// *cpu_s gets its CPU time.
-double RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& launch, int steps,
-                     double* cpu_s) {
+// Figures of one run of one configuration.
+struct Run {
+  double wall_s = 0, cpu_s = 0;  // start + all steps
+  double vehicle_steps = 0;      // sum over steps of vehicles in the network after the step
+  double rv_steps = 0;
+  double arrived = 0, collisions = 0;
+  double inference_s = 0;
+  mtc::worker::StepProfile profile;
+};
+
+// Runs the sumo binary to `steps`. With `summary_path`, SUMO also writes its
+// summary there (used once, untimed, to count the plain run's vehicles).
+bool RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& launch, int steps,
+                   const std::string& summary_path, Run* out) {
   std::vector<std::string> args = mtc::worker::LibsumoSimulator::CommandLine(launch);
   args[0] = binary;
   args.insert(args.end(), {"--end", std::to_string(steps * launch.step_length_s)});
+  if (!summary_path.empty()) args.insert(args.end(), {"--summary-output", summary_path});
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -71,42 +101,91 @@ double RunSumoBinary(const std::string& binary, const mtc::worker::SimLaunch& la
   const auto t0 = Clock::now();
   const double c0 = ChildrenCpu();
   pid_t pid;
-  if (posix_spawn(&pid, binary.c_str(), &fa, nullptr, argv.data(), environ) != 0) return -1;
+  const int rc = posix_spawn(&pid, binary.c_str(), &fa, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  if (rc != 0) return false;
   int status = 0;
   waitpid(pid, &status, 0);
-  posix_spawn_file_actions_destroy(&fa);
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return -1;
-  *cpu_s = ChildrenCpu() - c0;
-  return Since(t0);
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return false;
+  out->wall_s = Since(t0);
+  out->cpu_s = ChildrenCpu() - c0;
+  return true;
 }
 
-struct WorkerRun {
-  double wall_s = 0;  // Reset + all steps
-  double cpu_s = 0;
-  double inference_s = 0;
-  double mean_rvs = 0, mean_vehicles = 0;
-  double collisions = 0, arrived = 0;
-  mtc::worker::StepProfile profile;
+// Reads attribute `name` of a summary <step .../> line (0 when absent).
+double Attr(const std::string& line, const std::string& name) {
+  const std::string key = " " + name + "=\"";
+  const size_t p = line.find(key);
+  return p == std::string::npos ? 0.0 : std::atof(line.c_str() + p + key.size());
+}
+
+// Vehicle-steps, arrivals and collisions of the plain run from SUMO's summary.
+bool ReadSummary(const std::string& path, Run* out) {
+  std::ifstream in(path);
+  if (!in) return false;
+  std::string line;
+  double arrived = 0, collisions = 0;
+  int n = 0;
+  while (std::getline(in, line)) {
+    if (line.find("<step ") == std::string::npos) continue;
+    out->vehicle_steps += Attr(line, "running");
+    arrived = Attr(line, "arrived");
+    collisions += Attr(line, "collisions");
+    ++n;
+  }
+  out->arrived = arrived;
+  out->collisions = collisions;
+  return n > 0;
+}
+
+// Forwards to the real simulator, except that a speed command becomes SUMO's
+// release (setSpeed -1: SUMO drives again). Same libsumo call, same cost.
+class ShadowSimulator final : public mtc::worker::Simulator {
+ public:
+  explicit ShadowSimulator(mtc::worker::Simulator* inner) : inner_(inner) {}
+  mtc::Status Start(const mtc::worker::SimLaunch& l) override { return inner_->Start(l); }
+  void Close() override { inner_->Close(); }
+  bool loaded() const override { return inner_->loaded(); }
+  mtc::Status Step(mtc::worker::StepEvents* e) override { return inner_->Step(e); }
+  double time_s() const override { return inner_->time_s(); }
+  mtc::Status GetVehicles(std::vector<mtc::worker::VehicleState>* out) override {
+    return inner_->GetVehicles(out);
+  }
+  int PendingCount() override { return inner_->PendingCount(); }
+  mtc::Status DefineVehicleType(const std::string& id) override {
+    return inner_->DefineVehicleType(id);
+  }
+  mtc::Status SetVehicleType(const std::string& v, const std::string& t) override {
+    return inner_->SetVehicleType(v, t);
+  }
+  mtc::Status SetSpeedMode(const std::string& v, int mode) override {
+    return inner_->SetSpeedMode(v, mode);
+  }
+  mtc::StatusOr<double> AllowedSpeed(const std::string& v) override {
+    return inner_->AllowedSpeed(v);
+  }
+  mtc::Status SetSpeed(const std::string& v, double) override { return inner_->SetSpeed(v, -1); }
+  mtc::Status HoldLightsGreen() override { return inner_->HoldLightsGreen(); }
+
+ private:
+  mtc::worker::Simulator* inner_;
 };
 
-WorkerRun RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scenario,
-                    double penetration, uint64_t seed, int steps,
-                    mtc::worker::ActionSource* actions, bool cruise) {
+Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scenario,
+              double penetration, mtc::worker::TrafficRules rules, uint64_t seed, int steps,
+              mtc::worker::ActionSource* actions) {
   mtc::worker::Env env(sim, mtc::worker::EnvConfig());
   mtc::worker::EpisodeSpec spec;
   spec.penetration = penetration;
   spec.seed = seed;
   spec.max_steps = steps;
-  // Cruise runs under the plain run's rules (signals, SUMO's checks) so that
-  // the traffic - and with it SUMO's own step cost - matches the plain run.
-  if (cruise) spec.rules = mtc::worker::TrafficRules::kSignals;
-  WorkerRun r;
+  spec.rules = rules;
+  Run r;
   const auto t0 = Clock::now();
   const double c0 = CpuNow();
   mtc::Status st = env.Reset(scenario, spec);
   MTC_CHECK(st.ok(), st.ToString());
   Eigen::MatrixXf act;
-  double rv_sum = 0, veh_sum = 0;
   while (!env.episode_over()) {
     const auto ti = Clock::now();
     if (env.rv_count() > 0) {
@@ -115,23 +194,28 @@ WorkerRun RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo
       act.resize(1, 0);
     }
     r.inference_s += Since(ti);
-    // Cruise: the policy still runs (and is timed) but every RV is commanded
-    // to accelerate fully; SUMO's safe-speed and right-of-way checks cap it.
-    if (cruise) act.setConstant(10.0f);
     st = env.Step(act, nullptr);
     MTC_CHECK(st.ok(), st.ToString());
-    rv_sum += env.rv_count();
-    veh_sum += env.vehicles_in_network();
+    r.rv_steps += env.rv_count();
+    r.vehicle_steps += env.vehicles_in_network();
   }
   r.wall_s = Since(t0);
   r.cpu_s = CpuNow() - c0;
   r.profile = env.profile();
-  r.mean_rvs = rv_sum / steps;
-  r.mean_vehicles = veh_sum / steps;
-  r.collisions = static_cast<double>(env.sums().collisions);
   r.arrived = static_cast<double>(env.sums().arrived);
+  r.collisions = static_cast<double>(env.sums().collisions);
   env.Close();
   return r;
+}
+
+std::vector<std::string> Split(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream in(s);
+  std::string item;
+  while (std::getline(in, item, ',')) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
 }
 
 }  // namespace
@@ -139,13 +223,15 @@ WorkerRun RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo
 int main(int argc, char** argv) {
   mtc::Flags f("bench_worker", "bench_worker --scenario DIR [--steps 3000] [--runs 5]",
                "Env steps/s of the worker at 0 % and 100 % RV beside the plain sumo binary.");
-  f.Add("scenario", "", "scenario directory (see worker/bench/make_scenario.sh)");
+  f.Add("scenario", "", "scenario directory (catalog scenario or make_scenario.sh output)");
   f.Add("steps", "3000", "horizon (steps)");
-  f.Add("runs", "5", "runs per configuration (medians reported)");
+  f.Add("runs", "5", "repetitions of every configuration (medians reported)");
   f.Add("seed", "1", "seed");
   f.Add("sumo", MTC_SUMO_BINARY, "plain sumo binary");
+  f.Add("configs", "sumo,w0,w100,shadow", "configurations to run (sumo,w0,w100,shadow)");
   f.Add("hidden", "256", "hidden layer width of the (random-init) actor, two layers (paper: 256)");
   f.Add("policy", "", "policy file to use instead of a random-init actor");
+  f.Add("save-policy", "", "write the actor used to this policy file (for mtc-worker rollout)");
   if (auto rc = f.Parse(argc, argv)) return *rc;
   auto scenario = mtc::worker::LoadScenarioDir(f.Get("scenario"));
   if (!scenario.ok()) {
@@ -155,8 +241,19 @@ int main(int argc, char** argv) {
   const int steps = static_cast<int>(f.GetInt("steps"));
   const int runs = static_cast<int>(f.GetInt("runs"));
   const uint64_t seed = static_cast<uint64_t>(f.GetInt("seed"));
+  const std::vector<std::string> configs = Split(f.Get("configs"));
+  for (const auto& c : configs) {
+    if (c != "sumo" && c != "w0" && c != "w100" && c != "shadow") {
+      std::cerr << "--configs: unknown configuration '" << c << "'\n";
+      return 2;
+    }
+  }
+  auto has = [&](const std::string& c) {
+    return std::find(configs.begin(), configs.end(), c) != configs.end();
+  };
 
   mtc::v1::PolicyWeights weights;
+  std::string actor_desc;
   if (!f.Get("policy").empty()) {
     auto w = mtc::nn::LoadPolicyFile(f.Get("policy"));
     if (!w.ok()) {
@@ -164,12 +261,21 @@ int main(int argc, char** argv) {
       return 1;
     }
     weights = *w;
+    actor_desc = f.Get("policy");
   } else {
     const int h = static_cast<int>(f.GetInt("hidden"));
     mtc::nn::Mlp actor({60, h, h, 2});
     std::mt19937_64 rng(seed);
     actor.InitUniform(&rng);
     weights = mtc::nn::ToPolicyWeights(actor, 1, 10.0f, 60, 1);
+    actor_desc = "random-init 60-" + std::to_string(h) + "-" + std::to_string(h) + "-2";
+  }
+  if (!f.Get("save-policy").empty()) {
+    const mtc::Status st = mtc::nn::SavePolicyFile(f.Get("save-policy"), weights);
+    if (!st.ok()) {
+      std::cerr << st.ToString() << "\n";
+      return 1;
+    }
   }
   auto policy = mtc::nn::Policy::FromWeights(weights);
   if (!policy.ok()) {
@@ -183,102 +289,163 @@ int main(int argc, char** argv) {
   launch.route_path = scenario->route_path;
   launch.seed = seed;
   mtc::worker::LibsumoSimulator sim;
-  std::vector<double> sumo_sps, w0_sps, w100_sps, wc_sps;
-  std::vector<double> r0, r100, rc, cpu_r0, cpu_r100, cpu_rc;  // per-run ratios to sumo
-  std::vector<WorkerRun> w0_runs, w100_runs, wc_runs;
-  for (int r = 0; r < runs; ++r) {
-    double sumo_cpu = 0;
-    const double ts = RunSumoBinary(f.Get("sumo"), launch, steps, &sumo_cpu);
-    if (ts <= 0) {
-      std::cerr << "sumo binary failed: " << f.Get("sumo") << "\n";
+  ShadowSimulator shadow_sim(&sim);
+
+  // The plain run's traffic (vehicles in the network per step), untimed.
+  Run plain_traffic;
+  if (has("sumo")) {
+    char tmpl[] = "/tmp/bench_worker_summary_XXXXXX";
+    const int fd = mkstemp(tmpl);
+    if (fd < 0) {
+      std::cerr << "cannot create a temporary summary file\n";
       return 1;
     }
-    sumo_sps.push_back(steps / ts);
-    mtc::worker::PolicyActions a0(shared, false, seed), a100(shared, false, seed),
-        ac(shared, false, seed);
-    w0_runs.push_back(RunWorker(&sim, *scenario, 0.0, seed, steps, &a0, false));
-    w0_sps.push_back(steps / w0_runs.back().wall_s);
-    w100_runs.push_back(RunWorker(&sim, *scenario, 1.0, seed, steps, &a100, false));
-    w100_sps.push_back(steps / w100_runs.back().wall_s);
-    wc_runs.push_back(RunWorker(&sim, *scenario, 1.0, seed, steps, &ac, true));
-    wc_sps.push_back(steps / wc_runs.back().wall_s);
-    r0.push_back(w0_sps.back() / sumo_sps.back());
-    r100.push_back(w100_sps.back() / sumo_sps.back());
-    rc.push_back(wc_sps.back() / sumo_sps.back());
-    cpu_r0.push_back(sumo_cpu / w0_runs.back().cpu_s);
-    cpu_r100.push_back(sumo_cpu / w100_runs.back().cpu_s);
-    cpu_rc.push_back(sumo_cpu / wc_runs.back().cpu_s);
-    std::fprintf(stderr,
-                 "run %d: steps/s sumo %.0f, worker 0%% %.0f, 100%% %.0f, 100%% cruise %.0f; "
-                 "CPU ratios %.2f %.2f %.2f\n",
-                 r + 1, sumo_sps.back(), w0_sps.back(), w100_sps.back(), wc_sps.back(),
-                 cpu_r0.back(), cpu_r100.back(), cpu_rc.back());
+    close(fd);
+    Run ignored;
+    const bool ok = RunSumoBinary(f.Get("sumo"), launch, steps, tmpl, &ignored) &&
+                    ReadSummary(tmpl, &plain_traffic);
+    std::remove(tmpl);
+    if (!ok) {
+      std::cerr << "sumo binary failed (summary run): " << f.Get("sumo") << "\n";
+      return 1;
+    }
   }
-  auto breakdown = [&](const std::vector<WorkerRun>& v) {
-    // Per-step microseconds, medians over runs.
-    auto med = [&](auto get) {
-      std::vector<double> x;
-      for (const auto& w : v) x.push_back(1e6 * get(w) / steps);
-      return Median(x);
-    };
-    std::vector<double> out = {
-        med([](const WorkerRun& w) { return w.profile.sim_step_s; }),
-        med([](const WorkerRun& w) { return w.profile.fetch_s; }),
-        med([](const WorkerRun& w) { return w.profile.observe_s; }),
-        med([](const WorkerRun& w) { return w.inference_s; }),
-        med([](const WorkerRun& w) { return w.profile.commands_s; }),
-        med([](const WorkerRun& w) { return w.profile.bookkeeping_s + w.profile.transitions_s; })};
-    std::vector<double> rvs, veh;
-    for (const auto& w : v) {
-      rvs.push_back(w.mean_rvs);
-      veh.push_back(w.mean_vehicles);
+
+  std::map<std::string, std::vector<Run>> all;
+  for (int rep = 0; rep < runs; ++rep) {
+    std::string line = "run " + std::to_string(rep + 1) + ":";
+    for (const std::string& c : configs) {
+      Run r;
+      if (c == "sumo") {
+        if (!RunSumoBinary(f.Get("sumo"), launch, steps, "", &r)) {
+          std::cerr << "sumo binary failed: " << f.Get("sumo") << "\n";
+          return 1;
+        }
+        r.vehicle_steps = plain_traffic.vehicle_steps;
+        r.arrived = plain_traffic.arrived;
+        r.collisions = plain_traffic.collisions;
+      } else {
+        mtc::worker::PolicyActions actions(shared, /*deterministic=*/false, seed);
+        if (c == "w0") {
+          r = RunWorker(&sim, *scenario, 0.0, mtc::worker::TrafficRules::kNoRightOfWay, seed, steps,
+                        &actions);
+        } else if (c == "w100") {
+          r = RunWorker(&sim, *scenario, 1.0, mtc::worker::TrafficRules::kNoRightOfWay, seed, steps,
+                        &actions);
+        } else {
+          r = RunWorker(&shadow_sim, *scenario, 1.0, mtc::worker::TrafficRules::kSignals, seed,
+                        steps, &actions);
+        }
+      }
+      all[c].push_back(r);
+      char buf[96];
+      std::snprintf(buf, sizeof(buf), " %s %.0f steps/s", c.c_str(), steps / r.wall_s);
+      line += buf;
     }
-    out.push_back(Median(rvs));
-    out.push_back(Median(veh));
-    std::vector<double> col, arr;
-    for (const auto& w : v) {
-      col.push_back(w.collisions);
-      arr.push_back(w.arrived);
-    }
-    out.push_back(Median(col));
-    out.push_back(Median(arr));
-    return out;
+    std::fprintf(stderr, "%s\n", line.c_str());
+  }
+
+  // Medians over runs of per-run figures; ratios to sumo within each run.
+  auto med = [&](const std::string& c, auto get) {
+    std::vector<double> x;
+    for (const Run& r : all[c]) x.push_back(get(r));
+    return Median(x);
   };
-  const auto b0 = breakdown(w0_runs), b100 = breakdown(w100_runs), bc = breakdown(wc_runs);
-  const double ms = Median(sumo_sps), m0 = Median(w0_sps), m100 = Median(w100_sps);
-  const double mc = Median(wc_sps);
-  std::printf("scenario %s, %d steps, %d runs (medians), actor 60-%s-%s-2\n",
-              scenario->scenario.id().c_str(), steps, runs, f.Get("hidden").c_str(),
-              f.Get("hidden").c_str());
-  // x sumo: median over runs of the ratio within a run (wall time, and CPU
-  // time, which other load on a shared machine disturbs less).
-  std::printf("%-22s %10s %10s %10s\n", "configuration", "steps/s", "x sumo", "x sumo CPU");
-  std::printf("%-22s %10.0f %10.2f %10.2f\n", "sumo binary", ms, 1.0, 1.0);
-  std::printf("%-22s %10.0f %10.2f %10.2f\n", "worker 0% RV", m0, Median(r0), Median(cpu_r0));
-  std::printf("%-22s %10.0f %10.2f %10.2f   (target >= 0.70)\n", "worker 100% RV", m100,
-              Median(r100), Median(cpu_r100));
-  std::printf("%-22s %10.0f %10.2f %10.2f   (target >= 0.70)\n", "worker 100% RV cruise", mc,
-              Median(rc), Median(cpu_rc));
-  std::printf("per step (us)          %8s %8s %8s %8s %8s %8s | %6s %6s %6s %6s\n", "sumo", "fetch",
-              "neigh", "infer", "cmds", "other", "RVs", "veh", "coll", "arr");
-  for (auto [name, b] : {std::pair{"worker 0% RV", b0}, std::pair{"worker 100% RV", b100},
-                         std::pair{"worker 100% RV cruise", bc}}) {
-    std::printf("%-22s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %6.1f %6.1f %6.0f %6.0f\n", name, b[0],
-                b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8], b[9]);
-    const double own = b[1] + b[2] + b[3] + b[4] + b[5];
-    std::printf("%-22s worker's own cost %.1f us/step; SUMO step share %.2f\n", "", own,
-                b[0] / (b[0] + own));
-  }
+  auto ratio = [&](const std::string& c, auto get) {
+    if (!has("sumo")) return 0.0;
+    std::vector<double> x;
+    for (size_t i = 0; i < all[c].size(); ++i) x.push_back(get(all["sumo"][i]) / get(all[c][i]));
+    return Median(x);
+  };
+  auto wall = [&](const Run& r) { return r.wall_s; };
+  auto cpu = [&](const Run& r) { return r.cpu_s; };
+  auto wall_per_veh = [&](const Run& r) { return r.wall_s / std::max(1.0, r.vehicle_steps); };
+  auto cpu_per_veh = [&](const Run& r) { return r.cpu_s / std::max(1.0, r.vehicle_steps); };
+  const double us = 1e6 / steps;
+
+  std::printf("scenario %s, %d steps, %d runs (medians), actor %s, stochastic actions\n",
+              scenario->scenario.id().c_str(), steps, runs, actor_desc.c_str());
   std::printf(
-      "{\"scenario\":\"%s\",\"steps\":%d,\"runs\":%d,\"sumo_steps_per_s\":%.1f,"
-      "\"worker0_steps_per_s\":%.1f,\"worker100_steps_per_s\":%.1f,\"ratio100\":%.3f,"
-      "\"worker100_cruise_steps_per_s\":%.1f,\"ratio100_cruise\":%.3f,"
-      "\"cpu_ratio0\":%.3f,\"cpu_ratio100\":%.3f,\"cpu_ratio100_cruise\":%.3f,"
-      "\"us_per_step_100\":{\"sumo_step\":%.1f,\"fetch\":%.1f,\"neighbours\":%.1f,\"inference\":%."
-      "1f,"
-      "\"commands\":%.1f,\"other\":%.1f},\"mean_rvs_100\":%.1f}\n",
-      scenario->scenario.id().c_str(), steps, runs, ms, m0, m100, Median(r100), mc, Median(rc),
-      Median(cpu_r0), Median(cpu_r100), Median(cpu_rc), b100[0], b100[1], b100[2], b100[3], b100[4],
-      b100[5], b100[6]);
+      "x sumo = (sumo time) / (worker time) within a run, median over runs; per veh-step: both "
+      "times divided by their own vehicle-steps\n");
+  std::printf("%-8s %9s %9s %9s %8s %8s %8s %8s | %7s %6s %5s %5s\n", "config", "steps/s",
+              "us/step", "CPUus/st", "x sumo", "x CPU", "x/veh", "xCPU/veh", "veh", "RVs", "arr",
+              "coll");
+  for (const std::string& c : configs) {
+    std::printf("%-8s %9.0f %9.1f %9.1f %8.2f %8.2f %8.2f %8.2f | %7.1f %6.1f %5.0f %5.0f\n",
+                c.c_str(), steps / med(c, wall), us * med(c, wall), us * med(c, cpu),
+                ratio(c, wall), ratio(c, cpu), ratio(c, wall_per_veh), ratio(c, cpu_per_veh),
+                med(c, [](const Run& r) { return r.vehicle_steps; }) / steps,
+                med(c, [](const Run& r) { return r.rv_steps; }) / steps,
+                med(c, [](const Run& r) { return r.arrived; }),
+                med(c, [](const Run& r) { return r.collisions; }));
+  }
+  std::printf("\nper step (us, wall)  %8s %8s %8s %8s %8s %8s | %9s\n", "sumo", "fetch", "neigh",
+              "infer", "cmds", "other", "sumo/veh");
+  for (const std::string& c : configs) {
+    if (c == "sumo") continue;
+    auto p = [&](auto get) { return us * med(c, get); };
+    const double sumo_step = p([](const Run& r) { return r.profile.sim_step_s; });
+    const double veh = med(c, [](const Run& r) { return r.vehicle_steps; }) / steps;
+    std::printf("%-20s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %9.2f\n", c.c_str(), sumo_step,
+                p([](const Run& r) { return r.profile.fetch_s; }),
+                p([](const Run& r) { return r.profile.observe_s; }),
+                p([](const Run& r) { return r.inference_s; }),
+                p([](const Run& r) { return r.profile.commands_s; }),
+                p([](const Run& r) { return r.profile.bookkeeping_s + r.profile.transitions_s; }),
+                sumo_step / std::max(1.0, veh));
+  }
+  if (has("sumo")) {
+    std::printf("%-20s %8.1f (whole process incl. start; sumo/veh %.2f)\n", "sumo binary",
+                us * med("sumo", wall),
+                us * med("sumo", wall) / std::max(1.0, plain_traffic.vehicle_steps / steps));
+  }
+  if (has("sumo") && has("shadow")) {
+    const double dv = std::abs(plain_traffic.vehicle_steps - Median([&] {
+                                 std::vector<double> v;
+                                 for (const Run& r : all["shadow"]) v.push_back(r.vehicle_steps);
+                                 return v;
+                               }()));
+    std::printf(
+        "\nequal traffic check: shadow vehicle-steps differ from the plain run's by %.0f "
+        "(%.2f %%)\n",
+        dv, 100.0 * dv / std::max(1.0, plain_traffic.vehicle_steps));
+  }
+  if (has("sumo")) {
+    std::printf("target (100 %% RV >= 0.70 x sumo):");
+    if (has("shadow"))
+      std::printf(" equal traffic (shadow) %.2f wall, %.2f CPU;", ratio("shadow", wall),
+                  ratio("shadow", cpu));
+    if (has("w100"))
+      std::printf(" policy drives (w100) %.2f wall, %.2f CPU, per vehicle-step %.2f wall, %.2f CPU",
+                  ratio("w100", wall), ratio("w100", cpu), ratio("w100", wall_per_veh),
+                  ratio("w100", cpu_per_veh));
+    std::printf("\n");
+  }
+  // One JSON line for scripts.
+  std::printf("{\"scenario\":\"%s\",\"steps\":%d,\"runs\":%d", scenario->scenario.id().c_str(),
+              steps, runs);
+  for (const std::string& c : configs) {
+    std::printf(",\"%s\":{\"steps_per_s\":%.1f,\"cpu_us_per_step\":%.1f,\"vehicles\":%.2f",
+                c.c_str(), steps / med(c, wall), us * med(c, cpu),
+                med(c, [](const Run& r) { return r.vehicle_steps; }) / steps);
+    if (has("sumo") && c != "sumo") {
+      std::printf(",\"ratio\":%.3f,\"cpu_ratio\":%.3f,\"ratio_per_vehicle\":%.3f", ratio(c, wall),
+                  ratio(c, cpu), ratio(c, wall_per_veh));
+    }
+    if (c != "sumo") {
+      auto p = [&](auto get) { return us * med(c, get); };
+      std::printf(
+          ",\"us_per_step\":{\"sumo_step\":%.1f,\"fetch\":%.1f,\"neighbours\":%.1f,"
+          "\"inference\":%.1f,\"commands\":%.1f}",
+          p([](const Run& r) { return r.profile.sim_step_s; }),
+          p([](const Run& r) { return r.profile.fetch_s; }),
+          p([](const Run& r) { return r.profile.observe_s; }),
+          p([](const Run& r) { return r.inference_s; }),
+          p([](const Run& r) { return r.profile.commands_s; }));
+    }
+    std::printf("}");
+  }
+  std::printf("}\n");
   return 0;
 }
