@@ -1,7 +1,7 @@
 #include "worker/env.h"
 
 #include <algorithm>
-#include <chrono>
+#include <ctime>
 #include <cmath>
 #include <utility>
 
@@ -11,17 +11,28 @@ constexpr const char* kHvType = "mtc_hv";
 constexpr const char* kRvType = "mtc_rv";
 constexpr int kDefaultSpeedMode = 31;  // SUMO's default: all checks on
 
-// Adds the time since the last call to *slot.
+// Adds the CPU time of this thread since the last call to *slot (CPU time:
+// on a shared machine, wall time measures the other load too). Does nothing
+// when disabled (no clock reads).
 class PhaseTimer {
  public:
+  explicit PhaseTimer(bool enabled) : enabled_(enabled) { last_ = Now(); }
   void Lap(double* slot) {
-    const auto now = std::chrono::steady_clock::now();
-    *slot += std::chrono::duration<double>(now - last_).count();
+    if (!enabled_) return;
+    const double now = Now();
+    *slot += now - last_;
     last_ = now;
   }
 
  private:
-  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
+  double Now() const {
+    if (!enabled_) return 0;
+    timespec ts;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+  }
+  bool enabled_;
+  double last_ = 0;
 };
 }  // namespace
 
@@ -86,7 +97,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   MTC_CHECK(running_, "Env::Step without a running episode");
   MTC_CHECK(actions.rows() == 1 && actions.cols() == rv_count(), "actions must be 1 x rv_count()");
   const double dt = config_.step_length_s;
-  PhaseTimer timer;
+  PhaseTimer timer(config_.profile);
 
   // 1. Speed commands for the current RVs.
   for (int j = 0; j < rv_count(); ++j) {

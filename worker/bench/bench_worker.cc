@@ -10,6 +10,8 @@
 //   w100    worker, 100 % RV, NoTL rules, the (untrained) policy drives:
 //           the traffic differs from the plain run (more vehicles stay in the
 //           network), so SUMO's own step is slower there
+//   libsumo libsumo alone: the same simulation stepped in this process, no
+//           worker code (SUMO's own cost when embedded)
 //   shadow  worker, 100 % RV under the plain run's rules (signals, SUMO's
 //           checks): every RV is observed, the policy acts for all of them,
 //           and a speed command per RV is sent - but it is SUMO's "release"
@@ -56,6 +58,13 @@ double Since(Clock::time_point t) {
 double CpuNow() {
   timespec ts;
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+// CPU time of this thread (s), as Env's step profile counts it.
+double ThreadCpuNow() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
@@ -130,7 +139,7 @@ bool ReadSummary(const std::string& path, Run* out) {
     if (line.find("<step ") == std::string::npos) continue;
     out->vehicle_steps += Attr(line, "running");
     arrived = Attr(line, "arrived");
-    collisions += Attr(line, "collisions");
+    collisions = Attr(line, "collisions");  // cumulative
     ++n;
   }
   out->arrived = arrived;
@@ -174,7 +183,9 @@ class ShadowSimulator final : public mtc::worker::Simulator {
 Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scenario,
               double penetration, mtc::worker::TrafficRules rules, uint64_t seed, int steps,
               mtc::worker::ActionSource* actions) {
-  mtc::worker::Env env(sim, mtc::worker::EnvConfig());
+  mtc::worker::EnvConfig config;
+  config.profile = true;
+  mtc::worker::Env env(sim, config);
   mtc::worker::EpisodeSpec spec;
   spec.penetration = penetration;
   spec.seed = seed;
@@ -187,13 +198,13 @@ Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scen
   MTC_CHECK(st.ok(), st.ToString());
   Eigen::MatrixXf act;
   while (!env.episode_over()) {
-    const auto ti = Clock::now();
+    const double ti = ThreadCpuNow();
     if (env.rv_count() > 0) {
       actions->Act(env.observations(), &act);
     } else {
       act.resize(1, 0);
     }
-    r.inference_s += Since(ti);
+    r.inference_s += ThreadCpuNow() - ti;
     st = env.Step(act, nullptr);
     MTC_CHECK(st.ok(), st.ToString());
     r.rv_steps += env.rv_count();
@@ -205,6 +216,26 @@ Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scen
   r.arrived = static_cast<double>(env.sums().arrived);
   r.collisions = static_cast<double>(env.sums().collisions);
   env.Close();
+  return r;
+}
+
+// The plain run's simulation through libsumo, nothing else per step.
+Run RunLibsumo(mtc::worker::Simulator* sim, const mtc::worker::SimLaunch& launch, int steps) {
+  Run r;
+  const auto t0 = Clock::now();
+  const double c0 = CpuNow();
+  mtc::Status st = sim->Start(launch);
+  MTC_CHECK(st.ok(), st.ToString());
+  mtc::worker::StepEvents events;
+  for (int i = 0; i < steps; ++i) {
+    const double ts = ThreadCpuNow();
+    st = sim->Step(&events);
+    MTC_CHECK(st.ok(), st.ToString());
+    r.profile.sim_step_s += ThreadCpuNow() - ts;
+  }
+  r.wall_s = Since(t0);
+  r.cpu_s = CpuNow() - c0;
+  sim->Close();
   return r;
 }
 
@@ -228,7 +259,8 @@ int main(int argc, char** argv) {
   f.Add("runs", "5", "repetitions of every configuration (medians reported)");
   f.Add("seed", "1", "seed");
   f.Add("sumo", MTC_SUMO_BINARY, "plain sumo binary");
-  f.Add("configs", "sumo,w0,w100,shadow", "configurations to run (sumo,w0,w100,shadow)");
+  f.Add("configs", "sumo,libsumo,w0,w100,shadow",
+        "configurations to run (sumo,libsumo,w0,w100,shadow)");
   f.Add("hidden", "256", "hidden layer width of the (random-init) actor, two layers (paper: 256)");
   f.Add("policy", "", "policy file to use instead of a random-init actor");
   f.Add("save-policy", "", "write the actor used to this policy file (for mtc-worker rollout)");
@@ -243,7 +275,7 @@ int main(int argc, char** argv) {
   const uint64_t seed = static_cast<uint64_t>(f.GetInt("seed"));
   const std::vector<std::string> configs = Split(f.Get("configs"));
   for (const auto& c : configs) {
-    if (c != "sumo" && c != "w0" && c != "w100" && c != "shadow") {
+    if (c != "sumo" && c != "libsumo" && c != "w0" && c != "w100" && c != "shadow") {
       std::cerr << "--configs: unknown configuration '" << c << "'\n";
       return 2;
     }
@@ -324,6 +356,11 @@ int main(int argc, char** argv) {
         r.vehicle_steps = plain_traffic.vehicle_steps;
         r.arrived = plain_traffic.arrived;
         r.collisions = plain_traffic.collisions;
+      } else if (c == "libsumo") {
+        r = RunLibsumo(&sim, launch, steps);
+        r.vehicle_steps = plain_traffic.vehicle_steps;
+        r.arrived = plain_traffic.arrived;
+        r.collisions = plain_traffic.collisions;
       } else {
         mtc::worker::PolicyActions actions(shared, /*deterministic=*/false, seed);
         if (c == "w0") {
@@ -380,7 +417,7 @@ int main(int argc, char** argv) {
                 med(c, [](const Run& r) { return r.arrived; }),
                 med(c, [](const Run& r) { return r.collisions; }));
   }
-  std::printf("\nper step (us, wall)  %8s %8s %8s %8s %8s %8s | %9s\n", "sumo", "fetch", "neigh",
+  std::printf("\nper step (us, CPU)   %8s %8s %8s %8s %8s %8s | %9s\n", "sumo", "fetch", "neigh",
               "infer", "cmds", "other", "sumo/veh");
   for (const std::string& c : configs) {
     if (c == "sumo") continue;
@@ -397,8 +434,8 @@ int main(int argc, char** argv) {
   }
   if (has("sumo")) {
     std::printf("%-20s %8.1f (whole process incl. start; sumo/veh %.2f)\n", "sumo binary",
-                us * med("sumo", wall),
-                us * med("sumo", wall) / std::max(1.0, plain_traffic.vehicle_steps / steps));
+                us * med("sumo", cpu),
+                us * med("sumo", cpu) / std::max(1.0, plain_traffic.vehicle_steps / steps));
   }
   if (has("sumo") && has("shadow")) {
     const double dv = std::abs(plain_traffic.vehicle_steps - Median([&] {
