@@ -2,7 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
+
+#include "nn/mlp.h"
+#include "nn/policy.h"
 #include "tests/worker/fake_simulator.h"
+#include "tests/worker/test_nets.h"
 #include "worker/rollout.h"
 
 namespace mtc::worker {
@@ -143,6 +148,36 @@ TEST(EnvTest, SpeedCommandIsClampedAcceleration) {
   EXPECT_DOUBLE_EQ(sim.speeds["c"], 0.0);   // 3 - 10 capped at 0
 }
 
+TEST(EnvTest, UnchangedSpeedCommandsAreNotResent) {
+  // SUMO holds a speed command until it changes, so an RV whose command
+  // repeats (standing and braking, or at the allowed speed) is sent it once.
+  FakeSimulator sim;
+  sim.allowed_speed = 13.0;
+  sim.frames.push_back(
+      {{{"a", "b", "c"}, {}, {}, 0}, {V("a", -50, 0, 0), V("b", 50, 0, 13), V("c", 0, 80, 3)}});
+  for (int i = 0; i < 3; ++i) {
+    sim.frames.push_back({{}, {V("a", -50, 0, 0), V("b", 50, 0, 13), V("c", 0, 80, 4 + i)}});
+  }
+  Env env(&sim, EnvConfig());
+  EpisodeSpec spec;
+  spec.penetration = 1;
+  ASSERT_TRUE(env.Reset(Zone(), spec).ok());
+  ASSERT_TRUE(env.Step(Actions(0, 0), nullptr).ok());
+  Eigen::MatrixXf act(1, 3);
+  act << -3.0f, 5.0f, 1.0f;
+  ASSERT_TRUE(env.Step(act, nullptr).ok());
+  EXPECT_EQ(sim.speed_commands, 3);
+  EXPECT_EQ(sim.allowed_speed_queries, 2);   // a's command is 0 whatever the allowed speed
+  ASSERT_TRUE(env.Step(act, nullptr).ok());  // a: 0 again, b: 13 again, c: 4 + 1 = 5
+  EXPECT_EQ(sim.speed_commands, 4);
+  EXPECT_DOUBLE_EQ(sim.speeds["c"], 5.0);
+  act << 2.0f, 5.0f, 1.0f;  // a accelerates: a new command
+  ASSERT_TRUE(env.Step(act, nullptr).ok());
+  EXPECT_EQ(sim.speed_commands, 6);
+  EXPECT_DOUBLE_EQ(sim.speeds["a"], 2.0);
+  EXPECT_DOUBLE_EQ(sim.speeds["b"], 13.0);
+}
+
 TEST(EnvTest, TransitionsDoneAndTruncated) {
   FakeSimulator sim;
   // step 1: a, b depart (RVs). step 2: b arrives. step 3: time limit.
@@ -266,6 +301,52 @@ TEST(EnvTest, SumoErrorMidEpisodeFailsTheEpisodeOnly) {
   EXPECT_FALSE(m2.failed());
   EXPECT_EQ(m2.steps(), 10u);
   EXPECT_EQ(sim.starts, 2);
+}
+
+TEST(RolloutTest, PolicyFilesMissingCorruptOrOfTheWrongShapeAreRejected) {
+  testing::TempDir dir;
+  auto request = [](const std::string& path) {
+    EvalRequest r;
+    r.method = "policy";
+    r.policy_ref = path;
+    return r;
+  };
+  const std::string missing = (dir.path() / "missing.pb").string();
+  EvalRequest r = request(missing);
+  auto a = MakeEvalActions(&r, 60, true);
+  EXPECT_EQ(a.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(a.status().message().find(missing), std::string::npos) << a.status().ToString();
+
+  const std::string corrupt = (dir.path() / "corrupt.pb").string();
+  testing::WriteText(corrupt, "this is not a protobuf \xff\xff\xff");
+  r = request(corrupt);
+  a = MakeEvalActions(&r, 60, true);
+  EXPECT_FALSE(a.ok());
+  EXPECT_NE(a.status().message().find(corrupt), std::string::npos) << a.status().ToString();
+
+  // A valid policy for 50 inputs: the environment's observation has 60.
+  nn::Mlp actor({50, 8, 2});
+  std::mt19937_64 rng(1);
+  actor.InitUniform(&rng);
+  const std::string wrong = (dir.path() / "wrong.pb").string();
+  ASSERT_TRUE(nn::SavePolicyFile(wrong, nn::ToPolicyWeights(actor, 3, 10.0f, 50, 1)).ok());
+  r = request(wrong);
+  a = MakeEvalActions(&r, 60, true);
+  EXPECT_EQ(a.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(a.status().message().find(wrong), std::string::npos);
+  EXPECT_NE(a.status().message().find("50"), std::string::npos) << a.status().ToString();
+
+  // The same file with a flipped parameter bit fails its checksum.
+  auto w = nn::ToPolicyWeights(nn::Mlp({60, 8, 2}), 4, 10.0f, 60, 1);
+  w.set_params(0, 0.5f);
+  const std::string bad_sum = (dir.path() / "bad_sum.pb").string();
+  std::string bytes;
+  ASSERT_TRUE(w.SerializeToString(&bytes));
+  testing::WriteText(bad_sum, bytes);
+  r = request(bad_sum);
+  a = MakeEvalActions(&r, 60, true);
+  EXPECT_EQ(a.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(a.status().message().find("checksum"), std::string::npos) << a.status().ToString();
 }
 
 TEST(EnvTest, UnknownMethodIsRejected) {

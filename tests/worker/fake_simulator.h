@@ -30,6 +30,8 @@ class FakeSimulator final : public Simulator {
   std::map<std::string, std::string> types;
   std::map<std::string, int> speed_modes;
   std::map<std::string, double> speeds;  // last command per vehicle
+  int speed_commands = 0;                // SetSpeed calls
+  int allowed_speed_queries = 0;         // AllowedSpeed calls
   std::vector<std::string> defined_types;
   bool lights_green = false;
 
@@ -73,8 +75,12 @@ class FakeSimulator final : public Simulator {
     speed_modes[veh] = mode;
     return Status::Ok();
   }
-  StatusOr<double> AllowedSpeed(const std::string&) override { return allowed_speed; }
+  StatusOr<double> AllowedSpeed(const std::string&) override {
+    ++allowed_speed_queries;
+    return allowed_speed;
+  }
   Status SetSpeed(const std::string& veh, double speed) override {
+    ++speed_commands;
     speeds[veh] = speed;
     return Status::Ok();
   }

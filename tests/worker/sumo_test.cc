@@ -204,10 +204,29 @@ TEST_F(SumoTest, MissingAndCorruptScenarioFiles) {
   // scenario.json that does not parse, or points at a missing route file.
   TempDir js;
   WriteText(js.path() / "scenario.json", "{\"id\": 12, \"net_path\": ");
-  EXPECT_EQ(LoadScenarioDir(js.path().string()).status().code(), StatusCode::kDataLoss);
+  st = LoadScenarioDir(js.path().string()).status();
+  EXPECT_EQ(st.code(), StatusCode::kDataLoss);
+  EXPECT_NE(st.message().find("scenario.json"), std::string::npos) << st.ToString();
   WriteText(js.path() / "scenario.json",
             R"({"id": "x", "net_path": "a.net.xml", "route_path": "a.rou.xml"})");
-  EXPECT_EQ(LoadScenarioDir(js.path().string()).status().code(), StatusCode::kNotFound);
+  st = LoadScenarioDir(js.path().string()).status();
+  EXPECT_EQ(st.code(), StatusCode::kNotFound);
+  EXPECT_NE(st.message().find("a.rou.xml"), std::string::npos) << st.ToString();
+  // The route file exists, the network does not.
+  WriteText(js.path() / "a.rou.xml", "<routes/>");
+  st = LoadScenarioDir(js.path().string()).status();
+  EXPECT_EQ(st.code(), StatusCode::kNotFound);
+  EXPECT_NE(st.message().find("a.net.xml"), std::string::npos) << st.ToString();
+  // A route file that is not XML: the episode fails at start with SUMO's
+  // message naming the file, and nothing else is affected.
+  TempDir bad_routes;
+  fs::copy(cross_->path() / "cross.net.xml", bad_routes.path() / "cross.net.xml");
+  WriteText(bad_routes.path() / "cross.rou.xml", "<routes><vehicle id=\"v\" depart=");
+  auto br = LoadScenarioDir(bad_routes.path().string());
+  ASSERT_TRUE(br.ok()) << br.status().ToString();
+  auto bm = RunEvalEpisode(&sim_, EnvConfig(), *br, Req("notl", 0, 1, 10), nullptr);
+  EXPECT_TRUE(bm.failed());
+  EXPECT_NE(bm.error().find("cross.rou.xml"), std::string::npos) << bm.error();
   // A network SUMO rejects although it scans: the episode fails with SUMO's message.
   TempDir broken;
   fs::copy(cross_->path() / "cross.rou.xml", broken.path() / "cross.rou.xml");

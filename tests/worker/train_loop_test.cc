@@ -27,13 +27,19 @@ mtc::v1::PolicyWeights Weights(uint64_t version, int obs_dim = 60) {
   return nn::ToPolicyWeights(actor, version, 10.0f, obs_dim, 1);
 }
 
-// The learner's three sockets.
+// The learner's three sockets (ephemeral ports unless given: a learner that
+// comes back binds the endpoints of the one that died).
 struct FakeLearner {
+  explicit FakeLearner(const std::string& pull_ep = "tcp://127.0.0.1:*",
+                       const std::string& pub_ep = "tcp://127.0.0.1:*",
+                       const std::string& router_ep = "tcp://127.0.0.1:*")
+      : pull(ctx, transport::Receiver::Kind::kPull, pull_ep, true, "pull"),
+        pub(ctx, pub_ep),
+        router(ctx, router_ep, "snapshot") {}
   zmq::context_t ctx{1};
-  transport::Receiver pull{ctx, transport::Receiver::Kind::kPull, "tcp://127.0.0.1:*", true,
-                           "pull"};
-  transport::Publisher pub{ctx, "tcp://127.0.0.1:*"};
-  transport::RouterServer router{ctx, "tcp://127.0.0.1:*", "snapshot"};
+  transport::Receiver pull;
+  transport::Publisher pub;
+  transport::RouterServer router;
   mtc::v1::PolicyWeights current;
   int not_ready_left = 0;
   int requests = 0;
@@ -209,6 +215,59 @@ TEST_F(TrainLoopTest, LearnerDisappearsWorkerKeepsPolicyAndBoundsItsQueue) {
   EXPECT_GT(s.batches_dropped_socket + s.batches_dropped_queue, 0u);
   EXPECT_EQ(s.batches_sent + s.batches_dropped_socket + s.batches_dropped_queue, s.batches_queued);
   EXPECT_GE(s.snapshot_failures, 1u);  // tried to reconnect
+}
+
+TEST_F(TrainLoopTest, LearnerComesBackOnItsEndpointsAndTheWorkerResumes) {
+  auto learner = std::make_unique<FakeLearner>();
+  learner->current = Weights(5);
+  TrainConfig c = Config(*learner);
+  c.episode_steps = 100;
+  c.batch_transitions = 20;
+  c.resync_after_ms = 50;
+  c.snapshot_timeout_ms = 50;
+  c.backoff_max_ms = 100;
+  const std::string pull = learner->pull.endpoint(), pub = learner->pub.endpoint(),
+                    router = learner->router.endpoint();
+  std::atomic<bool> stop{false};
+  TrainLoop loop(&sim_, c);
+  Status result;
+  std::thread worker([&] { result = loop.Run(&stop); });
+  const auto deadline = std::chrono::steady_clock::now() + 40s;
+  auto before = [&] { return std::chrono::steady_clock::now() < deadline; };
+  while (loop.stats().weights_applied == 0 && before()) learner->Serve(10ms);
+  learner.reset();  // the learner dies
+  const uint64_t steps_at_death = loop.stats().env_steps;
+  // The worker keeps simulating with its last policy and retries the snapshot.
+  while ((loop.stats().snapshot_failures == 0 || loop.stats().env_steps < steps_at_death + 100) &&
+         before()) {
+    std::this_thread::sleep_for(10ms);
+  }
+  EXPECT_EQ(loop.stats().policy_version, 5u);
+  // A new learner (newer weights) binds the same endpoints.
+  FakeLearner back(pull, pub, router);
+  back.current = Weights(6);
+  auto got_v6 = [&] {
+    for (const auto& b : back.batches) {
+      if (b.policy_version() == 6) return true;
+    }
+    return false;
+  };
+  while (!got_v6() && before()) back.Serve(20ms);
+  stop = true;
+  back.Serve(200ms);
+  worker.join();
+  ASSERT_TRUE(result.ok()) << result.ToString();
+  const TrainStats s = loop.stats();
+  EXPECT_GT(s.env_steps, steps_at_death + 100);
+  EXPECT_GE(s.snapshot_failures, 1u);
+  EXPECT_EQ(s.policy_version, 6u);
+  EXPECT_EQ(s.weights_applied, 2u);
+  ASSERT_TRUE(got_v6());
+  EXPECT_GE(back.requests, 1);
+  for (const auto& b : back.batches) {
+    EXPECT_EQ(b.worker_id(), "w-test");
+    EXPECT_GE(b.policy_version(), 5u);
+  }
 }
 
 TEST_F(TrainLoopTest, NoLearnerNoWeightsNoEpisodes) {
