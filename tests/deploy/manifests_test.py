@@ -166,6 +166,15 @@ def check_k8s(objs, where, bin_dir):
             for m in c.get("volumeMounts", []):
                 if m["name"] not in volumes:
                     fail(cw, f"volumeMount {m['name']} has no volume")
+            # Key files come from a Secret mounted where the flags look.
+            secret_dirs = [m["mountPath"] for m in c.get("volumeMounts", [])
+                           if "secret" in volumes.get(m["name"], {})]
+            probe_cmds = [c.get(p, {}).get("exec", {}).get("command", [])
+                          for p in ("readinessProbe", "livenessProbe")]
+            for a in argv + [x for cmd in probe_cmds for x in cmd]:
+                for path in re.findall(r"/etc/mtc/keys/[\w.-]+", str(a)):
+                    if not any(path.startswith(d.rstrip("/") + "/") for d in secret_dirs):
+                        fail(cw, f"{path} is not on a mounted Secret")
             if not {"/var/lib/mtc"} <= {m["mountPath"] for m in c.get("volumeMounts", [])}:
                 fail(cw, "MTC_HOME (/var/lib/mtc) is not mounted")
             res = c.get("resources", {})
@@ -283,12 +292,34 @@ def check_compose(bin_dir):
             vols = [str(v).split(":")[1] for v in s.get("volumes", [])]
             if "/var/lib/mtc" not in vols:
                 fail(where, "MTC_HOME (/var/lib/mtc) is not on the shared volume")
-    # The one-shot helpers: their exec'd mtc command lines.
+    # The one-shot helpers (sh -c): every mtc command line in them, and the
+    # files they write (mtc keygen --out BASE: BASE.key, BASE.pub; > FILE).
+    written = set()
     for name, s in svcs.items():
         cmd = s.get("command") or []
-        if cmd[:2] == ["sh", "-c"]:
-            for m in re.finditer(r"exec (mtc[a-z-]*)((?: [^;|&]+)?)", cmd[2]):
-                run_flags(f"compose/{name}", [m.group(1), *m.group(2).split()], bin_dir)
+        if cmd[:2] != ["sh", "-c"]:
+            continue
+        script = cmd[2]
+        found = 0
+        for m in re.finditer(r"(?:^|[;&|{]\s*|exec\s+)(mtc(?:-[a-z]+)?)\b([^;|&}]*)", script):
+            argv = [m.group(1), *shlex.split(m.group(2))]
+            run_flags(f"compose/{name}", argv, bin_dir)
+            found += 1
+            if argv[1:2] == ["keygen"]:
+                base = flag_value(argv, "out")
+                written |= {f"{base}.key", f"{base}.pub"}
+        if not found:
+            fail(f"compose/{name}", "a helper that runs no mtc command")
+        cd = re.search(r"cd (\S+)", script)
+        written |= {m.group(1) for m in re.finditer(r"> *([\w./-]+)", script)}
+        if cd:
+            written = {w if w.startswith("/") else f"{cd.group(1)}/{w}" for w in written}
+    # Key files the roles read must be ones a helper writes.
+    for name, s in svcs.items():
+        for a in (s.get("command") or []) + healthcheck_argv(s):
+            for path in re.findall(r"/etc/mtc/keys/[\w.-]+", str(a)):
+                if path not in written:
+                    fail(f"compose/{name}", f"reads {path}, which no helper writes ({sorted(written)})")
     print(f"compose: {len(svcs)} services checked")
 
 
