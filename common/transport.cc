@@ -2,7 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include <unistd.h>
+
 #include <array>
+#include <atomic>
+#include <cstring>
 #include <vector>
 
 #include "common/version.h"
@@ -46,6 +50,23 @@ bool RecvMultipart(zmq::socket_t& socket, std::vector<zmq::message_t>* frames, b
     if (e.num() == ETERM || e.num() == ENOTSOCK) *terminated = true;
     return false;
   }
+}
+
+StatusOr<std::string> SecureBind(zmq::context_t& ctx, zmq::socket_t& socket,
+                                 const std::string& endpoint, const SocketSecurity& security) {
+  MTC_RETURN_IF_ERROR(SecureForBind(ctx, socket, security, endpoint));
+  return Bind(socket, endpoint);
+}
+
+Status SecureConnect(zmq::socket_t& socket, const std::string& endpoint,
+                     const SocketSecurity& security) {
+  MTC_RETURN_IF_ERROR(SecureForConnect(socket, security));
+  try {
+    socket.connect(endpoint);
+  } catch (const zmq::error_t& e) {
+    return Unavailable("cannot connect " + endpoint + ": " + e.what());
+  }
+  return Status::Ok();
 }
 
 }  // namespace
@@ -185,23 +206,83 @@ void RejectCounter::Reject(const std::string& peer, const Status& why) {
 
 // ---------------------------------------------------------------- RequestClient
 
-RequestClient::RequestClient(zmq::context_t& ctx, std::string endpoint, std::string sender_id)
+RequestClient::RequestClient(zmq::context_t& ctx, std::string endpoint, std::string sender_id,
+                             SocketSecurity security)
     : ctx_(ctx),
       endpoint_(std::move(endpoint)),
       sender_id_(std::move(sender_id)),
+      security_(std::move(security)),
       rejects_("request-client " + endpoint_) {
   Reset();
 }
 
+RequestClient::~RequestClient() {
+  if (socket_ && monitor_) (void)zmq_socket_monitor(socket_->handle(), nullptr, 0);
+}
+
 void RequestClient::Reset() {
+  if (socket_ && monitor_) (void)zmq_socket_monitor(socket_->handle(), nullptr, 0);
+  monitor_.reset();
   socket_.reset();
   socket_.emplace(ctx_, zmq::socket_type::dealer);
   ConfigureSocket(*socket_, 100);
-  socket_->connect(endpoint_);
+  // Failed handshakes are invisible to a DEALER (it just waits): a monitor
+  // keeps them so that a timeout can say why.
+  static std::atomic<uint64_t> monitor_seq{0};
+  const std::string monitor_ep = "inproc://mtc-request-monitor-" + std::to_string(getpid()) + "-" +
+                                 std::to_string(++monitor_seq);
+  if (zmq_socket_monitor(socket_->handle(), monitor_ep.c_str(),
+                         ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL |
+                             ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                             ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) == 0) {
+    monitor_.emplace(ctx_, zmq::socket_type::pair);
+    monitor_->set(zmq::sockopt::linger, 0);
+    monitor_->connect(monitor_ep);
+  }
+  status_ = SecureConnect(*socket_, endpoint_, security_);
+}
+
+std::string RequestClient::HandshakeFailure() {
+  if (!monitor_) return "";
+  std::string why;
+  std::vector<zmq::message_t> frames;
+  bool terminated = false;
+  while (PollIn(*monitor_, Millis(0), &terminated) &&
+         RecvMultipart(*monitor_, &frames, &terminated)) {
+    if (frames.empty() || frames[0].size() < 6) continue;
+    uint16_t event = 0;
+    uint32_t value = 0;
+    std::memcpy(&event, frames[0].data(), 2);
+    std::memcpy(&value, static_cast<const char*>(frames[0].data()) + 2, 4);
+    if (event == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+      why = "the server refused this client's CURVE key (ZAP status " + std::to_string(value) +
+            "): public key " + security_.keys.public_key +
+            " is not on its allow-list; ask its operator to add it";
+    } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL &&
+               value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
+      why = security_.server_key.empty()
+                ? "the server requires CURVE and this client has no keys: give --curve-secret "
+                  "FILE and --curve-server-key KEY"
+                : "the server does not use CURVE but this client was given "
+                  "--curve-server-key";
+    } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL &&
+               value == ZMQ_PROTOCOL_ERROR_ZMTP_CRYPTOGRAPHIC) {
+      why = "the CURVE handshake failed cryptographically: is --curve-server-key the server's "
+            "public key?";
+    } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL && !security_.server_key.empty()) {
+      why = "the server dropped the CURVE handshake: is --curve-server-key (" +
+            security_.server_key + ") the server's public key?";
+    } else {
+      why = "the handshake with the server failed (event " + std::to_string(event) + ", code " +
+            std::to_string(value) + "); " + kCurveHint;
+    }
+  }
+  return why;
 }
 
 StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Message& request,
                                                    Millis timeout) {
+  if (!status_.ok()) return Status(status_.code(), endpoint_ + ": " + status_.message());
   const uint64_t id = next_id_++;
   std::string frame = Encode(request, id, sender_id_);
   try {
@@ -224,9 +305,11 @@ StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Messa
     if (!PollIn(*socket_, left, &terminated)) {
       if (terminated) return Cancelled("context shut down");
       if (Clock::now() >= deadline) {
+        std::string why = HandshakeFailure();
         Reset();
         return Unavailable("no reply from " + endpoint_ + " within " +
-                           std::to_string(timeout.count()) + " ms");
+                           std::to_string(timeout.count()) + " ms" +
+                           (why.empty() ? std::string("; ") + kCurveHint : ": " + why));
       }
       continue;
     }
@@ -255,10 +338,10 @@ Status RequestClient::Call(const google::protobuf::Message& request,
 // ---------------------------------------------------------------- RouterServer
 
 RouterServer::RouterServer(zmq::context_t& ctx, const std::string& endpoint, std::string name,
-                           int hwm)
+                           int hwm, const SocketSecurity& security)
     : socket_(ctx, zmq::socket_type::router), name_(std::move(name)), rejects_(name_) {
   ConfigureSocket(socket_, hwm);
-  auto bound = Bind(socket_, endpoint);
+  auto bound = SecureBind(ctx, socket_, endpoint, security);
   if (bound.ok())
     endpoint_ = *bound;
   else
@@ -329,10 +412,11 @@ void RouterServer::ReplyError(const Request& req, mtc::v1::ErrorCode code,
 
 // ---------------------------------------------------------------- Publisher
 
-Publisher::Publisher(zmq::context_t& ctx, const std::string& endpoint, int hwm)
+Publisher::Publisher(zmq::context_t& ctx, const std::string& endpoint, int hwm,
+                     const SocketSecurity& security)
     : socket_(ctx, zmq::socket_type::pub) {
   ConfigureSocket(socket_, hwm);
-  auto bound = Bind(socket_, endpoint);
+  auto bound = SecureBind(ctx, socket_, endpoint, security);
   if (bound.ok())
     endpoint_ = *bound;
   else
@@ -351,24 +435,20 @@ void Publisher::Publish(const google::protobuf::Message& msg, const std::string&
 // ---------------------------------------------------------------- Receiver
 
 Receiver::Receiver(zmq::context_t& ctx, Kind kind, const std::string& endpoint, bool bind,
-                   std::string name, int hwm)
+                   std::string name, int hwm, const SocketSecurity& security)
     : socket_(ctx, kind == Kind::kSubscribe ? zmq::socket_type::sub : zmq::socket_type::pull),
       rejects_(std::move(name)) {
   ConfigureSocket(socket_, hwm);
   if (kind == Kind::kSubscribe) socket_.set(zmq::sockopt::subscribe, "");
   if (bind) {
-    auto bound = Bind(socket_, endpoint);
+    auto bound = SecureBind(ctx, socket_, endpoint, security);
     if (bound.ok())
       endpoint_ = *bound;
     else
       status_ = bound.status();
   } else {
-    try {
-      socket_.connect(endpoint);
-      endpoint_ = endpoint;
-    } catch (const zmq::error_t& e) {
-      status_ = Unavailable("cannot connect " + endpoint + ": " + e.what());
-    }
+    status_ = SecureConnect(socket_, endpoint, security);
+    if (status_.ok()) endpoint_ = endpoint;
   }
 }
 
@@ -405,25 +485,21 @@ std::optional<mtc::v1::Envelope> Receiver::Receive(Millis timeout) {
 // ---------------------------------------------------------------- Pusher
 
 Pusher::Pusher(zmq::context_t& ctx, const std::string& endpoint, bool bind, OverflowPolicy policy,
-               int hwm, Millis block_timeout)
+               int hwm, Millis block_timeout, const SocketSecurity& security)
     : socket_(ctx, zmq::socket_type::push), policy_(policy), block_timeout_(block_timeout) {
   ConfigureSocket(socket_, hwm);
   if (policy_ == OverflowPolicy::kBlock) {
     socket_.set(zmq::sockopt::sndtimeo, static_cast<int>(block_timeout_.count()));
   }
   if (bind) {
-    auto bound = Bind(socket_, endpoint);
+    auto bound = SecureBind(ctx, socket_, endpoint, security);
     if (bound.ok())
       endpoint_ = *bound;
     else
       status_ = bound.status();
   } else {
-    try {
-      socket_.connect(endpoint);
-      endpoint_ = endpoint;
-    } catch (const zmq::error_t& e) {
-      status_ = Unavailable("cannot connect " + endpoint + ": " + e.what());
-    }
+    status_ = SecureConnect(socket_, endpoint, security);
+    if (status_.ok()) endpoint_ = endpoint;
   }
 }
 

@@ -23,6 +23,7 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
+#include "common/security.h"
 #include "common/status.h"
 #include "mtc/v1/common.pb.h"
 
@@ -62,7 +63,8 @@ mtc::v1::ErrorCode ErrorCodeFromStatus(const Status& status);
 
 // Binds `socket` to `endpoint` (which may be "tcp://127.0.0.1:*" or
 // "ipc://..." or "inproc://...") and returns the endpoint actually bound,
-// e.g. "tcp://127.0.0.1:40123". Unavailable when the bind fails.
+// e.g. "tcp://127.0.0.1:40123". Unavailable when the bind fails. Plain: the
+// socket classes below apply SocketSecurity (common/security.h) first.
 StatusOr<std::string> Bind(zmq::socket_t& socket, const std::string& endpoint);
 
 // Applies the mtc defaults: linger 0, send/receive HWM, kMaxFrameBytes.
@@ -84,14 +86,21 @@ class RejectCounter {
 
 // Client side of request/reply: a DEALER socket that sends [empty, envelope]
 // and waits for the reply with the same request_id (stale replies are
-// dropped). Works against RouterServer and plain REP sockets.
+// dropped). Works against RouterServer and plain REP sockets. With
+// security.server_key set it is a CURVE client; a socket monitor records
+// failed handshakes so that a timeout names the cause (key refused by the
+// server's allow-list, server requires CURVE, ...).
 class RequestClient {
  public:
-  RequestClient(zmq::context_t& ctx, std::string endpoint, std::string sender_id);
+  RequestClient(zmq::context_t& ctx, std::string endpoint, std::string sender_id,
+                SocketSecurity security = {});
+  ~RequestClient();
   // Sends `request` and blocks up to `timeout` for the reply envelope.
   // Unavailable on timeout (the socket is then re-created so that a late
-  // reply can not be mistaken for the next one); Cancelled on context
-  // shutdown. Error replies are returned as an Envelope with `error` set.
+  // reply can not be mistaken for the next one; the message names a failed
+  // handshake when one was seen, else hints at CURVE keys); Cancelled on
+  // context shutdown; FailedPrecondition for unusable security settings.
+  // Error replies are returned as an Envelope with `error` set.
   StatusOr<mtc::v1::Envelope> CallRaw(const google::protobuf::Message& request, Millis timeout);
   // CallRaw + Unpack; Error replies become a non-OK Status.
   Status Call(const google::protobuf::Message& request, google::protobuf::Message* reply,
@@ -101,9 +110,13 @@ class RequestClient {
 
  private:
   void Reset();
+  std::string HandshakeFailure();  // "" when the monitor saw none
   zmq::context_t& ctx_;
   std::string endpoint_, sender_id_;
+  SocketSecurity security_;
+  Status status_;
   std::optional<zmq::socket_t> socket_;
+  std::optional<zmq::socket_t> monitor_;
   uint64_t next_id_ = 1;
   RejectCounter rejects_;
 };
@@ -119,9 +132,11 @@ struct Request {
 // returned to the caller.
 class RouterServer {
  public:
+  // With security.keys set it is a CURVE server checking security.zap_domain.
   RouterServer(zmq::context_t& ctx, const std::string& endpoint, std::string name,
-               int hwm = kDefaultHwm);
-  // Unavailable when the bind failed; check before use.
+               int hwm = kDefaultHwm, const SocketSecurity& security = {});
+  // Unavailable when the bind failed, FailedPrecondition when the security
+  // policy refused it (common/security.h); check before use.
   const Status& status() const { return status_; }
   const std::string& endpoint() const { return endpoint_; }
   // Waits up to `timeout` for one valid request. std::nullopt on timeout or
@@ -153,7 +168,8 @@ enum class OverflowPolicy {
 // PUB side of weights broadcast (binds).
 class Publisher {
  public:
-  Publisher(zmq::context_t& ctx, const std::string& endpoint, int hwm = kDefaultHwm);
+  Publisher(zmq::context_t& ctx, const std::string& endpoint, int hwm = kDefaultHwm,
+            const SocketSecurity& security = {});
   const Status& status() const { return status_; }
   const std::string& endpoint() const { return endpoint_; }
   // Never blocks (PUB drops for slow subscribers by design).
@@ -172,8 +188,9 @@ class Receiver {
  public:
   enum class Kind { kSubscribe, kPull };
   // bind=true binds `endpoint` (read back with endpoint()); else connects.
+  // `security` as for RouterServer (bind) or RequestClient (connect).
   Receiver(zmq::context_t& ctx, Kind kind, const std::string& endpoint, bool bind, std::string name,
-           int hwm = kDefaultHwm);
+           int hwm = kDefaultHwm, const SocketSecurity& security = {});
   const Status& status() const { return status_; }
   const std::string& endpoint() const { return endpoint_; }
   // Waits up to `timeout` for one valid envelope; nullopt on timeout.
@@ -196,7 +213,8 @@ class Receiver {
 class Pusher {
  public:
   Pusher(zmq::context_t& ctx, const std::string& endpoint, bool bind, OverflowPolicy policy,
-         int hwm = kDefaultHwm, Millis block_timeout = Millis(1000));
+         int hwm = kDefaultHwm, Millis block_timeout = Millis(1000),
+         const SocketSecurity& security = {});
   const Status& status() const { return status_; }
   const std::string& endpoint() const { return endpoint_; }
   // True when queued; false when dropped (counted in dropped()).

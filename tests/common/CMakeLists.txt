@@ -1,3 +1,3 @@
 mtc_add_gtest(test_common
-  SOURCES transport_test.cc common_test.cc
+  SOURCES transport_test.cc common_test.cc security_test.cc
   LIBS mtc_common)
