@@ -17,6 +17,7 @@
 #include "common/eval_report.h"
 #include "common/file_util.h"
 #include "common/flags.h"
+#include "common/security.h"
 #include "common/transport.h"
 #include "mtc/v1/jobs.pb.h"
 
@@ -36,7 +37,11 @@ const char* kUsage =
     "  cancel JOB                 cancel a queued or running job\n"
     "  results JOB [--format md|csv|json] [--per-scenario]   evaluation tables\n"
     "  download JOB NAME [--out FILE]   fetch an artifact: policy, best, checkpoint, report\n"
-    "  events JOB                 a job's progress events as CSV (for learning curves)";
+    "  events JOB                 a job's progress events as CSV (for learning curves)\n"
+    "  keygen --out BASE [--force]   write a CURVE key pair: BASE.key (secret, 0600) and\n"
+    "                             BASE.pub (add it to the server's allow-list); prints the key\n\n"
+    "A server that requires CURVE keys needs --curve-secret FILE (this client's BASE.key) and\n"
+    "--curve-server-key KEY|FILE (the server's public key; default: $MTC_HOME/server.json).";
 
 std::string DefaultServer() {
   if (const char* s = std::getenv("MTC_SERVER")) return s;
@@ -50,6 +55,29 @@ std::string DefaultServer() {
     }
   }
   return "tcp://127.0.0.1:7700";
+}
+
+// The server's CURVE public key from $MTC_HOME/server.json ("" when none).
+std::string DefaultServerKey() {
+  std::string home = std::getenv("MTC_HOME") ? std::getenv("MTC_HOME") : "./mtc-data";
+  auto json = mtc::ReadFile(home + "/server.json");
+  if (!json.ok()) return "";
+  const std::string tag = "\"curve_server_key\":\"";
+  auto pos = json->find(tag);
+  if (pos == std::string::npos) return "";
+  auto start = pos + tag.size();
+  return json->substr(start, json->find('"', start) - start);
+}
+
+// --curve-secret / --curve-server-key, the latter defaulting to the local
+// server's key when this client has a key of its own.
+void AddClientCurveFlags(mtc::Flags& f) {
+  mtc::transport::AddCurveFlags(f, /*connects=*/true);
+  if (std::getenv("MTC_CURVE_SERVER_KEY") == nullptr) {
+    f.Add("curve-server-key", "",
+          "the server's CURVE public key: 40 Z85 characters or its .pub file "
+          "($MTC_CURVE_SERVER_KEY; default with --curve-secret: $MTC_HOME/server.json)");
+  }
 }
 
 std::vector<std::string> SplitList(const std::string& s) {
@@ -102,9 +130,20 @@ bool Terminal(mtc::v1::JobState s) {
          s == mtc::v1::JOB_STATE_CANCELLED;
 }
 
+// The client's CURVE settings from its flags; exits 2 naming the flag.
+mtc::transport::SocketSecurity CurveOrExit(const mtc::Flags& f) {
+  auto sec = mtc::transport::CurveFromFlags(f, /*connects=*/true, DefaultServerKey());
+  if (!sec.ok()) {
+    std::cerr << "mtc: " << sec.status().ToString() << "\n";
+    std::exit(kExitUsage);
+  }
+  return *sec;
+}
+
 class Client {
  public:
-  explicit Client(const std::string& endpoint) : rpc_(ctx_, endpoint, "mtc-cli") {}
+  Client(const std::string& endpoint, mtc::transport::SocketSecurity security)
+      : rpc_(ctx_, endpoint, "mtc-cli", std::move(security)) {}
   mtc::Status Call(const google::protobuf::Message& req, google::protobuf::Message* reply,
                    std::chrono::milliseconds timeout = 10s) {
     return rpc_.Call(req, reply, timeout);
@@ -175,6 +214,7 @@ int Submit(int argc, char** argv) {
                train ? "Submits a training job (SAC on the selected catalog scenarios)."
                      : "Submits an evaluation job (methods x scenarios x penetrations x repeats).");
   f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+  AddClientCurveFlags(f);
   f.Add("spec", "", "JSON file with a TrainSpec / EvalSpec; flags given override it");
   f.Add("name", "", "job name");
   f.Add("split", train ? "train" : "test", "scenario split: train, test or '' for any");
@@ -294,7 +334,7 @@ int Submit(int argc, char** argv) {
       e->set_workers(static_cast<uint32_t>(f.GetInt("workers")));
     if (spec_json.empty() || f.IsSet("seed")) e->set_seed(static_cast<uint64_t>(f.GetInt("seed")));
   }
-  Client client(f.Get("server"));
+  Client client(f.Get("server"), CurveOrExit(f));
   mtc::v1::SubmitJobReply reply;
   auto st = client.Call(submit, &reply);
   if (!st.ok()) return ExitFor(st);
@@ -377,6 +417,30 @@ int Download(Client& client, const std::string& job_id, const std::string& name,
   return 0;
 }
 
+// `mtc keygen --out BASE`: a fresh CURVE key pair in BASE.key (0600) and
+// BASE.pub; the public key on stdout.
+int Keygen(int argc, char** argv) {
+  mtc::Flags f("mtc", "mtc keygen --out BASE [--force]",
+               "Writes a CURVE key pair: BASE.key (the secret, mode 0600: give it to the process "
+               "with --curve-secret) and BASE.pub (the public key and name: append it to the "
+               "server's allow-list, or pass it as --curve-server-key). Prints the public key.");
+  f.Add("out", "", "path of the key pair without extension, e.g. keys/alice");
+  f.AddBool("force", false, "replace existing files");
+  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  if (f.Get("out").empty()) {
+    std::cerr << "mtc keygen: --out BASE is required\n";
+    return kExitUsage;
+  }
+  auto keys = mtc::transport::GenerateCurveKeyPair();
+  if (!keys.ok()) return ExitFor(keys.status());
+  if (auto st = mtc::transport::WriteKeyFiles(f.Get("out"), *keys, f.GetBool("force")); !st.ok()) {
+    std::cerr << "mtc keygen: " << st.ToString() << "\n";
+    return kExitRefused;
+  }
+  std::cout << keys->public_key << "\n";
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -388,6 +452,7 @@ int main(int argc, char** argv) {
   if (cmd == "--help" || cmd == "-h" || cmd == "help") {
     mtc::Flags f("mtc", kUsage, "Thin client of mtc-server.");
     f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+    AddClientCurveFlags(f);
     std::cout << f.HelpText();
     return 0;
   }
@@ -397,15 +462,17 @@ int main(int argc, char** argv) {
     return f.Parse(2, args).value_or(0);
   }
   if (cmd == "submit") return Submit(argc, argv);
+  if (cmd == "keygen") return Keygen(argc, argv);
   mtc::Flags f("mtc", "mtc " + cmd + " [JOB] [options]", "See 'mtc --help'.");
   f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+  AddClientCurveFlags(f);
   f.Add("format", "md", "results: md, csv or json");
   f.AddBool("per-scenario", false, "results: add the per-scenario table (md)");
   f.Add("out", "", "download: output file");
   f.Add("limit", "50", "list: at most N jobs");
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   const auto& pos = f.positional();
-  Client client(f.Get("server"));
+  Client client(f.Get("server"), CurveOrExit(f));
   auto need_job = [&](size_t n) {
     if (pos.size() < n) {
       std::cerr << "mtc: " << cmd << " needs " << (n == 1 ? "a job id" : "a job id and a name")

@@ -52,7 +52,7 @@ MemberAgent::MemberAgent(zmq::context_t& ctx, MemberOptions options)
         if (options.member_id.empty()) options.member_id = DefaultMemberId(options.role);
         return options;
       }()),
-      client_(ctx, options_.server, options_.member_id) {}
+      client_(ctx, options_.server, options_.member_id, options_.security) {}
 
 MemberAgent::~MemberAgent() {
   stopping_ = true;
@@ -80,14 +80,20 @@ Status MemberAgent::Register(transport::RequestClient& client) {
 }
 
 void MemberAgent::HeartbeatLoop() {
-  transport::RequestClient client(ctx_, options_.server, options_.member_id);
+  transport::RequestClient client(ctx_, options_.server, options_.member_id, options_.security);
   bool registered = false;
   bool health_warned = false;
+  int register_failures = 0;
   auto backoff = 100ms;
   while (!stopping_ && !(stop_ && *stop_)) {
     if (!registered) {
       auto st = Register(client);
       if (!st.ok()) {
+        // A refused CURVE handshake repeats forever: say why once, loudly.
+        if (++register_failures == 3) {
+          spdlog::warn("register with {} failed 3 times, retrying: {}", options_.server,
+                       st.ToString());
+        }
         spdlog::debug("register with {} failed: {}", options_.server, st.ToString());
         std::this_thread::sleep_for(backoff);
         backoff = std::min(backoff * 2, std::chrono::milliseconds(5000));
@@ -95,6 +101,7 @@ void MemberAgent::HeartbeatLoop() {
       }
       spdlog::info("member {} registered with {}", options_.member_id, options_.server);
       registered = true;
+      register_failures = 0;
       backoff = 100ms;
     }
     mtc::v1::Heartbeat hb;

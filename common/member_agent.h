@@ -30,6 +30,10 @@ struct MemberOptions {
   // When set, rewritten (unix seconds) after every heartbeat the server
   // answers: its mtime is the member's last contact, for container probes.
   std::string health_file;
+  // This member's CURVE keys and the server's public key (common/security.h);
+  // the keys are also what a learner's data sockets and a worker's
+  // connections to them use. Empty: plain text.
+  transport::SocketSecurity security;
 };
 
 class MemberAgent;

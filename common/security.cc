@@ -405,7 +405,8 @@ void AddCurveFlags(Flags& flags, bool connects) {
   }
 }
 
-StatusOr<SocketSecurity> CurveFromFlags(const Flags& flags, bool connects) {
+StatusOr<SocketSecurity> CurveFromFlags(const Flags& flags, bool connects,
+                                        const std::string& fallback_server_key) {
   SocketSecurity sec;
   const std::string secret = flags.Get("curve-secret");
   if (!secret.empty()) {
@@ -416,7 +417,8 @@ StatusOr<SocketSecurity> CurveFromFlags(const Flags& flags, bool connects) {
     sec.keys = std::move(keys).value();
   }
   if (connects) {
-    const std::string server = flags.Get("curve-server-key");
+    std::string server = flags.Get("curve-server-key");
+    if (server.empty() && sec.curve()) server = fallback_server_key;
     if (!server.empty()) {
       auto key = ReadPublicKey(server);
       if (!key.ok()) return InvalidArgument("--curve-server-key: " + key.status().message());

@@ -151,8 +151,10 @@ void AddCurveFlags(Flags& flags, bool connects);
 // The key pair of --curve-secret (empty when not given) and, with
 // `connects`, --curve-server-key. InvalidArgument names the flag and file;
 // FailedPrecondition when keys are given but CURVE is unavailable, or only
-// one of the two is given by a connecting process.
-StatusOr<SocketSecurity> CurveFromFlags(const Flags& flags, bool connects);
+// one of the two is given by a connecting process. `fallback_server_key`
+// stands in for a missing --curve-server-key when --curve-secret is given.
+StatusOr<SocketSecurity> CurveFromFlags(const Flags& flags, bool connects,
+                                        const std::string& fallback_server_key = "");
 
 // Hint appended to "no reply" errors of connecting sides.
 inline constexpr const char* kCurveHint =

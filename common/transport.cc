@@ -223,6 +223,7 @@ RequestClient::~RequestClient() {
 void RequestClient::Reset() {
   if (socket_ && monitor_) (void)zmq_socket_monitor(socket_->handle(), nullptr, 0);
   monitor_.reset();
+  handshake_why_.clear();
   socket_.reset();
   socket_.emplace(ctx_, zmq::socket_type::dealer);
   ConfigureSocket(*socket_, 100);
@@ -242,9 +243,9 @@ void RequestClient::Reset() {
   status_ = SecureConnect(*socket_, endpoint_, security_);
 }
 
-std::string RequestClient::HandshakeFailure() {
-  if (!monitor_) return "";
-  std::string why;
+bool RequestClient::DrainMonitor() {
+  if (!monitor_) return false;
+  bool definitive = false;
   std::vector<zmq::message_t> frames;
   bool terminated = false;
   while (PollIn(*monitor_, Millis(0), &terminated) &&
@@ -255,29 +256,32 @@ std::string RequestClient::HandshakeFailure() {
     std::memcpy(&event, frames[0].data(), 2);
     std::memcpy(&value, static_cast<const char*>(frames[0].data()) + 2, 4);
     if (event == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
-      why = "the server refused this client's CURVE key (ZAP status " + std::to_string(value) +
-            "): public key " + security_.keys.public_key +
-            " is not on its allow-list; ask its operator to add it";
+      handshake_why_ = "the server refused this client's CURVE key (ZAP status " +
+                       std::to_string(value) + "): public key " + security_.keys.public_key +
+                       " is not on its allow-list; ask its operator to add it";
+      definitive = true;
     } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL &&
                value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
-      why = security_.server_key.empty()
-                ? "the server requires CURVE and this client has no keys: give --curve-secret "
-                  "FILE and --curve-server-key KEY"
-                : "the server does not use CURVE but this client was given "
-                  "--curve-server-key";
+      handshake_why_ = security_.server_key.empty()
+                           ? "the server requires CURVE and this client has no keys: give "
+                             "--curve-secret FILE and --curve-server-key KEY"
+                           : "the server does not use CURVE but this client was given "
+                             "--curve-server-key";
+      definitive = true;
     } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL &&
                value == ZMQ_PROTOCOL_ERROR_ZMTP_CRYPTOGRAPHIC) {
-      why = "the CURVE handshake failed cryptographically: is --curve-server-key the server's "
-            "public key?";
+      handshake_why_ =
+          "the CURVE handshake failed cryptographically: is --curve-server-key the server's "
+          "public key?";
     } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL && !security_.server_key.empty()) {
-      why = "the server dropped the CURVE handshake: is --curve-server-key (" +
-            security_.server_key + ") the server's public key?";
+      handshake_why_ = "the server dropped the CURVE handshake: is --curve-server-key (" +
+                       security_.server_key + ") the server's public key?";
     } else {
-      why = "the handshake with the server failed (event " + std::to_string(event) + ", code " +
-            std::to_string(value) + "); " + kCurveHint;
+      handshake_why_ = "the handshake with the server failed (event " + std::to_string(event) +
+                       ", code " + std::to_string(value) + "); " + kCurveHint;
     }
   }
-  return why;
+  return definitive;
 }
 
 StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Message& request,
@@ -302,10 +306,24 @@ StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Messa
     auto left = std::chrono::duration_cast<Millis>(deadline - Clock::now());
     if (left.count() < 0) left = Millis(0);
     bool terminated = false;
-    if (!PollIn(*socket_, left, &terminated)) {
-      if (terminated) return Cancelled("context shut down");
+    zmq::pollitem_t items[2] = {{socket_->handle(), 0, ZMQ_POLLIN, 0},
+                                {monitor_ ? monitor_->handle() : nullptr, 0, ZMQ_POLLIN, 0}};
+    try {
+      zmq::poll(items, monitor_ ? 2 : 1, left);
+    } catch (const zmq::error_t& e) {
+      if (e.num() == ETERM || e.num() == ENOTSOCK) return Cancelled("context shut down");
+    }
+    // A handshake the server refused (key not allowed, CURVE required) will
+    // not succeed by waiting: fail now, naming the cause.
+    if (monitor_ && (items[1].revents & ZMQ_POLLIN) && DrainMonitor()) {
+      std::string why = handshake_why_;
+      Reset();
+      return Unavailable("no reply from " + endpoint_ + ": " + why);
+    }
+    if ((items[0].revents & ZMQ_POLLIN) == 0) {
       if (Clock::now() >= deadline) {
-        std::string why = HandshakeFailure();
+        DrainMonitor();
+        std::string why = handshake_why_;
         Reset();
         return Unavailable("no reply from " + endpoint_ + " within " +
                            std::to_string(timeout.count()) + " ms" +

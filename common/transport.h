@@ -98,7 +98,8 @@ class RequestClient {
   // Sends `request` and blocks up to `timeout` for the reply envelope.
   // Unavailable on timeout (the socket is then re-created so that a late
   // reply can not be mistaken for the next one; the message names a failed
-  // handshake when one was seen, else hints at CURVE keys); Cancelled on
+  // handshake when one was seen, else hints at CURVE keys; a handshake the
+  // server refused, key not allowed or CURVE required, fails at once); Cancelled on
   // context shutdown; FailedPrecondition for unusable security settings.
   // Error replies are returned as an Envelope with `error` set.
   StatusOr<mtc::v1::Envelope> CallRaw(const google::protobuf::Message& request, Millis timeout);
@@ -110,13 +111,16 @@ class RequestClient {
 
  private:
   void Reset();
-  std::string HandshakeFailure();  // "" when the monitor saw none
+  // Reads the monitor's events into handshake_why_; true when one says the
+  // server refused the handshake for good (key not allowed, CURVE required).
+  bool DrainMonitor();
   zmq::context_t& ctx_;
   std::string endpoint_, sender_id_;
   SocketSecurity security_;
   Status status_;
   std::optional<zmq::socket_t> socket_;
   std::optional<zmq::socket_t> monitor_;
+  std::string handshake_why_;
   uint64_t next_id_ = 1;
   RejectCounter rejects_;
 };

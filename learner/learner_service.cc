@@ -59,16 +59,18 @@ LearnerService::LearnerService(zmq::context_t& ctx, LearnerServiceOptions option
 
 Status LearnerService::Bind() {
   const std::string any = "tcp://" + options_.bind_host + ":*";
+  const auto& sec = options_.security;
   pull_.emplace(ctx_, transport::Receiver::Kind::kPull, any, /*bind=*/true, "learner-pull",
-                options_.hwm);
+                options_.hwm, sec);
   MTC_RETURN_IF_ERROR(pull_->status());
-  pub_.emplace(ctx_, any, options_.hwm);
+  pub_.emplace(ctx_, any, options_.hwm, sec);
   MTC_RETURN_IF_ERROR(pub_->status());
-  router_.emplace(ctx_, any, options_.member_id, options_.hwm);
+  router_.emplace(ctx_, any, options_.member_id, options_.hwm, sec);
   MTC_RETURN_IF_ERROR(router_->status());
   endpoints_.set_transitions(pull_->endpoint());
   endpoints_.set_weights_pub(pub_->endpoint());
   endpoints_.set_weights_snapshot(router_->endpoint());
+  if (sec.curve()) endpoints_.set_curve_public_key(sec.keys.public_key);
   if (options_.publish_initial) PublishNow();
   started_ = last_metrics_time_ = transport::Clock::now();
   return Status::Ok();
@@ -89,26 +91,28 @@ void LearnerService::ServeSnapshots() {
   for (int i = 0; i < 64; ++i) {
     auto req = router_->Receive(Millis(0));
     if (!req) return;
-    ++snapshot_requests_;
-    mtc::v1::WeightsRequest wr;
-    if (req->envelope.payload_type() != wr.GetTypeName()) {
-      router_->ReplyError(*req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
-                          "the snapshot socket serves mtc.v1.WeightsRequest, not '" +
-                              req->envelope.payload_type() + "'");
-      continue;
-    }
-    Status st = transport::Unpack(req->envelope, &wr);
-    if (!st.ok()) {
-      router_->ReplyError(*req, mtc::v1::ERROR_CODE_MALFORMED, st.message());
-      continue;
-    }
-    if (!has_weights_) {
-      router_->ReplyError(*req, mtc::v1::ERROR_CODE_NOT_READY,
-                          "no policy weights published yet by " + options_.member_id);
-      continue;
-    }
-    router_->Reply(*req, weights_);
+    HandleSnapshotRequest(*req);
   }
+}
+
+void LearnerService::HandleSnapshotRequest(const transport::Request& req) {
+  ++snapshot_requests_;
+  auto reply_error = [&](mtc::v1::ErrorCode code, const std::string& message) {
+    if (router_) router_->ReplyError(req, code, message);
+  };
+  mtc::v1::WeightsRequest wr;
+  if (req.envelope.payload_type() != wr.GetTypeName()) {
+    return reply_error(mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
+                       "the snapshot socket serves mtc.v1.WeightsRequest, not '" +
+                           req.envelope.payload_type() + "'");
+  }
+  Status st = transport::Unpack(req.envelope, &wr);
+  if (!st.ok()) return reply_error(mtc::v1::ERROR_CODE_MALFORMED, st.message());
+  if (!has_weights_) {
+    return reply_error(mtc::v1::ERROR_CODE_NOT_READY,
+                       "no policy weights published yet by " + options_.member_id);
+  }
+  if (router_) router_->Reply(req, weights_);
 }
 
 int LearnerService::Drain() {
@@ -122,24 +126,29 @@ int LearnerService::Drain() {
     if (!flood_drop_ && trainer_->InsertAllowance() == 0) break;  // block: leave it queued
     auto env = pull_->Receive(Millis(0));
     if (!env) break;
-    mtc::v1::TransitionBatch batch;
-    Status st = transport::Unpack(*env, &batch);
-    if (!st.ok()) {
-      ++unpack_failures_;
-      spdlog::warn("learner: PULL frame from '{}' is not a TransitionBatch: {}", env->sender_id(),
-                   st.ToString());
-      continue;
-    }
-    st = trainer_->Insert(batch, version_, /*admit_whole=*/!flood_drop_);
-    inserted_atomic_.store(trainer_->counters().inserted_total);
-    if (!st.ok()) {
-      const auto& c = trainer_->counters();
-      if (c.rejected_batches <= 10 || c.rejected_batches % 1000 == 0) {
-        spdlog::warn("learner: rejected ({} batches so far): {}", c.rejected_batches, st.message());
-      }
-    }
+    (void)HandleTransitions(*env);
   }
   return read;
+}
+
+Status LearnerService::HandleTransitions(const mtc::v1::Envelope& env) {
+  mtc::v1::TransitionBatch batch;
+  Status st = transport::Unpack(env, &batch);
+  if (!st.ok()) {
+    ++unpack_failures_;
+    spdlog::warn("learner: PULL frame from '{}' is not a TransitionBatch: {}", env.sender_id(),
+                 st.ToString());
+    return st;
+  }
+  st = trainer_->Insert(batch, version_, /*admit_whole=*/!flood_drop_);
+  inserted_atomic_.store(trainer_->counters().inserted_total);
+  if (!st.ok()) {
+    const auto& c = trainer_->counters();
+    if (c.rejected_batches <= 10 || c.rejected_batches % 1000 == 0) {
+      spdlog::warn("learner: rejected ({} batches so far): {}", c.rejected_batches, st.message());
+    }
+  }
+  return st;
 }
 
 bool LearnerService::Step(Millis idle_wait) {

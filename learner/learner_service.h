@@ -68,6 +68,11 @@ struct LearnerServiceOptions {
   // "block" flood policy, what waits in PULL's queue ages, and a 1000-message
   // queue of 512-transition batches held ~10 s of stale data (policy lag).
   int hwm = 64;
+  // CURVE for the three sockets (common/security.h): with keys set they are
+  // CURVE servers checking the ZAP domain (kMembersDomain by default; the
+  // context needs a ZapHandler); without keys a bind_host beyond loopback
+  // needs security.allow_plain_remote.
+  transport::SocketSecurity security;
 };
 
 class LearnerService {
@@ -92,6 +97,13 @@ class LearnerService {
   // Final checkpoint (if checkpoint_dir) and policy file (if policy_out),
   // publishing the final weights as a new version.
   Status Finish();
+
+  // The two message handlers of the loop, callable directly (tests, fuzz
+  // targets): a request on the snapshot ROUTER (answered there when bound),
+  // and one PULL frame (a TransitionBatch into the replay; the Status says
+  // why a frame was refused, and is counted either way).
+  void HandleSnapshotRequest(const transport::Request& req);
+  Status HandleTransitions(const mtc::v1::Envelope& env);
 
   // Publishes the current actor as version + 1 (and serves it on snapshots).
   void PublishNow();

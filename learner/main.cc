@@ -80,6 +80,9 @@ int main(int argc, char** argv) {
   flags.Add("metrics-every-s", "10", "log metrics every S seconds");
   flags.Add("max-drain-ms", "2", "time slice for reading transitions between two updates");
   flags.Add("hwm", "64", "high-water mark (messages) of the PULL/PUB/ROUTER sockets");
+  flags.AddBool("allow-plain-remote", false,
+                "accept a --bind-host beyond loopback (standalone sockets are never CURVE; use "
+                "`serve` for authenticated remote workers)");
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::learner::LearnerServiceOptions opt;
@@ -93,6 +96,7 @@ int main(int argc, char** argv) {
   opt.job_id = flags.Get("job-id");
   opt.max_drain_ms = flags.GetDouble("max-drain-ms");
   opt.hwm = static_cast<int>(flags.GetInt("hwm"));
+  opt.security.allow_plain_remote = flags.GetBool("allow-plain-remote");
 
   auto& c = opt.config;
   std::vector<uint32_t> hidden;

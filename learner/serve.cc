@@ -20,12 +20,36 @@ namespace fs = std::filesystem;
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
+// CURVE of the learner's data sockets: the member's own key pair, the
+// server's member allow-list from the assignment plus --curve-allow-members.
+struct LearnerSecurity {
+  transport::SocketSecurity sockets;  // keys, allow_plain_remote
+  transport::AllowList extra_members;
+  transport::ZapHandler* zap = nullptr;  // set when sockets.curve()
+};
+
 Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v1::Assignment& a,
-                cluster::WorkContext& ctx) {
+                cluster::WorkContext& ctx, const LearnerSecurity& security) {
   const auto& work = a.learn();
   const auto& spec = work.spec();
   LearnerServiceOptions opt;
   opt.bind_host = bind_host;
+  opt.security = security.sockets;
+  opt.security.server_key.clear();
+  opt.security.zap_domain = transport::kMembersDomain;
+  if (security.zap != nullptr) {
+    transport::AllowList members = security.extra_members;
+    for (const auto& key : work.curve_allowed_members()) {
+      MTC_RETURN_IF_ERROR(transport::ValidateCurveKey(key, "LearnWork.curve_allowed_members"));
+      members.emplace(key, "member " + key.substr(0, 8));
+    }
+    if (members.empty()) {
+      return FailedPrecondition(
+          "this learner has CURVE keys but no member may connect to its data sockets: the "
+          "server sent no member allow-list and --curve-allow-members is not given");
+    }
+    security.zap->Allow(transport::kMembersDomain, std::move(members));
+  }
   opt.config = spec.sac();
   if (spec.checkpoint_every() > 0) opt.config.set_checkpoint_every(spec.checkpoint_every());
   if (opt.config.seed() == 0) opt.config.set_seed(spec.seed());
@@ -112,15 +136,48 @@ int ServeMain(int argc, char** argv) {
         "interface (address or name, e.g. eth0) the data sockets bind; its address is advertised "
         "to workers");
   f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
+  transport::AddCurveFlags(f, /*connects=*/true);
+  f.Add("curve-allow-members", "",
+        "file of worker public keys allowed on the data sockets, besides the server's list");
+  f.AddBool("allow-plain-remote", false,
+            "accept a --bind-host beyond loopback without CURVE (unauthenticated plain text)");
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  auto curve = transport::CurveFromFlags(f, /*connects=*/true);
+  if (!curve.ok()) {
+    std::cerr << "mtc-learner serve: " << curve.status().ToString() << "\n";
+    return 2;
+  }
+  LearnerSecurity security;
+  security.sockets = *curve;
+  security.sockets.allow_plain_remote = f.GetBool("allow-plain-remote");
+  if (!f.Get("curve-allow-members").empty()) {
+    auto list = transport::ReadAllowList(f.Get("curve-allow-members"));
+    if (!list.ok()) {
+      std::cerr << "mtc-learner serve: --curve-allow-members: " << list.status().ToString()
+                << "\n";
+      return 2;
+    }
+    security.extra_members = *list;
+  }
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
   zmq::context_t ctx;
+  std::unique_ptr<transport::ZapHandler> zap;
+  if (security.sockets.curve()) {
+    auto z = transport::ZapHandler::Start(ctx);
+    if (!z.ok()) {
+      std::cerr << "mtc-learner serve: " << z.status().ToString() << "\n";
+      return 1;
+    }
+    zap = std::move(z).value();
+    security.zap = zap.get();
+  }
   cluster::MemberOptions opt;
   opt.server = f.Get("server");
   opt.role = mtc::v1::MEMBER_ROLE_LEARNER;
   opt.member_id = f.Get("member-id");
   opt.health_file = f.Get("health-file");
+  opt.security = *curve;
   cluster::MemberAgent agent(ctx, opt);
   const std::string bind_host = f.Get("bind-host");
   auto st = agent.Run(
@@ -128,7 +185,7 @@ int ServeMain(int argc, char** argv) {
         if (!a.has_learn()) {
           return InvalidArgument("a learner cannot run assignment " + a.assignment_id());
         }
-        return RunLearn(ctx, bind_host, a, wc);
+        return RunLearn(ctx, bind_host, a, wc, security);
       },
       &g_stop);
   if (!st.ok()) {

@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "common/flags.h"
+#include "common/security.h"
 #include "server/catalog_resolver.h"
 #include "server/server.h"
 
@@ -36,6 +37,16 @@ int main(int argc, char** argv) {
             "directory of mtc-worker and mtc-learner (default: next to this binary)");
   flags.Add("heartbeat-ms", "500", "heartbeat interval asked of members");
   flags.Add("liveness", "6", "missed heartbeats before a member is declared dead");
+  mtc::transport::AddCurveFlags(flags, /*connects=*/false);
+  const char* allow_clients = std::getenv("MTC_CURVE_ALLOW_CLIENTS");
+  const char* allow_members = std::getenv("MTC_CURVE_ALLOW_MEMBERS");
+  flags.Add("curve-allow-clients", allow_clients ? allow_clients : "",
+            "file of client public keys allowed on the client API ($MTC_CURVE_ALLOW_CLIENTS)");
+  flags.Add("curve-allow-members", allow_members ? allow_members : "",
+            "file of learner/worker public keys allowed on the cluster API and learner sockets "
+            "($MTC_CURVE_ALLOW_MEMBERS)");
+  flags.AddBool("allow-plain-remote", false,
+                "accept binds beyond loopback without CURVE (unauthenticated plain text)");
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::server::ServerOptions options;
@@ -48,6 +59,47 @@ int main(int argc, char** argv) {
     std::cerr << "mtc-server: --heartbeat-ms and --liveness must be positive\n";
     return 2;
   }
+  auto curve = mtc::transport::CurveFromFlags(flags, /*connects=*/false);
+  if (!curve.ok()) {
+    std::cerr << "mtc-server: " << curve.status().ToString() << "\n";
+    return 2;
+  }
+  options.curve = *curve;
+  options.curve.allow_plain_remote = flags.GetBool("allow-plain-remote");
+  for (const char* which : {"curve-allow-clients", "curve-allow-members"}) {
+    const std::string path = flags.Get(which);
+    if (path.empty()) continue;
+    if (!options.curve.curve()) {
+      std::cerr << "mtc-server: --" << which << " needs --curve-secret (the server's key pair)\n";
+      return 2;
+    }
+    auto list = mtc::transport::ReadAllowList(path);
+    if (!list.ok()) {
+      std::cerr << "mtc-server: --" << which << ": " << list.status().ToString() << "\n";
+      return 2;
+    }
+    (std::string(which) == "curve-allow-clients" ? options.allowed_clients
+                                                 : options.allowed_members) = *list;
+  }
+  int64_t workers = flags.GetInt("local-workers");
+  int64_t learners = flags.GetInt("local-learners");
+  if (learners < 0) learners = workers > 0 ? 1 : 0;
+  // Local members of a CURVE server get a key pair of their own, made now
+  // and allowed for this run only ($MTC_HOME/curve/local-member.key).
+  std::vector<std::string> member_curve_args;
+  if (options.curve.curve() && workers + learners > 0) {
+    auto keys = mtc::transport::GenerateCurveKeyPair();
+    const std::string base = (std::filesystem::path(options.home) / "curve" / "local-member").string();
+    mtc::Status st = keys.ok() ? mtc::transport::WriteKeyFiles(base, *keys, /*overwrite=*/true)
+                               : keys.status();
+    if (!st.ok()) {
+      std::cerr << "mtc-server: local member key: " << st.ToString() << "\n";
+      return 1;
+    }
+    options.allowed_members[keys->public_key] = "local-member";
+    member_curve_args = {"--curve-secret", base + ".key", "--curve-server-key",
+                         options.curve.keys.public_key};
+  }
   std::string catalog = flags.Get("catalog");
   if (!catalog.empty()) catalog = std::filesystem::absolute(catalog).string();
   mtc::server::Server server(options, mtc::server::MakeCatalogResolver(catalog));
@@ -58,9 +110,6 @@ int main(int argc, char** argv) {
   std::cout << "{\"client\":\"" << server.client_endpoint() << "\",\"cluster\":\""
             << server.cluster_endpoint() << "\"}" << std::endl;
 
-  int64_t workers = flags.GetInt("local-workers");
-  int64_t learners = flags.GetInt("local-learners");
-  if (learners < 0) learners = workers > 0 ? 1 : 0;
   std::string bin = flags.Get("bin-dir").empty() ? SelfDir() : flags.Get("bin-dir");
   std::string log = flags.Get("log");
   for (int64_t i = 0; i < learners; ++i) {
@@ -68,6 +117,7 @@ int main(int argc, char** argv) {
                                      "--server",           server.cluster_endpoint(),
                                      "--member-id",        "local-learner-" + std::to_string(i)};
     if (!log.empty()) args.push_back("--log=" + log);
+    args.insert(args.end(), member_curve_args.begin(), member_curve_args.end());
     server.supervisor().Add("local-learner-" + std::to_string(i), args);
   }
   for (int64_t i = 0; i < workers; ++i) {
@@ -75,6 +125,7 @@ int main(int argc, char** argv) {
                                      "--server",          server.cluster_endpoint(),
                                      "--member-id",       "local-worker-" + std::to_string(i)};
     if (!log.empty()) args.push_back("--log=" + log);
+    args.insert(args.end(), member_curve_args.begin(), member_curve_args.end());
     server.supervisor().Add("local-worker-" + std::to_string(i), args);
   }
 

@@ -90,15 +90,29 @@ Status Server::Init() {
   auto store = JobStore::Open((fs::path(options_.home) / "jobs.sqlite").string());
   if (!store.ok()) return store.status();
   store_ = std::move(store).value();
-  client_ = std::make_unique<transport::RouterServer>(ctx_, options_.client_endpoint, "client-api");
+  // CURVE (common/security.h): both APIs check their own allow-list.
+  transport::SocketSecurity client_sec = options_.curve, cluster_sec = options_.curve;
+  client_sec.zap_domain = transport::kClientsDomain;
+  cluster_sec.zap_domain = transport::kMembersDomain;
+  if (options_.curve.curve()) {
+    auto zap = transport::ZapHandler::Start(ctx_);
+    if (!zap.ok()) return zap.status();
+    zap_ = std::move(zap).value();
+    zap_->Allow(transport::kClientsDomain, options_.allowed_clients);
+    zap_->Allow(transport::kMembersDomain, options_.allowed_members);
+  }
+  client_ = std::make_unique<transport::RouterServer>(ctx_, options_.client_endpoint, "client-api",
+                                                      transport::kDefaultHwm, client_sec);
   MTC_RETURN_IF_ERROR(client_->status());
-  cluster_ =
-      std::make_unique<transport::RouterServer>(ctx_, options_.cluster_endpoint, "cluster-api");
+  cluster_ = std::make_unique<transport::RouterServer>(ctx_, options_.cluster_endpoint,
+                                                       "cluster-api", transport::kDefaultHwm,
+                                                       cluster_sec);
   MTC_RETURN_IF_ERROR(cluster_->status());
   client_endpoint_ = client_->endpoint();
   cluster_endpoint_ = cluster_->endpoint();
   std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" + cluster_endpoint_ +
-                     "\",\"pid\":" + std::to_string(getpid()) + "}\n";
+                     "\",\"pid\":" + std::to_string(getpid()) +
+                     ",\"curve_server_key\":\"" + options_.curve.keys.public_key + "\"}\n";
   MTC_RETURN_IF_ERROR(WriteFileAtomic((fs::path(options_.home) / "server.json").string(), json));
   // Jobs that were running when the server stopped are queued again at the
   // front: the scheduler resumes them (train from the last checkpoint, eval
@@ -868,6 +882,7 @@ void Server::ScheduleTrain() {
       auto* learn = a.mutable_learn();
       *learn->mutable_spec() = spec;
       learn->set_artifact_dir(ArtifactDir(run_->job_id));
+      for (const auto& [key, name] : options_.allowed_members) learn->add_curve_allowed_members(key);
       if (spec.max_wall_s() > 0)
         learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
       if (auto ckpt = store_->GetArtifact(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {

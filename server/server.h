@@ -47,19 +47,34 @@ struct ServerOptions {
   uint32_t liveness = 6;              // missed intervals before a member is dead
   uint32_t max_learner_restarts = 3;  // per job, then the job fails
   uint32_t max_task_attempts = 3;     // per eval task / worker failures per train job x workers
+  // CURVE (common/security.h): with curve.keys set both APIs are CURVE
+  // servers; a client's key must be in allowed_clients, a member's in
+  // allowed_members (which learners also apply to their data sockets).
+  // Without keys, a bind beyond loopback needs curve.allow_plain_remote.
+  transport::SocketSecurity curve;
+  transport::AllowList allowed_clients, allowed_members;
 };
 
 class Server {
  public:
   Server(ServerOptions options, ScenarioResolver resolver);
   // Opens the store (MTC_HOME/jobs.sqlite), binds both sockets, writes
-  // MTC_HOME/server.json with the bound endpoints, and restores active jobs.
+  // MTC_HOME/server.json with the bound endpoints (and the CURVE public key),
+  // and restores active jobs. FailedPrecondition when the security policy
+  // refuses a bind.
   Status Init();
   // Serves until *stop is true.
   void Run(const std::atomic<bool>* stop);
   // One iteration: waits up to `timeout` for requests, handles them, then
   // expires dead members and schedules.
   void RunOnce(std::chrono::milliseconds timeout);
+
+  // Handles one decoded request as if it had arrived on the client API
+  // (cluster = false) or the cluster API; the reply goes to req.identity.
+  // For tests and fuzz targets; same thread rules as RunOnce.
+  void Dispatch(bool cluster, const transport::Request& req) {
+    cluster ? HandleCluster(req) : HandleClient(req);
+  }
 
   const std::string& client_endpoint() const { return client_endpoint_; }
   const std::string& cluster_endpoint() const { return cluster_endpoint_; }
@@ -150,6 +165,7 @@ class Server {
   ServerOptions options_;
   ScenarioResolver resolver_;
   zmq::context_t ctx_;
+  std::unique_ptr<transport::ZapHandler> zap_;  // with CURVE; outlives the sockets
   std::unique_ptr<transport::RouterServer> client_;
   std::unique_ptr<transport::RouterServer> cluster_;
   std::string client_endpoint_, cluster_endpoint_;

@@ -50,7 +50,8 @@ mtc::v1::WorkerProgress Progress(const std::string& member, const std::string& j
   return p;
 }
 
-Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx) {
+Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx,
+                const transport::SocketSecurity& security) {
   const auto& work = a.train();
   const auto& spec = work.spec();
   TrainConfig c;
@@ -64,6 +65,12 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
   c.transitions_endpoint = work.learner().transitions();
   c.weights_pub_endpoint = work.learner().weights_pub();
   c.weights_snapshot_endpoint = work.learner().weights_snapshot();
+  c.learner_security.keys = security.keys;
+  c.learner_security.server_key = work.learner().curve_public_key();
+  if (!c.learner_security.server_key.empty() && !security.curve()) {
+    return FailedPrecondition("the learner at " + c.transitions_endpoint +
+                              " requires CURVE and this worker has no key pair (--curve-secret)");
+  }
   if (spec.episode_steps() > 0) c.episode_steps = static_cast<int>(spec.episode_steps());
   c.seed = work.seed();
   c.worker_id = ctx.member_id();
@@ -179,18 +186,19 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
 }
 
 Status Serve(const std::string& server, const std::string& member_id, const std::atomic<bool>* stop,
-             const std::string& health_file) {
+             const std::string& health_file, const transport::SocketSecurity& security) {
   zmq::context_t ctx;
   cluster::MemberOptions opt;
   opt.server = server;
   opt.role = mtc::v1::MEMBER_ROLE_WORKER;
   opt.member_id = member_id;
   opt.health_file = health_file;
+  opt.security = security;
   cluster::MemberAgent agent(ctx, opt);
   LibsumoSimulator sim;
   return agent.Run(
       [&](const mtc::v1::Assignment& a, cluster::WorkContext& wc) -> Status {
-        if (a.has_train()) return RunTrain(&sim, a, wc);
+        if (a.has_train()) return RunTrain(&sim, a, wc, security);
         if (a.has_eval()) return RunEval(&sim, a, wc);
         return InvalidArgument("a worker cannot run assignment " + a.assignment_id());
       },
@@ -204,10 +212,16 @@ int ServeMain(int argc, char** argv) {
   f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
   f.Add("member-id", "", "member id (default host:pid:worker)");
   f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
+  transport::AddCurveFlags(f, /*connects=*/true);
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  auto curve = transport::CurveFromFlags(f, /*connects=*/true);
+  if (!curve.ok()) {
+    std::cerr << "mtc-worker serve: " << curve.status().ToString() << "\n";
+    return 2;
+  }
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
-  Status st = Serve(f.Get("server"), f.Get("member-id"), &g_stop, f.Get("health-file"));
+  Status st = Serve(f.Get("server"), f.Get("member-id"), &g_stop, f.Get("health-file"), *curve);
   if (!st.ok()) {
     std::cerr << "mtc-worker serve: " << st.ToString() << "\n";
     return 1;

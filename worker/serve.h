@@ -12,6 +12,7 @@
 #include <atomic>
 #include <string>
 
+#include "common/security.h"
 #include "common/status.h"
 #include "mtc/v1/jobs.pb.h"
 #include "worker/env.h"
@@ -25,8 +26,10 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& proto);
 // Registers with the server at `server` and runs assignments until *stop.
 // Blocking; one per process (it owns the process's libsumo simulation).
 // `health_file`: see cluster::MemberOptions::health_file (empty: none).
+// `security`: this member's CURVE keys and the server's public key (also
+// used towards learners that advertise a CURVE key).
 Status Serve(const std::string& server, const std::string& member_id, const std::atomic<bool>* stop,
-             const std::string& health_file = "");
+             const std::string& health_file = "", const transport::SocketSecurity& security = {});
 
 // Entry point; argv[1] is "serve". Returns the exit code.
 int ServeMain(int argc, char** argv);

@@ -20,6 +20,18 @@ using Clock = std::chrono::steady_clock;
 using Millis = std::chrono::milliseconds;
 }  // namespace
 
+StatusOr<std::shared_ptr<const nn::Policy>> AcceptPolicyWeights(const mtc::v1::PolicyWeights& w,
+                                                                int obs_dim) {
+  if (static_cast<int>(w.obs_dim()) != obs_dim || w.act_dim() != 1) {
+    return InvalidArgument("obs_dim/act_dim " + std::to_string(w.obs_dim()) + "/" +
+                           std::to_string(w.act_dim()) + ", want " + std::to_string(obs_dim) +
+                           "/1");
+  }
+  auto p = nn::Policy::FromWeights(w);
+  if (!p.ok()) return p.status();
+  return std::make_shared<const nn::Policy>(std::move(*p));
+}
+
 // Owns the sockets and runs on its own thread; talks to the simulation thread
 // through `mu` (queue, newest policy, counters) and `new_policy`.
 struct TrainLoop::Link {
@@ -44,20 +56,13 @@ struct TrainLoop::Link {
       ++stats.weights_rejected_stale;
       return;
     }
-    const int obs_dim = cfg.env.observation.dim();
     std::string why;
-    if (static_cast<int>(w.obs_dim()) != obs_dim || w.act_dim() != 1) {
-      why = "obs_dim/act_dim " + std::to_string(w.obs_dim()) + "/" + std::to_string(w.act_dim()) +
-            ", want " + std::to_string(obs_dim) + "/1";
-    }
     std::shared_ptr<const nn::Policy> policy;
-    if (why.empty()) {
-      auto p = nn::Policy::FromWeights(w);
-      if (p.ok()) {
-        policy = std::make_shared<const nn::Policy>(std::move(*p));
-      } else {
-        why = p.status().message();
-      }
+    auto accepted = AcceptPolicyWeights(w, cfg.env.observation.dim());
+    if (accepted.ok()) {
+      policy = std::move(accepted).value();
+    } else {
+      why = accepted.status().message();
     }
     std::lock_guard<std::mutex> l(mu);
     if (!policy) {
@@ -85,11 +90,13 @@ struct TrainLoop::Link {
   }
 
   void Main() {
+    const auto& sec = cfg.learner_security;
     transport::Receiver sub(ctx, transport::Receiver::Kind::kSubscribe, cfg.weights_pub_endpoint,
-                            false, "weights-sub");
+                            false, "weights-sub", transport::kDefaultHwm, sec);
     transport::Pusher push(ctx, cfg.transitions_endpoint, false,
-                           transport::OverflowPolicy::kDropAndCount, cfg.push_hwm);
-    transport::RequestClient snapshot(ctx, cfg.weights_snapshot_endpoint, cfg.worker_id);
+                           transport::OverflowPolicy::kDropAndCount, cfg.push_hwm, Millis(1000),
+                           sec);
+    transport::RequestClient snapshot(ctx, cfg.weights_snapshot_endpoint, cfg.worker_id, sec);
     if (!sub.status().ok()) spdlog::error("weights PUB: {}", sub.status().ToString());
     if (!push.status().ok()) spdlog::error("transitions PUSH: {}", push.status().ToString());
     auto last_weights = Clock::now();

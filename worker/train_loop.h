@@ -17,10 +17,14 @@
 
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include "common/security.h"
 #include "common/status.h"
+#include "mtc/v1/policy.pb.h"
+#include "nn/policy.h"
 #include "worker/env.h"
 #include "worker/scenario.h"
 #include "worker/simulator.h"
@@ -33,6 +37,9 @@ struct TrainConfig {
   std::string transitions_endpoint;          // learner PULL
   std::string weights_pub_endpoint;          // learner PUB
   std::string weights_snapshot_endpoint;     // learner ROUTER
+  // CURVE towards the learner: this worker's keys and the learner's public
+  // key (LearnerEndpoints.curve_public_key); empty: plain text.
+  transport::SocketSecurity learner_security;
   int episode_steps = 1000;
   int64_t max_episodes = -1;  // <0: no limit
   double max_wall_s = -1;     // <0: no limit
@@ -47,6 +54,12 @@ struct TrainConfig {
   int shutdown_grace_ms = 300;  // for ZeroMQ to flush the last batches at exit
   EnvConfig env;
 };
+
+// The worker's check of PolicyWeights from the learner (PUB or snapshot):
+// dimensions against this worker's observation size and act_dim 1, then
+// nn::Policy::FromWeights. InvalidArgument with the reason.
+StatusOr<std::shared_ptr<const nn::Policy>> AcceptPolicyWeights(const mtc::v1::PolicyWeights& w,
+                                                                int obs_dim);
 
 struct TrainStats {
   uint64_t episodes = 0, failed_episodes = 0, env_steps = 0, transitions = 0;
