@@ -52,6 +52,9 @@ services:
       - mtc-server
       - --client-bind=tcp://0.0.0.0:7700
       - --cluster-bind=tcp://0.0.0.0:7701
+      # Plain text on the pod/container network until the CURVE key flags are wired
+      # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
+      - --allow-plain-remote
       - --catalog=/var/lib/mtc/catalog
     ports:
       - "127.0.0.1:${MTC_CLIENT_PORT:-7700}:7700"
@@ -74,6 +77,9 @@ services:
       # Binds its data sockets on the container's interface and advertises
       # that address to workers.
       - --bind-host=eth0
+      # Plain text on the pod/container network until the CURVE key flags are wired
+      # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
+      - --allow-plain-remote
       - --health-file=/tmp/mtc-health
     healthcheck: &member-health
       # The server answered this member's heartbeat in the last 20 s.

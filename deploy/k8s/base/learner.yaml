@@ -28,6 +28,9 @@ spec:
             - serve
             - --server=tcp://mtc-server:7701
             - --bind-host=$(POD_IP)
+            # Plain text on the pod/container network until the CURVE key flags are wired
+            # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
+            - --allow-plain-remote
             - --health-file=$(MTC_HEALTH_FILE)
           env:
             - name: POD_IP

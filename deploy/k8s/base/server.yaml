@@ -56,6 +56,9 @@ spec:
           args:
             - --client-bind=tcp://0.0.0.0:7700
             - --cluster-bind=tcp://0.0.0.0:7701
+            # Plain text on the pod/container network until the CURVE key flags are wired
+            # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
+            - --allow-plain-remote
             - --catalog=/var/lib/mtc/catalog
           ports:
             - name: client
