@@ -7,6 +7,7 @@
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <iostream>
 #include <memory>
 #include <sstream>
@@ -39,6 +40,20 @@ void AddEnvFlags(Flags* f) {
   f->Add("gamma", "5", "reward weight of waiting");
   f->Add("wait-low", "20", "W_l (s)");
   f->Add("wait-high", "30", "W_h (s)");
+  f->Add("hv-speed-mode", "7",
+         "SUMO speed mode of HVs under NoTL/RL rules (upstream: 7; 39 also drops right of way "
+         "inside the junction)");
+  f->Add("rv-speed-mode", "39", "SUMO speed mode of RVs under NoTL/RL rules (upstream: 39)");
+}
+
+// A SUMO speed mode flag: bits 0..6, else exit 2 naming the flag.
+int SpeedModeFlag(const Flags& f, const std::string& name) {
+  const int64_t v = f.GetInt(name);
+  if (v < 0 || v > 127) {
+    std::cerr << "--" << name << ": a SUMO speed mode is 0..127, got " << v << "\n";
+    std::exit(2);
+  }
+  return static_cast<int>(v);
 }
 
 mtc::worker::EnvConfig EnvConfigFromFlags(const Flags& f) {
@@ -53,6 +68,8 @@ mtc::worker::EnvConfig EnvConfigFromFlags(const Flags& f) {
   c.reward.gamma = f.GetDouble("gamma");
   c.reward.wait_low_s = f.GetDouble("wait-low");
   c.reward.wait_high_s = f.GetDouble("wait-high");
+  c.hv_speed_mode = SpeedModeFlag(f, "hv-speed-mode");
+  c.rv_speed_mode = SpeedModeFlag(f, "rv-speed-mode");
   return c;
 }
 
@@ -73,6 +90,7 @@ int Rollout(int argc, char** argv) {
     std::cerr << "mtc-worker rollout: --scenario is required\n";
     return 2;
   }
+  const mtc::worker::EnvConfig env_config = EnvConfigFromFlags(f);  // usage errors first
   auto scenario = mtc::worker::LoadScenarioDir(f.Get("scenario"));
   if (!scenario.ok()) {
     std::cerr << "mtc-worker rollout: " << scenario.status().ToString() << "\n";
@@ -98,7 +116,7 @@ int Rollout(int argc, char** argv) {
   }
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
-      mtc::worker::RunEvalEpisode(&sim, EnvConfigFromFlags(f), *scenario, req, actions.get());
+      mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
   std::string json;
   google::protobuf::util::JsonPrintOptions opts;
   opts.always_print_primitive_fields = true;
