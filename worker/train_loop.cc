@@ -257,20 +257,26 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
       if (batch.reward_size() >= config_.batch_transitions) enqueue(&batch, episode_id, sid);
     }
     enqueue(&batch, episode_id, sid);
-    std::lock_guard<std::mutex> l(link.mu);
-    link.stats.env_steps += env.steps();
-    if (st.ok()) {
-      consecutive_failures = 0;
-      ++link.stats.episodes;
-      link.stats.last_episode_return = env.sums().return_sum;
-      link.stats.collisions += static_cast<uint32_t>(env.sums().collisions);
-      link.stats.last_episode_collisions = static_cast<uint32_t>(env.sums().collisions);
-    } else {
-      ++link.stats.failed_episodes;
-      link.stats.last_error = st.message();
+    {
+      std::lock_guard<std::mutex> l(link.mu);
+      link.stats.env_steps += env.steps();
+      if (st.ok()) {
+        consecutive_failures = 0;
+        ++link.stats.episodes;
+        link.stats.last_episode_return = env.sums().return_sum;
+        link.stats.collisions += static_cast<uint32_t>(env.sums().collisions);
+        link.stats.last_episode_collisions = static_cast<uint32_t>(env.sums().collisions);
+      } else {
+        ++link.stats.failed_episodes;
+        link.stats.last_error = st.message();
+        ++consecutive_failures;
+      }
+    }
+    if (!st.ok()) {
       spdlog::warn("worker {}: episode {} on {} failed: {}", config_.worker_id, episode_id, sid,
                    st.message());
-      if (++consecutive_failures >= kMaxConsecutiveFailures) {
+      // Not under link.mu: finish() joins the link thread, which takes it.
+      if (consecutive_failures >= kMaxConsecutiveFailures) {
         env.Close();
         return finish(Status(st.code(), std::to_string(consecutive_failures) +
                                             " episodes failed in a row; last on " + sid + ": " +

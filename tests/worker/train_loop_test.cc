@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <filesystem>
 #include <set>
 #include <thread>
 
@@ -268,6 +269,58 @@ TEST_F(TrainLoopTest, LearnerComesBackOnItsEndpointsAndTheWorkerResumes) {
     EXPECT_EQ(b.worker_id(), "w-test");
     EXPECT_GE(b.policy_version(), 5u);
   }
+}
+
+TEST_F(TrainLoopTest, SumoErrorsMidEpisodeAreCountedUntilTooManyInARow) {
+  // Routes naming an unknown edge for a vehicle that SUMO reads only after
+  // the start (routes are read incrementally): every episode fails mid-way.
+  testing::TempDir broken;
+  std::filesystem::copy(dir_->path() / "cross.net.xml", broken.path() / "cross.net.xml");
+  testing::WriteText(broken.path() / "cross.rou.xml", R"(<routes>
+  <flow id="ns" begin="0" end="400" vehsPerHour="600" from="NC" to="CS"/>
+  <vehicle id="late" depart="250"><route edges="SC CN"/></vehicle>
+  <vehicle id="ghost" depart="300"><route edges="NC nowhere"/></vehicle>
+</routes>)");
+  auto bad = LoadScenarioDir(broken.path().string());
+  ASSERT_TRUE(bad.ok()) << bad.status().ToString();
+  FakeLearner learner;
+  learner.current = Weights(1);
+  TrainConfig c = Config(learner);
+  c.scenarios = {*bad};
+  c.episode_steps = 400;
+  for (const int64_t episodes : {3, 8}) {
+    c.max_episodes = episodes;
+    TrainLoop loop(&sim_, c);
+    Status result;
+    std::atomic<bool> done{false};
+    std::thread worker([&] {
+      result = loop.Run(nullptr);
+      done = true;
+    });
+    const auto deadline = std::chrono::steady_clock::now() + 60s;
+    while (!done && std::chrono::steady_clock::now() < deadline) learner.Serve(20ms);
+    ASSERT_TRUE(done) << "TrainLoop::Run did not return";
+    worker.join();
+    const TrainStats s = loop.stats();
+    EXPECT_EQ(s.episodes, 0u);
+    EXPECT_NE(s.last_error.find("nowhere"), std::string::npos) << s.last_error;
+    EXPECT_GT(s.env_steps, 10 * s.failed_episodes);  // mid-episode, not at the start
+    if (episodes == 3) {
+      // Failures are counted and the next episode runs.
+      EXPECT_TRUE(result.ok()) << result.ToString();
+      EXPECT_EQ(s.failed_episodes, 3u);
+    } else {
+      // Five in a row end the loop with the last error (and no deadlock).
+      EXPECT_EQ(s.failed_episodes, 5u);
+      EXPECT_NE(result.message().find("5 episodes failed in a row"), std::string::npos)
+          << result.ToString();
+    }
+  }
+  // Transitions up to each error were sent, one episode id per attempt.
+  learner.Serve(200ms);
+  std::set<uint64_t> ids;
+  for (const auto& b : learner.batches) ids.insert(b.episode_id());
+  EXPECT_EQ(ids, (std::set<uint64_t>{1, 2, 3, 4, 5}));
 }
 
 TEST_F(TrainLoopTest, NoLearnerNoWeightsNoEpisodes) {
