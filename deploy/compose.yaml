@@ -22,9 +22,17 @@
 # (MTC_CLIENT_PORT, default 7700); the cluster API and the learner's data
 # sockets stay on the compose network.
 #
-# CURVE keys: the volume mtc-keys is mounted read-only at /etc/mtc/keys in
-# every role. KEYS-TODO(issue 7): the key flags are wired once `mtc keygen`
-# and the key-file flags have landed.
+# CURVE keys (every TCP endpoint beyond loopback is authenticated): the
+# one-shot keygen service writes key pairs and allow-lists to the volume
+# mtc-keys (kept when present), mounted read-only at /etc/mtc/keys in every
+# role: server.key (the server), member.key (learner and workers, one pair
+# for all replicas), probe.key (the server's healthcheck), client.key (the
+# host's `mtc`), members.allow, clients.allow. A client on the host copies
+# client.key and server.pub out of the volume and passes them:
+#   podman run --rm -v mtc_mtc-keys:/k:ro localhost/mtc cat /k/client.key > client.key
+#   mtc list --server tcp://127.0.0.1:7700 --curve-secret client.key --curve-server-key server.pub
+# (or MTC_CURVE_SECRET / MTC_CURVE_SERVER_KEY). To allow more clients, append
+# their .pub lines to clients.allow and restart the server.
 
 x-mtc: &mtc
   image: ${MTC_IMAGE:-localhost/mtc:latest}
@@ -36,6 +44,21 @@ x-mtc: &mtc
   restart: unless-stopped
 
 services:
+  # One-shot: CURVE key pairs and allow-lists on mtc-keys (kept when present).
+  keygen:
+    <<: *mtc
+    restart: "no"
+    volumes:
+      - mtc-keys:/etc/mtc/keys
+    command:
+      - sh
+      - -c
+      - >-
+        cd /etc/mtc/keys || exit 1; test -f server.key || {
+        mtc keygen --out server && mtc keygen --out member &&
+        mtc keygen --out probe && mtc keygen --out client &&
+        cat member.pub > members.allow && cat probe.pub client.pub > clients.allow; }
+
   # One-shot: the scenario catalog on the volume (skipped when present).
   catalog:
     <<: *mtc
@@ -48,13 +71,15 @@ services:
 
   server:
     <<: *mtc
+    # Starts with keygen; restarts until the key files are there.
+    depends_on: [keygen]
     command:
       - mtc-server
       - --client-bind=tcp://0.0.0.0:7700
       - --cluster-bind=tcp://0.0.0.0:7701
-      # Plain text on the pod/container network until the CURVE key flags are wired
-      # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
-      - --allow-plain-remote
+      - --curve-secret=/etc/mtc/keys/server.key
+      - --curve-allow-clients=/etc/mtc/keys/clients.allow
+      - --curve-allow-members=/etc/mtc/keys/members.allow
       - --catalog=/var/lib/mtc/catalog
     ports:
       - "127.0.0.1:${MTC_CLIENT_PORT:-7700}:7700"
@@ -63,6 +88,7 @@ services:
       # i.e. CMD-SHELL: podman-compose 1.0.3 mis-quotes the CMD list form and
       # pops the list's first item in place, which breaks replicas.)
       test: mtc list --server tcp://127.0.0.1:7700 --limit 1
+        --curve-secret /etc/mtc/keys/probe.key --curve-server-key /etc/mtc/keys/server.pub
       interval: 10s
       timeout: 12s
       retries: 3
@@ -74,12 +100,11 @@ services:
       - mtc-learner
       - serve
       - --server=tcp://server:7701
+      - --curve-secret=/etc/mtc/keys/member.key
+      - --curve-server-key=/etc/mtc/keys/server.pub
       # Binds its data sockets on the container's interface and advertises
       # that address to workers.
       - --bind-host=eth0
-      # Plain text on the pod/container network until the CURVE key flags are wired
-      # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
-      - --allow-plain-remote
       - --health-file=/tmp/mtc-health
     healthcheck: &member-health
       # The server answered this member's heartbeat in the last 20 s.
@@ -95,6 +120,8 @@ services:
       - mtc-worker
       - serve
       - --server=tcp://server:7701
+      - --curve-secret=/etc/mtc/keys/member.key
+      - --curve-server-key=/etc/mtc/keys/server.pub
       - --health-file=/tmp/mtc-health
     healthcheck: *member-health
     deploy:

@@ -9,7 +9,8 @@
 #      and two mtc-worker serve, each its own container on one volume; from
 #      the host, `mtc` submits a tiny training job and an evaluation job of
 #      its policy against NoTL and TL, and fetches the results;
-#   3. compose (deploy/compose.yaml, podman-compose): the stack with two
+#   3. compose (deploy/compose.yaml, podman-compose): CURVE keys made by its
+#      keygen service (a client without one is refused), the stack with two
 #      workers, then scaled to three; the third registers by itself and runs
 #      tasks of an evaluation job (shown from its log and the job's results).
 #
@@ -117,12 +118,24 @@ MTC_WORKERS=2 compose up -d >"$work/compose-up.log" 2>&1 || { cat "$work/compose
 podman wait "${project}_catalog_1" >/dev/null 2>&1 || true
 [ "$(podman inspect "${project}_catalog_1" --format '{{.State.ExitCode}}')" = "0" ] ||
   { podman logs "${project}_catalog_1" >&2; fail "compose catalog service"; }
+podman wait "${project}_keygen_1" >/dev/null 2>&1 || true
+[ "$(podman inspect "${project}_keygen_1" --format '{{.State.ExitCode}}')" = "0" ] ||
+  { podman logs "${project}_keygen_1" >&2; fail "compose keygen service"; }
+# The host's client: client.key and server.pub from the key volume.
+for f in client.key server.pub; do
+  podman run --rm -v "${project}_mtc-keys:/k:ro" "$MTC_IMAGE" cat "/k/$f" >"$work/$f"
+done
+chmod 600 "$work/client.key"
 export MTC_SERVER="tcp://127.0.0.1:$compose_port"
+if env -u MTC_CURVE_SECRET "$bin/mtc" list >/dev/null 2>"$work/nokey.err"; then
+  fail "a client without a key was served by the compose server"
+fi
+export MTC_CURVE_SECRET="$work/client.key" MTC_CURVE_SERVER_KEY="$work/server.pub"
 registered() { podman logs "${project}_server_1" 2>&1 | grep -c 'registered (' || true; }
 for _ in $(seq 1 150); do [ "$(registered)" -ge 3 ] && break; sleep 0.2; done
 [ "$(registered)" -ge 3 ] || { podman logs "${project}_server_1" >&2; fail "compose members did not register"; }
 "$bin/mtc" list >/dev/null || fail "client API through the published port $compose_port"
-log "compose stack up (server, learner, 2 workers) in $(elapsed "$t") s"
+log "compose stack up (keys, server, learner, 2 workers; CURVE) in $(elapsed "$t") s; without a key: $(head -1 "$work/nokey.err")"
 t=$(date +%s)
 # podman-compose 1.0.3 ignores --scale (it reads deploy.replicas): give both.
 MTC_WORKERS=3 compose up -d --scale worker=3 worker >"$work/compose-scale.log" 2>&1 || true

@@ -19,7 +19,6 @@
 #   cat keys/member.pub > keys/members.allow
 #   cat keys/probe.pub ~/.mtc/alice.pub > keys/clients.allow
 #   kubectl -n mtc create secret generic mtc-curve-keys --from-file=keys/
-# KEYS-TODO(issue 7): the key flags are passed once they have landed.
 namespace: mtc
 commonLabels:
   app.kubernetes.io/part-of: mtc

@@ -27,10 +27,9 @@ spec:
           args:
             - serve
             - --server=tcp://mtc-server:7701
+            - --curve-secret=/etc/mtc/keys/member.key
+            - --curve-server-key=/etc/mtc/keys/server.pub
             - --bind-host=$(POD_IP)
-            # Plain text on the pod/container network until the CURVE key flags are wired
-            # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
-            - --allow-plain-remote
             - --health-file=$(MTC_HEALTH_FILE)
           env:
             - name: POD_IP
@@ -77,9 +76,9 @@ spec:
             claimName: mtc-home
         - name: tmp
           emptyDir: {}
-        # KEYS-TODO(issue 7): CURVE key files (see kustomization.yaml).
+        # CURVE key files (see kustomization.yaml). 0440 with fsGroup: the
+        # mtc user reads them through its group.
         - name: curve-keys
           secret:
             secretName: mtc-curve-keys
-            optional: true
             defaultMode: 0440

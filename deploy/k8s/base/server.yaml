@@ -56,9 +56,9 @@ spec:
           args:
             - --client-bind=tcp://0.0.0.0:7700
             - --cluster-bind=tcp://0.0.0.0:7701
-            # Plain text on the pod/container network until the CURVE key flags are wired
-            # (KEYS-TODO above): binds beyond loopback without keys are refused otherwise.
-            - --allow-plain-remote
+            - --curve-secret=/etc/mtc/keys/server.key
+            - --curve-allow-clients=/etc/mtc/keys/clients.allow
+            - --curve-allow-members=/etc/mtc/keys/members.allow
             - --catalog=/var/lib/mtc/catalog
           ports:
             - name: client
@@ -74,12 +74,16 @@ spec:
           # A real request on the client API (lists at most one job).
           readinessProbe:
             exec:
-              command: [mtc, list, --server=tcp://127.0.0.1:7700, --limit=1]
+              command: [mtc, list, --server=tcp://127.0.0.1:7700, --limit=1,
+                      --curve-secret=/etc/mtc/keys/probe.key,
+                      --curve-server-key=/etc/mtc/keys/server.pub]
             periodSeconds: 10
             timeoutSeconds: 12
           livenessProbe:
             exec:
-              command: [mtc, list, --server=tcp://127.0.0.1:7700, --limit=1]
+              command: [mtc, list, --server=tcp://127.0.0.1:7700, --limit=1,
+                      --curve-secret=/etc/mtc/keys/probe.key,
+                      --curve-server-key=/etc/mtc/keys/server.pub]
             initialDelaySeconds: 20
             periodSeconds: 20
             timeoutSeconds: 12
@@ -95,9 +99,9 @@ spec:
         - name: home
           persistentVolumeClaim:
             claimName: mtc-home
-        # KEYS-TODO(issue 7): CURVE key files (see kustomization.yaml).
+        # CURVE key files (see kustomization.yaml). 0440 with fsGroup: the
+        # mtc user reads them through its group.
         - name: curve-keys
           secret:
             secretName: mtc-curve-keys
-            optional: true
             defaultMode: 0440

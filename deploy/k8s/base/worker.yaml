@@ -29,6 +29,8 @@ spec:
           args:
             - serve
             - --server=tcp://mtc-server:7701
+            - --curve-secret=/etc/mtc/keys/member.key
+            - --curve-server-key=/etc/mtc/keys/server.pub
             - --health-file=$(MTC_HEALTH_FILE)
           env:
             - name: MTC_HEALTH_FILE
@@ -68,9 +70,9 @@ spec:
             claimName: mtc-home
         - name: tmp
           emptyDir: {}
-        # KEYS-TODO(issue 7): CURVE key files (see kustomization.yaml).
+        # CURVE key files (see kustomization.yaml). 0440 with fsGroup: the
+        # mtc user reads them through its group.
         - name: curve-keys
           secret:
             secretName: mtc-curve-keys
-            optional: true
             defaultMode: 0440
