@@ -156,11 +156,11 @@ podman logs "$w3" 2>&1 | grep "assignment" >&2
 # Training across the compose network: the learner's data sockets on its
 # eth0 address, three workers streaming to it.
 t=$(date +%s)
-train=$("$bin/mtc" submit train --name compose-train --split train --max-updates 200 \
+train=$("$bin/mtc" submit train --name compose-train --split train --max-wall-s 15 \
   --episode-steps 150 --batch-size 64 --hidden 32,32 --workers 3)
 "$bin/mtc" watch "$train" >"$work/train3.watch" || { cat "$work/train3.watch" >&2; fail "train job on compose"; }
 ready=$("$bin/mtc" events "$train" | grep -o 'learner [^ ]* ready at [^,"]*' | head -1)
-log "train job $train on compose (3 workers) succeeded in $(elapsed "$t") s; $ready"
+log "train job $train on compose (3 workers, 15 s) succeeded in $(elapsed "$t") s; $ready; $(tail -1 "$work/train3.watch")"
 podman logs "$w3" 2>&1 | grep -q "starting assignment .* of $train" || fail "the third worker did not train"
 # The compose healthchecks, run once by hand (podman runs them from systemd
 # timers, which this host lacks).
