@@ -49,6 +49,7 @@ services:
     <<: *mtc
     restart: "no"
     volumes:
+      - mtc-home:/var/lib/mtc
       - mtc-keys:/etc/mtc/keys
     command:
       - sh

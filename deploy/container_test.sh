@@ -40,6 +40,8 @@ cleanup() {
   podman rm -f -t 2 "$tag-server" "$tag-learner" "$tag-worker-1" "$tag-worker-2" >/dev/null 2>&1 || true
   podman volume rm -f "$tag-home" >/dev/null 2>&1 || true
   [ -z "${compose_port:-}" ] || compose down -v >/dev/null 2>&1 || true
+  # podman-compose 1.0.3 leaves the named volumes and the network behind.
+  podman volume rm -f "${project}_mtc-home" "${project}_mtc-keys" >/dev/null 2>&1 || true
   podman network rm -f "${project}_default" >/dev/null 2>&1 || true
 }
 trap cleanup EXIT
