@@ -62,6 +62,7 @@ void WriteCatalog(const fs::path& dir) {
 struct FakeMember {
   std::atomic<bool> stop{false};
   std::atomic<int> tasks_run{0};
+  std::atomic<int> trainings_started{0};
   zmq::context_t ctx;
   std::unique_ptr<mtc::cluster::MemberAgent> agent;
   std::thread thread;
@@ -111,6 +112,7 @@ mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
   if (a.has_train()) {
     EXPECT_FALSE(a.train().learner().transitions().empty());
     EXPECT_GT(a.train().scenario_dirs_size(), 0);
+    ++self->trainings_started;
     uint64_t steps = 0;
     while (!ctx.cancelled()) {
       std::this_thread::sleep_for(20ms);
@@ -377,10 +379,14 @@ TEST_F(ServerTest, CancelMidRun) {
   mtc::v1::SubmitJob s;
   s.mutable_train()->set_max_updates(1000000);
   std::string id = Submit(s);
+  // Cancel once the learner made progress and the worker is training (under
+  // load the worker can get its assignment well after the first updates).
   auto deadline = std::chrono::steady_clock::now() + 10s;
-  while (Get(id).progress() == 0 && std::chrono::steady_clock::now() < deadline) {
+  while ((Get(id).progress() == 0 || w->trainings_started == 0) &&
+         std::chrono::steady_clock::now() < deadline) {
     std::this_thread::sleep_for(20ms);
   }
+  ASSERT_EQ(w->trainings_started, 1);
   EXPECT_EQ(Get(id).state(), mtc::v1::JOB_STATE_RUNNING);
   mtc::v1::CancelJob c;
   c.set_job_id(id);
