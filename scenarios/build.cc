@@ -31,7 +31,7 @@ namespace {
 namespace fs = std::filesystem;
 
 // Bump when the pipeline changes what it writes: every topology rebuilds.
-constexpr const char* kPipelineVersion = "mtc-scenarios pipeline 4";
+constexpr const char* kPipelineVersion = "mtc-scenarios pipeline 5";
 constexpr const char* kNetFile = "net.net.xml";
 constexpr const char* kTopologyFile = "topology.json";
 constexpr const char* kScenarioFile = "scenario.json";

@@ -67,6 +67,8 @@ StatusOr<DemandResult> GenerateDemand(const SumoTools& tools, const std::string&
                                       Fixed(options.end_s, 1),
                                       "--seed",
                                       std::to_string(options.seed),
+                                      "--min-distance",
+                                      Fixed(options.min_trip_distance_m, 1),
                                       "--vclass",
                                       "passenger",
                                       "--trip-attributes",

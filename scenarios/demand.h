@@ -1,6 +1,7 @@
 // Demand: routes from fringe edges at a fixed flow (veh/h) for one hour,
-// with randomTrips.py (--fringe-factor max) and duarouter, and a check that
-// the realized demand is within tolerance of the level asked.
+// with randomTrips.py (--fringe-factor max, origin and destination on
+// different arms) and duarouter, and a check that the realized demand is
+// within tolerance of the level asked.
 #pragma once
 
 #include <cstdint>
@@ -17,7 +18,13 @@ struct DemandOptions {
   double begin_s = 0;
   double end_s = 3600;
   double tolerance = 0.05;  // |realized - asked| / asked
-  double timeout_s = 300;   // per tool run
+  // randomTrips --min-distance: a trip's origin and destination fringe nodes
+  // are at least this far apart, so that no trip leaves by the arm it came in
+  // on (a two-way arm ends in one node; a divided arm's carriageways end a
+  // few metres apart). Such trips go round the junction's one-way loops and
+  // gridlocked small rings and triangles.
+  double min_trip_distance_m = 25;
+  double timeout_s = 300;  // per tool run
 };
 
 struct DemandResult {

@@ -6,6 +6,9 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <map>
+#include <pugixml.hpp>
+#include <sstream>
 
 #include "scenarios/catalog.h"
 #include "scenarios/demand.h"
@@ -280,6 +283,36 @@ TEST(Demand, RealizedDemandOutsideTheToleranceFails) {
   EXPECT_NE(r.status().message().find("outside 5 % of 90 veh/h"), std::string::npos)
       << r.status().message();
   EXPECT_NE(log.find("attempt 3"), std::string::npos) << log;
+}
+
+// No trip leaves by the arm it came in on (those went round the ring or a
+// junction's one-way loop and gridlocked small ones), and every other pair of
+// arms is used. On a roundabout they are routable, so they must be avoided at
+// the sampling, not dropped by duarouter.
+TEST(Demand, NoTripLeavesByItsOwnArm) {
+  TempDir out;
+  SyntheticSpec spec;
+  spec.category = mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT;
+  auto summary = BuildSynthetic({spec}, Options(out.path(), {1000}));
+  ASSERT_TRUE(summary.ok()) << summary.status().ToString();
+  auto catalog = LoadCatalog(out.path());
+  ASSERT_TRUE(catalog.ok());
+  ASSERT_EQ(catalog->scenarios_size(), 1);
+  pugi::xml_document doc;
+  ASSERT_TRUE(doc.load_file(RoutePath(out.path(), catalog->scenarios(0)).c_str()));
+  std::map<std::string, int> pairs;  // "inK>outJ" -> trips
+  for (pugi::xml_node v : doc.child("routes").children("vehicle")) {
+    std::istringstream edges(v.child("route").attribute("edges").as_string());
+    std::string first, e, last;
+    edges >> first;
+    while (edges >> e) last = e;
+    ASSERT_EQ(first.rfind("in", 0), 0u) << first;
+    ASSERT_EQ(last.rfind("out", 0), 0u) << last;
+    EXPECT_NE(first.substr(2), last.substr(3)) << v.attribute("id").as_string();
+    ++pairs[first + ">" + last];
+  }
+  EXPECT_EQ(pairs.size(), 12u);  // 4 arms x 3 other arms
+  EXPECT_NEAR(catalog->scenarios(0).realized_veh_h(), 1000, 50);
 }
 
 // `mtc-scenarios check`'s demand check counts the route file itself.
