@@ -50,6 +50,7 @@ StatusOr<DemandResult> GenerateDemand(const SumoTools& tools, const std::string&
   DemandResult result;
   result.period_s = 3600.0 / asked;
   std::string what = net_path + " at " + std::to_string(options.veh_per_hour) + " veh/h";
+  double min_distance = options.min_trip_distance_m;
   for (result.attempts = 1; result.attempts <= 3; ++result.attempts) {
     std::vector<std::string> trips = {tools.python,
                                       tools.random_trips,
@@ -68,7 +69,7 @@ StatusOr<DemandResult> GenerateDemand(const SumoTools& tools, const std::string&
                                       "--seed",
                                       std::to_string(options.seed),
                                       "--min-distance",
-                                      Fixed(options.min_trip_distance_m, 1),
+                                      Fixed(min_distance, 1),
                                       "--vclass",
                                       "passenger",
                                       "--trip-attributes",
@@ -109,6 +110,17 @@ StatusOr<DemandResult> GenerateDemand(const SumoTools& tools, const std::string&
               ", attempt " + std::to_string(result.attempts) + ")\n";
     }
     if (error <= options.tolerance) return result;
+    if (*count == 0 && min_distance > 0) {
+      // No two fringe nodes that far apart are connected: the network has a
+      // single way in and out, and its only trips come back out by it.
+      if (log != nullptr) {
+        *log += "# no trip between two different arms: trips may leave by the arm they came in\n";
+      }
+      min_distance = 0;
+      result.same_arm_trips = true;
+      --result.attempts;
+      continue;
+    }
     if (*count == 0) break;
     // Make up for the trips duarouter could not route.
     result.period_s *= result.realized_veh_h / asked;

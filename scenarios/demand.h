@@ -22,7 +22,8 @@ struct DemandOptions {
   // are at least this far apart, so that no trip leaves by the arm it came in
   // on (a two-way arm ends in one node; a divided arm's carriageways end a
   // few metres apart). Such trips go round the junction's one-way loops and
-  // gridlocked small rings and triangles.
+  // gridlocked small rings and triangles. Dropped (see DemandResult) when no
+  // trip can satisfy it.
   double min_trip_distance_m = 25;
   double timeout_s = 300;  // per tool run
 };
@@ -32,6 +33,9 @@ struct DemandResult {
   uint32_t vehicles = 0;
   double period_s = 0;  // randomTrips -p used (after corrections)
   int attempts = 0;
+  // No trip joins two different arms (the network has one way in and out), so
+  // min_trip_distance_m was dropped and the trips come back out their arm.
+  bool same_arm_trips = false;
 };
 
 // Writes `route_path` (and a trips file next to it, removed afterwards).
