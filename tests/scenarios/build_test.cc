@@ -315,6 +315,34 @@ TEST(Demand, NoTripLeavesByItsOwnArm) {
   EXPECT_NEAR(catalog->scenarios(0).realized_veh_h(), 1000, 50);
 }
 
+// A network with a single way in and out (an arm ending in a one-way loop)
+// has no trip between two arms: it keeps the trips that come back out.
+TEST(Demand, OneArmNetworkKeepsItsOnlyTrips) {
+  TempDir dir;
+  testing::WriteText(dir / "one.nod.xml",
+                     "<nodes><node id=\"a\" x=\"-200\" y=\"0\"/><node id=\"n1\" x=\"0\" "
+                     "y=\"0\"/><node id=\"n2\" x=\"40\" y=\"-25\"/><node id=\"n3\" "
+                     "x=\"40\" y=\"25\"/></nodes>\n");
+  testing::WriteText(dir / "one.edg.xml",
+                     "<edges><edge id=\"in\" from=\"a\" to=\"n1\"/><edge id=\"out\" "
+                     "from=\"n1\" to=\"a\"/><edge id=\"l1\" from=\"n1\" to=\"n2\"/><edge "
+                     "id=\"l2\" from=\"n2\" to=\"n3\"/><edge id=\"l3\" from=\"n3\" "
+                     "to=\"n1\"/></edges>\n");
+  auto tools = FindSumoTools();
+  ASSERT_TRUE(tools.ok()) << tools.status().ToString();
+  std::string log;
+  MapSource source{SourceKind::kPlain, {dir / "one.nod.xml", dir / "one.edg.xml"}};
+  ASSERT_TRUE(ImportNetwork(*tools, source, dir / "net.net.xml", &log).ok()) << log;
+  DemandOptions o;
+  o.veh_per_hour = 400;
+  auto r = GenerateDemand(*tools, dir / "net.net.xml", dir / "routes.rou.xml", o, &log);
+  ASSERT_TRUE(r.ok()) << r.status().ToString() << "\n" << log;
+  EXPECT_TRUE(r->same_arm_trips);
+  EXPECT_NEAR(r->realized_veh_h, 400, 20);
+  EXPECT_NE(log.find("no trip between two different arms"), std::string::npos) << log;
+  EXPECT_NE(testing::ReadText(dir / "routes.rou.xml").find("in l1 l2 l3 out"), std::string::npos);
+}
+
 // `mtc-scenarios check`'s demand check counts the route file itself.
 TEST(Demand, CheckCountsTheRouteFile) {
   TempDir out;
