@@ -192,7 +192,10 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
     dopts.timeout_s = ctx.options.tool_timeout_s;
     auto demand_result =
         GenerateDemand(ctx.tools, net_tmp, (sdir / kRouteFile).string(), dopts, &log);
-    if (!demand_result.ok()) return fail(demand_result.status());
+    if (!demand_result.ok()) {
+      return fail(Status(demand_result.status().code(),
+                         what + ": " + std::string(demand_result.status().message())));
+    }
     auto route_sha = Sha256File((sdir / kRouteFile).string());
     if (!route_sha.ok()) return fail(route_sha.status());
     mtc::v1::Scenario* s = build.add_scenarios();
