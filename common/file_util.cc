@@ -21,7 +21,9 @@ Status WriteFileAtomic(const std::string& path, const std::string& bytes) {
   std::random_device rd;
   std::string tmp = path + ".tmp." + std::to_string(getpid()) + "." + std::to_string(rd());
   int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return Unavailable("cannot create " + tmp + ": " + std::strerror(errno));
+  if (fd < 0)
+    return Unavailable("cannot write " + path + ": cannot create " + tmp + ": " +
+                       std::strerror(errno));
   size_t off = 0;
   while (off < bytes.size()) {
     ssize_t n = ::write(fd, bytes.data() + off, bytes.size() - off);
@@ -30,14 +32,15 @@ Status WriteFileAtomic(const std::string& path, const std::string& bytes) {
       std::string err = std::strerror(errno);
       ::close(fd);
       ::unlink(tmp.c_str());
-      return Unavailable("write to " + tmp + " failed: " + err);
+      return Unavailable("cannot write " + path + ": " + err + " (temporary " + tmp +
+                         " removed, the previous file is untouched)");
     }
     off += static_cast<size_t>(n);
   }
   if (::fsync(fd) != 0 || ::close(fd) != 0) {
     std::string err = std::strerror(errno);
     ::unlink(tmp.c_str());
-    return Unavailable("fsync/close of " + tmp + " failed: " + err);
+    return Unavailable("cannot write " + path + ": fsync/close of " + tmp + " failed: " + err);
   }
   if (::rename(tmp.c_str(), path.c_str()) != 0) {
     std::string err = std::strerror(errno);

@@ -46,6 +46,14 @@ Status WorkContext::Report(const google::protobuf::Message& report) {
 
 const std::string& WorkContext::member_id() const { return agent_->options_.member_id; }
 
+std::optional<mtc::v1::Assignment> WorkContext::Latest() const {
+  std::lock_guard<std::mutex> lock(agent_->mu_);
+  if (agent_->latest_ && agent_->latest_->assignment_id() == assignment_id_) {
+    return agent_->latest_;
+  }
+  return std::nullopt;
+}
+
 MemberAgent::MemberAgent(zmq::context_t& ctx, MemberOptions options)
     : ctx_(ctx),
       options_([&] {

@@ -51,6 +51,12 @@ class WorkContext {
   // does not answer within the request timeout.
   Status Report(const google::protobuf::Message& report);
   const std::string& member_id() const;
+  // The id of this assignment (the lease token reports and batches carry).
+  const std::string& assignment_id() const { return assignment_id_; }
+  // The server's newest copy of this assignment (it may update details in
+  // place, e.g. a learner's worker leases); nullopt once it was withdrawn or
+  // replaced. Thread-safe.
+  std::optional<mtc::v1::Assignment> Latest() const;
 
  private:
   friend class MemberAgent;

@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -44,6 +45,7 @@ StatusOr<std::unique_ptr<LearnerService>> LearnerService::Create(zmq::context_t&
   auto svc = std::unique_ptr<LearnerService>(
       new LearnerService(ctx, std::move(options), std::move(trainer)));
   svc->version_ = version;
+  svc->leases_ = svc->options_.leases;
   return svc;
 }
 
@@ -115,8 +117,40 @@ void LearnerService::HandleSnapshotRequest(const transport::Request& req) {
   if (router_) router_->Reply(req, weights_);
 }
 
+void LearnerService::SetLeases(std::set<std::pair<std::string, std::string>> leases) {
+  std::lock_guard<std::mutex> lock(leases_mu_);
+  pending_leases_ = std::move(leases);
+}
+
+void LearnerService::LogLease(const std::pair<std::string, std::string>& lease,
+                              const char* what) const {
+  auto it = lease_stats_.find(lease);
+  LeaseStats s = it == lease_stats_.end() ? LeaseStats{} : it->second;
+  spdlog::info(
+      "learner: lease {} {}/{}: received {} transitions in {} batches (last seq {}, produced "
+      "up to {}; gap {})",
+      what, lease.first, lease.second, s.transitions, s.batches, s.max_seq, s.max_end, s.gap());
+}
+
+void LearnerService::ApplyPendingLeases() {
+  std::optional<std::set<std::pair<std::string, std::string>>> next;
+  {
+    std::lock_guard<std::mutex> lock(leases_mu_);
+    next.swap(pending_leases_);
+  }
+  if (!next || *next == leases_) return;
+  for (const auto& l : leases_) {
+    if (next->count(l) == 0) LogLease(l, "ended");
+  }
+  for (const auto& l : *next) {
+    if (leases_.count(l) == 0) spdlog::info("learner: lease granted {}/{}", l.first, l.second);
+  }
+  leases_ = std::move(*next);
+}
+
 int LearnerService::Drain() {
   if (!pull_) return 0;
+  ApplyPendingLeases();
   int read = 0;
   const auto t0 = transport::Clock::now();
   const auto budget = std::chrono::duration_cast<transport::Clock::duration>(
@@ -140,6 +174,25 @@ Status LearnerService::HandleTransitions(const mtc::v1::Envelope& env) {
                  st.ToString());
     return st;
   }
+  const std::pair<std::string, std::string> lease(batch.worker_id(), batch.assignment_id());
+  if (options_.leases_enforced && leases_.count(lease) == 0) {
+    ++stale_batches_;
+    if (stale_batches_ <= 10 || stale_batches_ % 1000 == 0) {
+      spdlog::warn(
+          "learner: refused TransitionBatch from worker '{}' (assignment '{}', {} transitions): "
+          "not a current lease ({} stale batches so far)",
+          batch.worker_id(), batch.assignment_id(), batch.reward_size(), stale_batches_);
+    }
+    return FailedPrecondition("TransitionBatch from worker '" + batch.worker_id() +
+                              "' (assignment '" + batch.assignment_id() +
+                              "'): not a current lease");
+  }
+  LeaseStats& ls = lease_stats_[lease];
+  ++ls.batches;
+  ls.transitions += static_cast<uint64_t>(batch.reward_size());
+  ls.max_seq = std::max(ls.max_seq, batch.batch_seq());
+  ls.max_end = std::max(ls.max_end,
+                        batch.transitions_before() + static_cast<uint64_t>(batch.reward_size()));
   st = trainer_->Insert(batch, version_, /*admit_whole=*/!flood_drop_);
   inserted_atomic_.store(trainer_->counters().inserted_total);
   if (!st.ok()) {
@@ -165,7 +218,10 @@ bool LearnerService::Step(Millis idle_wait) {
     if (!options_.checkpoint_dir.empty() && c.checkpoint_every() > 0 &&
         u % c.checkpoint_every() == 0) {
       auto path = WriteCheckpoint();
-      if (!path.ok()) spdlog::error("learner: checkpoint failed: {}", path.status().ToString());
+      if (!path.ok()) {
+        spdlog::error("learner: checkpoint failed: {}", path.status().ToString());
+        checkpoint_error_ = path.status();
+      }
     }
     if (options_.snapshot_every > 0 && !options_.snapshot_dir.empty() &&
         u % options_.snapshot_every == 0) {
@@ -221,6 +277,7 @@ mtc::v1::LearnerMetrics LearnerService::TakeMetrics() {
   m.set_policy_version(version_);
   m.set_malformed(malformed());
   m.set_rejected_batches(c.rejected_batches);
+  m.set_stale_batches(stale_batches_);
   last_metrics_time_ = transport::Clock::now();
   last_metrics_updates_ = m.updates();
   last_metrics_inserted_ = c.inserted_total;
@@ -239,7 +296,9 @@ Status LearnerService::Run(const std::atomic<bool>* stop) {
   if (!pull_) MTC_RETURN_IF_ERROR(Bind());
   while (!BudgetReached() && !(stop != nullptr && stop->load()) && !router_->closed()) {
     Step(Millis(20));
+    if (!checkpoint_error_.ok()) return checkpoint_error_;
   }
+  for (const auto& l : leases_) LogLease(l, "at finish");
   return Finish();
 }
 

@@ -24,7 +24,9 @@
 #include <atomic>
 #include <chrono>
 #include <functional>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <string>
@@ -73,6 +75,22 @@ struct LearnerServiceOptions {
   // context needs a ZapHandler); without keys a bind_host beyond loopback
   // needs security.allow_plain_remote.
   transport::SocketSecurity security;
+  // Leases (server jobs): when enforced, only batches whose (worker_id,
+  // assignment_id) is in the current lease set are inserted; the others are
+  // refused and counted in stale_batches (a worker declared dead that wakes
+  // up, or an assignment the server already replaced).
+  bool leases_enforced = false;
+  std::set<std::pair<std::string, std::string>> leases;  // initial set
+};
+
+// What one lease (worker, assignment) delivered to this learner.
+struct LeaseStats {
+  uint64_t batches = 0, transitions = 0;
+  uint64_t max_seq = 0;  // highest TransitionBatch.batch_seq received
+  uint64_t max_end = 0;  // highest transitions_before + n received
+  // Transitions the worker produced before the newest batch received that
+  // never arrived (dropped in its queue, at its socket, or in flight).
+  uint64_t gap() const { return max_end > transitions ? max_end - transitions : 0; }
 };
 
 class LearnerService {
@@ -88,7 +106,9 @@ class LearnerService {
   const mtc::v1::LearnerEndpoints& endpoints() const { return endpoints_; }
 
   // Loops until the budget is reached, *stop becomes true (may be null) or
-  // the context shuts down; then Finish(). Blocking; call from the thread that
+  // the context shuts down; then Finish(). A periodic checkpoint that cannot
+  // be written ends the loop with that error (naming the path): a job that
+  // cannot checkpoint cannot be resumed. Blocking; call from the thread that
   // called Bind().
   Status Run(const std::atomic<bool>* stop);
   // One loop iteration; waits up to idle_wait when there was nothing to do.
@@ -104,6 +124,14 @@ class LearnerService {
   // why a frame was refused, and is counted either way).
   void HandleSnapshotRequest(const transport::Request& req);
   Status HandleTransitions(const mtc::v1::Envelope& env);
+  // Replaces the lease set (see LearnerServiceOptions::leases_enforced); the
+  // loop applies it before its next read. Ended leases are logged with their
+  // LeaseStats. Thread-safe (called from the assignment watcher).
+  void SetLeases(std::set<std::pair<std::string, std::string>> leases);
+  uint64_t stale_batches() const { return stale_batches_; }
+  const std::map<std::pair<std::string, std::string>, LeaseStats>& lease_stats() const {
+    return lease_stats_;
+  }
 
   // Publishes the current actor as version + 1 (and serves it on snapshots).
   void PublishNow();
@@ -140,6 +168,8 @@ class LearnerService {
   void ServeSnapshots();
   int Drain();
   bool BudgetReached() const;
+  void ApplyPendingLeases();
+  void LogLease(const std::pair<std::string, std::string>& lease, const char* what) const;
 
   zmq::context_t& ctx_;
   LearnerServiceOptions options_;
@@ -160,6 +190,12 @@ class LearnerService {
   UpdateStats last_stats_;
   uint64_t updates_at_start_ = 0;
   std::atomic<uint64_t> inserted_atomic_{0}, updates_atomic_{0};
+  Status checkpoint_error_;  // a periodic checkpoint that failed ends Run()
+  uint64_t stale_batches_ = 0;
+  std::set<std::pair<std::string, std::string>> leases_;
+  std::map<std::pair<std::string, std::string>, LeaseStats> lease_stats_;
+  std::mutex leases_mu_;
+  std::optional<std::set<std::pair<std::string, std::string>>> pending_leases_;  // leases_mu_
 
   transport::Clock::time_point started_;
   transport::Clock::time_point last_metrics_time_;

@@ -5,6 +5,7 @@
 #include <csignal>
 #include <filesystem>
 #include <iostream>
+#include <set>
 #include <thread>
 
 #include "common/flags.h"
@@ -71,25 +72,52 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // admits. A job can still ask for "block" in TrainSpec.sac.flood_policy.
   if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("drop");
   opt.hwm = 64;
-  if (!work.checkpoint_path().empty()) {
-    auto cp = LoadCheckpoint(work.checkpoint_path());
-    if (!cp.ok()) {
-      // The newest checkpoint is unusable: fall back to the newest valid one.
-      spdlog::warn("cannot resume from {}: {}", work.checkpoint_path(), cp.status().ToString());
-      cp = LoadLatestCheckpoint(opt.checkpoint_dir);
+  // Resume from the newest valid checkpoint of the job's directory: it may be
+  // newer than the one the server last heard of (progress reports lag the
+  // checkpoints by up to metrics_every_s, and a learner killed before its
+  // first report has told the server of none), so fewer updates are lost.
+  std::string resumed_from;
+  {
+    auto cp = LoadLatestCheckpoint(opt.checkpoint_dir, &resumed_from);
+    if (!cp.ok() && !work.checkpoint_path().empty()) {
+      spdlog::warn("no valid checkpoint in {}; trying {}", opt.checkpoint_dir,
+                   work.checkpoint_path());
+      cp = LoadCheckpoint(work.checkpoint_path());
+      resumed_from = work.checkpoint_path();
+      if (!cp.ok()) {
+        spdlog::warn("cannot resume from {}: {}", work.checkpoint_path(), cp.status().ToString());
+      }
     }
     if (cp.ok()) {
-      spdlog::info("resuming job {} from update {}", a.job_id(), cp->updates());
+      spdlog::info("resuming job {} from update {} ({})", a.job_id(), cp->updates(), resumed_from);
       opt.resume = std::move(cp).value();
+    } else {
+      resumed_from.clear();
     }
   }
+  opt.leases_enforced = work.leases_enforced();
+  auto leases_of = [](const mtc::v1::LearnWork& w) {
+    std::set<std::pair<std::string, std::string>> out;
+    for (const auto& l : w.leases()) out.emplace(l.member_id(), l.assignment_id());
+    return out;
+  };
+  opt.leases = leases_of(work);
   auto svc = LearnerService::Create(zctx, opt);
   if (!svc.ok()) return svc.status();
+  // A first checkpoint before any work: a job whose artifact directory cannot
+  // be written (disk full, read-only) fails now, naming the path, instead of
+  // after minutes of training that could never be resumed.
+  auto first = (*svc)->WriteCheckpoint();
+  if (!first.ok()) return first.status();
   MTC_RETURN_IF_ERROR((*svc)->Bind());
   mtc::v1::LearnerReady ready;
   ready.set_member_id(ctx.member_id());
   ready.set_job_id(a.job_id());
   *ready.mutable_endpoints() = (*svc)->endpoints();
+  if (opt.resume) {
+    ready.set_resumed_from_updates(opt.resume->updates());
+    ready.set_resumed_from(resumed_from);
+  }
   MTC_RETURN_IF_ERROR(ctx.Report(ready));
 
   LearnerService* service = svc->get();
@@ -108,9 +136,19 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // The service loop blocks this thread; a watcher turns a withdrawn
   // assignment (job cancelled, budget reached on the server) into a stop.
   std::atomic<bool> stop{false}, done{false};
+  // It also passes the server's lease updates (workers assigned to and
+  // withdrawn from the job) to the service.
   std::thread watcher([&] {
+    auto leases = opt.leases;
     while (!done) {
       if (ctx.cancelled()) stop = true;
+      if (auto latest = ctx.Latest(); latest && latest->has_learn()) {
+        auto now = leases_of(latest->learn());
+        if (now != leases) {
+          leases = now;
+          service->SetLeases(std::move(now));
+        }
+      }
       std::this_thread::sleep_for(50ms);
     }
   });

@@ -6,3 +6,4 @@ target_link_libraries(mtc_server
 
 add_executable(mtc-server main.cc)
 target_link_libraries(mtc-server PRIVATE mtc_server mtc_warnings)
+add_subdirectory(bench)

@@ -75,6 +75,28 @@ std::string Server::ArtifactDir(const std::string& job_id) const {
   return (fs::path(options_.home) / "artifacts" / job_id).string();
 }
 
+std::optional<std::string> Server::ArtifactPath(const std::string& job_id,
+                                                const std::string& name) const {
+  auto path = store_->GetArtifact(job_id, name);
+  std::error_code ec;
+  if (name != "checkpoint" || (path && fs::exists(*path, ec))) return path;
+  // The learner keeps its newest few checkpoints and deletes older ones, so
+  // the one it last reported may be gone: the newest one on disk replaces it
+  // (names sort by update count).
+  std::string newest;
+  const fs::path dir =
+      path ? fs::path(*path).parent_path() : fs::path(ArtifactDir(job_id)) / "checkpoints";
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string f = e.path().filename().string();
+    if (f.rfind("ckpt-", 0) == 0 && e.path().extension() == ".pb" &&
+        f.find(".tmp.") == std::string::npos && e.path().string() > newest) {
+      newest = e.path().string();
+    }
+  }
+  if (newest.empty()) return path;
+  return newest;
+}
+
 std::string Server::NewAssignmentId() {
   static std::mt19937_64 rng(std::random_device{}());
   char buf[32];
@@ -155,6 +177,54 @@ void Server::RunOnce(std::chrono::milliseconds timeout) {
   supervisor_.Poll();
   ExpireMembers();
   Schedule();
+  UpdateLeases();
+}
+
+void Server::UpdateLeases() {
+  if (!run_ || !run_->is_train || run_->learner.empty()) return;
+  auto it = members_.find(run_->learner);
+  if (it == members_.end() || !it->second.assignment || !it->second.assignment->has_learn()) {
+    return;
+  }
+  auto* learn = it->second.assignment->mutable_learn();
+  google::protobuf::RepeatedPtrField<mtc::v1::WorkerLease> want;
+  for (const auto& [id, m] : members_) {
+    if (m.role == mtc::v1::MEMBER_ROLE_WORKER && m.assignment &&
+        m.assignment->job_id() == run_->job_id && m.assignment->has_train()) {
+      auto* l = want.Add();
+      l->set_member_id(id);
+      l->set_assignment_id(m.assignment->assignment_id());
+    }
+  }
+  bool same = want.size() == learn->leases_size();
+  for (int i = 0; same && i < want.size(); ++i) {
+    same = want[i].member_id() == learn->leases(i).member_id() &&
+           want[i].assignment_id() == learn->leases(i).assignment_id();
+  }
+  if (!same) *learn->mutable_leases() = std::move(want);
+}
+
+bool Server::LeaseVisible(const Member& m) const {
+  if (!m.assignment || !m.assignment->has_train() || !run_ ||
+      run_->job_id != m.assignment->job_id()) {
+    return true;
+  }
+  auto it = members_.find(run_->learner);
+  return it == members_.end() || it->second.last_heartbeat > m.assigned_at;
+}
+
+bool Server::RefuseStale(const transport::Request& req, const Member& m, const std::string& kind,
+                         const std::string& job_id, const std::string& assignment_id) {
+  if (assignment_id.empty()) return false;  // a member that predates leases
+  if (m.assignment && m.assignment->assignment_id() == assignment_id) return false;
+  ++stale_reports_;
+  std::string msg = "refused stale " + kind + " from " + m.id + " (assignment " + assignment_id +
+                    ", current " + (m.assignment ? m.assignment->assignment_id() : "none") + "; " +
+                    std::to_string(stale_reports_) + " stale reports so far)";
+  spdlog::warn("{}", msg);
+  if (run_ && run_->job_id == job_id) Event(job_id, msg);
+  cluster_->ReplyError(req, mtc::v1::ERROR_CODE_INVALID_ARGUMENT, msg);
+  return true;
 }
 
 void Server::Event(const std::string& job_id, const std::string& message,
@@ -296,9 +366,10 @@ void Server::HandleClient(const transport::Request& req) {
     auto job = store_->GetJob(q.job_id());
     if (!job.ok()) return reply_status(job.status());
     if (job->kind() == "train" && job->train().eval_every_updates() == 0) {
-      return reply_status(InvalidArgument(
-          q.job_id() + " is a train job without periodic evaluation (eval_every_updates 0); "
-                       "results belong to eval jobs"));
+      return reply_status(
+          InvalidArgument(q.job_id() +
+                          " is a train job without periodic evaluation (eval_every_updates 0); "
+                          "results belong to eval jobs"));
     }
     // A train job's results are its periodic evaluations, one method row
     // "policy@<updates>" per snapshot evaluated.
@@ -314,7 +385,7 @@ void Server::HandleClient(const transport::Request& req) {
     if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
     auto job = store_->GetJob(q.job_id());
     if (!job.ok()) return reply_status(job.status());
-    auto path = store_->GetArtifact(q.job_id(), q.name());
+    auto path = ArtifactPath(q.job_id(), q.name());
     if (!path) {
       return reply_status(NotFound("job " + q.job_id() + " has no artifact '" + q.name() +
                                    "' (known: policy, checkpoint, report)"));
@@ -372,14 +443,22 @@ void Server::HandleCluster(const transport::Request& req) {
       reply.set_unknown_member(true);
       return cluster_->Reply(req, reply);
     }
-    it->second.last_seen = now;
-    if (it->second.assignment) *reply.mutable_assignment() = *it->second.assignment;
+    it->second.last_seen = it->second.last_heartbeat = now;
+    if (it->second.assignment && LeaseVisible(it->second)) {
+      *reply.mutable_assignment() = *it->second.assignment;
+    }
     return cluster_->Reply(req, reply);
   }
   // Reports: only from known members; reports for another job are stale.
   auto member_of = [&](const std::string& id) -> Member* {
     auto it = members_.find(id);
-    if (it == members_.end()) return nullptr;
+    if (it == members_.end()) {
+      // A member declared dead (or never registered): nothing it reports counts.
+      ++stale_reports_;
+      spdlog::warn("refused {} from unknown member '{}' ({} stale reports so far)", type, id,
+                   stale_reports_);
+      return nullptr;
+    }
     it->second.last_seen = now;
     return &it->second;
   };
@@ -392,13 +471,22 @@ void Server::HandleCluster(const transport::Request& req) {
     if (current(r.job_id()) && run_->is_train && run_->learner == r.member_id()) {
       run_->endpoints = r.endpoints();
       run_->learner_ready = true;
-      Event(r.job_id(), "learner " + r.member_id() + " ready at " + r.endpoints().transitions());
-      // Workers of an earlier learner incarnation follow the new endpoints.
+      Event(r.job_id(),
+            "learner " + r.member_id() + " ready at " + r.endpoints().transitions() +
+                (r.resumed_from().empty()
+                     ? std::string(" (fresh)")
+                     : " (resumed at update " + std::to_string(r.resumed_from_updates()) +
+                           " from " + r.resumed_from() + ")"));
+      // Workers of an earlier learner incarnation follow the new endpoints
+      // under a new assignment (lease); their step counts so far are kept.
       for (auto& [id, w] : members_) {
         if (w.role == mtc::v1::MEMBER_ROLE_WORKER && w.assignment &&
             w.assignment->job_id() == r.job_id() && w.assignment->has_train()) {
           *w.assignment->mutable_train()->mutable_learner() = r.endpoints();
           w.assignment->set_assignment_id(NewAssignmentId());
+          w.assigned_at = now;
+          run_->env_steps_done += w.env_steps;
+          w.env_steps = w.episodes = w.transitions = 0;
         }
       }
     }
@@ -408,6 +496,13 @@ void Server::HandleCluster(const transport::Request& req) {
     mtc::v1::LearnerProgress p;
     if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
     if (!member_of(p.member_id())) return bad(NotFound("unknown member " + p.member_id()));
+    if (current(p.job_id()) && run_->is_train && run_->learner != p.member_id()) {
+      ++stale_reports_;
+      spdlog::warn("refused LearnerProgress from {}: the learner of {} is '{}'", p.member_id(),
+                   p.job_id(), run_->learner);
+      return bad(InvalidArgument("stale LearnerProgress: " + p.member_id() +
+                                 " is not the learner of " + p.job_id()));
+    }
     if (current(p.job_id()) && run_->is_train) {
       if (!p.checkpoint_path().empty()) {
         (void)store_->PutArtifact(p.job_id(), "checkpoint", p.checkpoint_path());
@@ -454,12 +549,13 @@ void Server::HandleCluster(const transport::Request& req) {
         char msg[256];
         std::snprintf(msg, sizeof(msg),
                       "updates %llu, env steps %llu, %.1f updates/s, replay %llu, critic loss "
-                      "%.4g, alpha %.3g, mean Q %.3g, lag %.2f",
+                      "%.4g, alpha %.3g, mean Q %.3g, lag %.2f, stale batches %llu",
                       static_cast<unsigned long long>(run_->updates),
                       static_cast<unsigned long long>(JobEnvSteps()), run_->updates_per_s,
                       static_cast<unsigned long long>(p.metrics().replay_size()),
                       p.metrics().critic_loss(), p.metrics().alpha(), p.metrics().mean_q(),
-                      p.metrics().mean_policy_lag());
+                      p.metrics().mean_policy_lag(),
+                      static_cast<unsigned long long>(p.metrics().stale_batches()));
         Event(p.job_id(), msg, e);
       }
     }
@@ -470,10 +566,12 @@ void Server::HandleCluster(const transport::Request& req) {
     if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
     Member* m = member_of(p.member_id());
     if (!m) return bad(NotFound("unknown member " + p.member_id()));
+    if (RefuseStale(req, *m, "WorkerProgress", p.job_id(), p.assignment_id())) return;
     // A worker borrowed for a periodic evaluation may still send the last
     // progress of its training assignment: only a training member counts.
     if (current(p.job_id()) && run_->is_train && m->assignment && m->assignment->has_train()) {
       m->env_steps = p.env_steps();
+      m->transitions = p.transitions();
       // Periodic reports only move the step count; an event per finished episode.
       if (p.episodes() == m->episodes) return cluster_->Reply(req, ack);
       m->episodes = p.episodes();
@@ -493,8 +591,10 @@ void Server::HandleCluster(const transport::Request& req) {
   if (type == "mtc.v1.EvalResult") {
     mtc::v1::EvalResult r;
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
-    if (!member_of(r.member_id())) return bad(NotFound("unknown member " + r.member_id()));
+    Member* m = member_of(r.member_id());
+    if (!m) return bad(NotFound("unknown member " + r.member_id()));
     if (r.task_key().empty()) return bad(InvalidArgument("EvalResult without task_key"));
+    if (RefuseStale(req, *m, "EvalResult", r.job_id(), r.assignment_id())) return;
     mtc::v1::EpisodeMetrics metrics = r.metrics();
     if (IsPeriodicKey(r.task_key())) {
       metrics.set_method("policy@" + std::to_string(PeriodicUpdates(r.task_key())));
@@ -585,8 +685,8 @@ void Server::HandleCluster(const transport::Request& req) {
           if (t.task.task_key() != at.task_key()) continue;
           t.member.clear();
           if (r.failed() && !t.done && ++t.attempts >= options_.max_task_attempts) {
-            Event(r.job_id(), "periodic evaluation task " + t.task.task_key() +
-                                  " given up: " + r.reason());
+            Event(r.job_id(),
+                  "periodic evaluation task " + t.task.task_key() + " given up: " + r.reason());
             t.done = true;
           }
         }
@@ -645,7 +745,9 @@ void Server::MemberLost(Member& m, const std::string& why) {
     Event(a.job_id(), "learner " + m.id + " lost (" + why + "); restarting from last checkpoint");
   } else if (a.has_train()) {
     run_->env_steps_done += m.env_steps;
-    Event(a.job_id(), "worker " + m.id + " lost (" + why + "); its share goes to another worker");
+    Event(a.job_id(), "worker " + m.id + " lost (" + why + "); assignment " + a.assignment_id() +
+                          " had reported " + std::to_string(m.transitions) +
+                          " transitions produced; its share goes to another worker");
   } else if (a.has_eval()) {
     for (auto* tasks : {&run_->tasks, &run_->periodic}) {
       for (auto& t : *tasks) {
@@ -881,11 +983,12 @@ void Server::ScheduleTrain() {
       a.set_assignment_id(NewAssignmentId());
       auto* learn = a.mutable_learn();
       *learn->mutable_spec() = spec;
+      learn->set_leases_enforced(true);
       learn->set_artifact_dir(ArtifactDir(run_->job_id));
       for (const auto& [key, name] : options_.allowed_members) learn->add_curve_allowed_members(key);
       if (spec.max_wall_s() > 0)
         learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
-      if (auto ckpt = store_->GetArtifact(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {
+      if (auto ckpt = ArtifactPath(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {
         learn->set_checkpoint_path(*ckpt);
       }
       m.assignment = a;
@@ -919,8 +1022,10 @@ void Server::ScheduleTrain() {
     *tw->mutable_learner() = run_->endpoints;
     tw->set_seed(spec.seed() * 1000ULL + (++run_->worker_seq));
     m.assignment = a;
+    m.assigned_at = Clock::now();
     m.env_steps = 0;
     m.episodes = 0;
+    m.transitions = 0;
     ++have;
     Event(run_->job_id,
           "worker " + id + " assigned " + std::to_string(run_->scenarios.size()) + " scenarios");
@@ -986,13 +1091,13 @@ void Server::MaybeStartPeriodic() {
       t.task.set_horizon_steps(spec.episode_steps() ? spec.episode_steps() : 1000);
       t.task.set_policy_path(run_->periodic_policy);
       *t.task.mutable_env() = spec.env();
-      t.task.set_task_key(std::string(kPeriodicPrefix) + u + "|" + s.id + "|" +
-                          PenetrationKey(p) + "|" + std::to_string(spec.seed()));
+      t.task.set_task_key(std::string(kPeriodicPrefix) + u + "|" + s.id + "|" + PenetrationKey(p) +
+                          "|" + std::to_string(spec.seed()));
       run_->periodic.push_back(std::move(t));
     }
   }
-  Event(run_->job_id, "periodic evaluation of the policy at " + u + " updates: " +
-                          std::to_string(run_->periodic.size()) + " episodes on " +
+  Event(run_->job_id, "periodic evaluation of the policy at " + u +
+                          " updates: " + std::to_string(run_->periodic.size()) + " episodes on " +
                           std::to_string(run_->eval_scenarios.size()) + " scenarios");
 }
 
@@ -1062,9 +1167,9 @@ void Server::CompletePeriodic() {
     Event(run_->job_id, msg);
     return NextPeriodic();
   }
-  const bool better = !run_->has_best || all->throughput_rate_e3() > run_->best_throughput ||
-                      (all->throughput_rate_e3() == run_->best_throughput &&
-                       all->avg_wait_s() < run_->best_wait);
+  const bool better =
+      !run_->has_best || all->throughput_rate_e3() > run_->best_throughput ||
+      (all->throughput_rate_e3() == run_->best_throughput && all->avg_wait_s() < run_->best_wait);
   std::snprintf(msg, sizeof(msg),
                 "periodic evaluation at %llu updates: throughput %.2f e-3, wait %.2f s, "
                 "collisions %.1f /1000 over %u episodes%s",

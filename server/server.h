@@ -82,6 +82,9 @@ class Server {
   JobStore& store() { return *store_; }
   // Members currently alive (for tests and status).
   size_t live_members() const { return members_.size(); }
+  // Member reports refused as stale: from a member declared dead (unknown),
+  // or for an assignment that is no longer the member's current one.
+  uint64_t stale_reports() const { return stale_reports_; }
 
  private:
   struct Member {
@@ -89,8 +92,11 @@ class Server {
     mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_UNSPECIFIED;
     std::chrono::steady_clock::time_point last_seen;
     std::optional<mtc::v1::Assignment> assignment;
-    uint64_t env_steps = 0;  // reported by a training worker for its assignment
-    uint64_t episodes = 0;   // episodes finished in that assignment
+    uint64_t env_steps = 0;    // reported by a training worker for its assignment
+    uint64_t episodes = 0;     // episodes finished in that assignment
+    uint64_t transitions = 0;  // transitions the worker reported produced in it
+    std::chrono::steady_clock::time_point assigned_at;     // when assignment_id last changed
+    std::chrono::steady_clock::time_point last_heartbeat;  // last Heartbeat handled
   };
   struct EvalTaskState {
     mtc::v1::EvalTask task;
@@ -117,14 +123,14 @@ class Server {
     uint64_t worker_seq = 0;
     // periodic evaluation of a train job (TrainSpec.eval_every_updates)
     std::vector<ResolvedScenario> eval_scenarios;
-    std::string newest_snapshot;      // newest policy snapshot the learner reported
+    std::string newest_snapshot;  // newest policy snapshot the learner reported
     uint64_t newest_snapshot_updates = 0;
     std::vector<EvalTaskState> periodic;  // tasks of the evaluation in flight
     uint64_t periodic_updates = 0;        // the snapshot they evaluate
     std::string periodic_policy;
-    uint64_t evaluated_updates = 0;       // newest snapshot evaluated
+    uint64_t evaluated_updates = 0;  // newest snapshot evaluated
     bool has_best = false;
-    bool final_eval = false;          // training over: evaluating the final policy
+    bool final_eval = false;  // training over: evaluating the final policy
     double best_throughput = 0, best_wait = 0;
     // eval
     std::vector<EvalTaskState> tasks;
@@ -145,6 +151,9 @@ class Server {
              std::optional<mtc::v1::JobEvent> base = std::nullopt);
   uint64_t JobEnvSteps() const;
   std::string ArtifactDir(const std::string& job_id) const;
+  // The stored artifact path; for "checkpoint", the newest checkpoint on
+  // disk when the stored one was rotated away.
+  std::optional<std::string> ArtifactPath(const std::string& job_id, const std::string& name) const;
   std::string NewAssignmentId();
   Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
   StatusOr<std::string> ResolvePolicy(const std::string& method) const;
@@ -161,6 +170,17 @@ class Server {
   // After an evaluation: the next one on a newer snapshot, or the end of a
   // job whose training is over.
   void NextPeriodic();
+  // Keeps the learner's LearnWork.leases equal to the job's current worker
+  // assignments (updated in place; the learner picks it up by heartbeat).
+  void UpdateLeases();
+  // A train assignment is shown to its worker only once the learner has
+  // heartbeated since it was made, i.e. has been sent the lease: so the
+  // learner knows a lease before the worker's first batch arrives.
+  bool LeaseVisible(const Member& m) const;
+  // True (and the report answered with an error, counted, logged) when a
+  // report names an assignment that is not `m`'s current one.
+  bool RefuseStale(const transport::Request& req, const Member& m, const std::string& kind,
+                   const std::string& job_id, const std::string& assignment_id);
 
   ServerOptions options_;
   ScenarioResolver resolver_;
@@ -174,6 +194,7 @@ class Server {
   std::map<std::string, Member> members_;
   std::optional<RunState> run_;
   uint64_t assignment_seq_ = 0;
+  uint64_t stale_reports_ = 0;
 };
 
 }  // namespace mtc::server

@@ -2,6 +2,7 @@
 
 #include <signal.h>
 #include <spdlog/spdlog.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -26,6 +27,7 @@ void Supervisor::Start(Child& child) {
   std::vector<char*> args;
   for (auto& a : child.argv) args.push_back(a.data());
   args.push_back(nullptr);
+  const pid_t parent = getpid();
   pid_t pid = fork();
   if (pid < 0) {
     spdlog::error("supervisor: fork for {} failed: {}", child.name, std::strerror(errno));
@@ -34,6 +36,12 @@ void Supervisor::Start(Child& child) {
   }
   if (pid == 0) {
     setpgid(0, 0);
+    // A server that dies (even by SIGKILL) takes its local pool with it: the
+    // children get SIGTERM (a learner then writes its final checkpoint), so
+    // a restarted server starts a fresh pool instead of finding orphans that
+    // heartbeat to the old endpoint forever.
+    prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (getppid() != parent) _exit(0);  // the server died before prctl
     execv(args[0], args.data());
     std::fprintf(stderr, "supervisor: cannot exec %s: %s\n", args[0], std::strerror(errno));
     _exit(127);

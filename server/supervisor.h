@@ -1,6 +1,7 @@
 // Starts and supervises local pool processes (mtc-learner serve,
 // mtc-worker serve) on this machine: a process that exits is restarted with
 // exponential backoff (1 s doubling to 30 s; reset after 60 s of uptime).
+// Children get SIGTERM when the server process dies (PR_SET_PDEATHSIG).
 // Not thread-safe: owned by the server's event-loop thread, which calls
 // Poll() regularly.
 #pragma once

@@ -38,11 +38,13 @@ std::string ResolveDir(const std::string& dir, const std::string& catalog_dir) {
   return dir;
 }
 
-mtc::v1::WorkerProgress Progress(const std::string& member, const std::string& job,
+mtc::v1::WorkerProgress Progress(const cluster::WorkContext& ctx, const std::string& job,
                                  const TrainStats& s) {
   mtc::v1::WorkerProgress p;
-  p.set_member_id(member);
+  p.set_member_id(ctx.member_id());
   p.set_job_id(job);
+  p.set_assignment_id(ctx.assignment_id());
+  p.set_transitions(s.transitions);
   p.set_env_steps(s.env_steps);
   p.set_episodes(s.episodes);
   p.set_last_episode_return(s.last_episode_return);
@@ -74,6 +76,7 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
   if (spec.episode_steps() > 0) c.episode_steps = static_cast<int>(spec.episode_steps());
   c.seed = work.seed();
   c.worker_id = ctx.member_id();
+  c.assignment_id = ctx.assignment_id();
   auto env = EnvConfigFromProto(spec.env());
   if (!env.ok()) return env.status();
   c.env = *env;
@@ -92,13 +95,13 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
     std::this_thread::sleep_for(50ms);
     const TrainStats s = loop.stats();
     if (s.episodes != reported_episodes || std::chrono::steady_clock::now() - last > 1s) {
-      (void)ctx.Report(Progress(ctx.member_id(), a.job_id(), s));  // best effort
+      (void)ctx.Report(Progress(ctx, a.job_id(), s));  // best effort
       reported_episodes = s.episodes;
       last = std::chrono::steady_clock::now();
     }
   }
   runner.join();
-  (void)ctx.Report(Progress(ctx.member_id(), a.job_id(), loop.stats()));
+  (void)ctx.Report(Progress(ctx, a.job_id(), loop.stats()));
   // Withdrawn by the server before weights came: not a failure of the worker.
   if (!result.ok() && ctx.cancelled()) return Status::Ok();
   return result;
@@ -144,6 +147,7 @@ Status RunEval(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContex
     r.set_member_id(ctx.member_id());
     r.set_job_id(a.job_id());
     r.set_task_key(task.task_key());
+    r.set_assignment_id(ctx.assignment_id());
     *r.mutable_metrics() = RunTask(sim, task, a.eval().catalog_dir(), ctx);
     if (r.metrics().failed()) {
       spdlog::warn("eval task {} failed: {}", task.task_key(), r.metrics().error());

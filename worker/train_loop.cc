@@ -203,12 +203,17 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
   Env env(sim_, config_.env);
   Eigen::MatrixXf act;
 
+  uint64_t batch_seq = 0, transitions_before = 0;
   auto enqueue = [&](mtc::v1::TransitionBatch* batch, uint64_t episode_id, const std::string& sid) {
     if (batch->reward_size() == 0) return;
     batch->set_worker_id(config_.worker_id);
     batch->set_episode_id(episode_id);
     batch->set_policy_version(actions.version());
     batch->set_scenario_id(sid);
+    batch->set_assignment_id(config_.assignment_id);
+    batch->set_batch_seq(++batch_seq);
+    batch->set_transitions_before(transitions_before);
+    transitions_before += static_cast<uint64_t>(batch->reward_size());
     std::lock_guard<std::mutex> l(link.mu);
     link.stats.transitions += batch->reward_size();
     ++link.stats.batches_queued;

@@ -45,6 +45,7 @@ struct TrainConfig {
   double max_wall_s = -1;     // <0: no limit
   uint64_t seed = 0;
   std::string worker_id = "worker";
+  std::string assignment_id;    // lease token stamped on every batch (empty: none)
   int batch_transitions = 512;  // flush a batch at this many transitions
   int send_queue_batches = 64;  // bound of the queue between the threads
   int push_hwm = 64;            // ZMQ high-water mark of the PUSH socket
@@ -70,8 +71,8 @@ struct TrainStats {
   uint64_t snapshot_requests = 0, snapshot_failures = 0;
   uint64_t policy_version = 0;
   double last_episode_return = 0;
-  uint32_t collisions = 0;                 // all episodes so far
-  uint32_t last_episode_collisions = 0;    // the last finished episode
+  uint32_t collisions = 0;               // all episodes so far
+  uint32_t last_episode_collisions = 0;  // the last finished episode
   std::string last_error;
 };
 
