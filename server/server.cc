@@ -174,7 +174,14 @@ void Server::RunOnce(std::chrono::milliseconds timeout) {
     if (!req) break;
     HandleClient(*req);
   }
-  supervisor_.Poll();
+  // A local child that exited is dead now: no need to wait for its heartbeats
+  // (supervised children register under their supervisor name).
+  for (const auto& [name, how] : supervisor_.Poll()) {
+    auto it = members_.find(name);
+    if (it == members_.end()) continue;
+    MemberLost(it->second, "process exited: " + how);
+    members_.erase(it);
+  }
   ExpireMembers();
   Schedule();
   UpdateLeases();

@@ -51,7 +51,8 @@ void Supervisor::Start(Child& child) {
   spdlog::info("supervisor: started {} (pid {})", child.name, pid);
 }
 
-void Supervisor::Poll() {
+std::vector<std::pair<std::string, std::string>> Supervisor::Poll() {
+  std::vector<std::pair<std::string, std::string>> exited;
   auto now = Clock::now();
   for (auto& c : children_) {
     if (c.pid > 0) {
@@ -60,10 +61,12 @@ void Supervisor::Poll() {
       if (r == c.pid) {
         auto up = now - c.started;
         if (up > std::chrono::seconds(60)) c.backoff = std::chrono::milliseconds(1000);
-        spdlog::warn("supervisor: {} (pid {}) exited ({}); restarting in {} ms", c.name, c.pid,
-                     WIFEXITED(status) ? "code " + std::to_string(WEXITSTATUS(status))
-                                       : "signal " + std::to_string(WTERMSIG(status)),
+        const std::string how = WIFEXITED(status)
+                                    ? "exit code " + std::to_string(WEXITSTATUS(status))
+                                    : "signal " + std::to_string(WTERMSIG(status));
+        spdlog::warn("supervisor: {} (pid {}) exited ({}); restarting in {} ms", c.name, c.pid, how,
                      c.backoff.count());
+        exited.emplace_back(c.name, how);
         c.pid = -1;
         c.next_start = now + c.backoff;
         c.backoff = std::min(c.backoff * 2, std::chrono::milliseconds(30000));
@@ -72,6 +75,7 @@ void Supervisor::Poll() {
     }
     if (c.pid <= 0 && now >= c.next_start) Start(c);
   }
+  return exited;
 }
 
 void Supervisor::StopAll() {

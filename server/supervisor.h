@@ -10,6 +10,7 @@
 
 #include <chrono>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace mtc::server {
@@ -33,7 +34,8 @@ class Supervisor {
   // Adds a child to supervise; it is started by the next Poll().
   void Add(std::string name, std::vector<std::string> argv);
   // Reaps exited children and (re)starts those that are due. Non-blocking.
-  void Poll();
+  // Returns the children that exited since the last call: (name, how).
+  std::vector<std::pair<std::string, std::string>> Poll();
   // Stops every child and waits for them.
   void StopAll();
   const std::vector<Child>& children() const { return children_; }
