@@ -107,6 +107,7 @@ int main(int argc, char** argv) {
   f.Add("work-ms", "20", "fake work per evaluation task");
   f.Add("repeats", "2", "repeats per job (tasks = test scenarios x repeats)");
   f.Add("max-s", "120", "give up after this many seconds");
+  f.Add("heartbeat-ms", "200", "the server's heartbeat interval (members poll for work with it)");
   f.Add("bin-dir", "", "directory of mtc-server and mtc-scenarios (default: next to this binary)");
   f.Add("home", "", "MTC_HOME to use and keep (default: a temporary one, removed)");
   if (auto rc = f.Parse(argc, argv)) return *rc;
@@ -148,9 +149,10 @@ int main(int argc, char** argv) {
     FILE* out = std::freopen(log.c_str(), "a", stdout);
     if (out) dup2(fileno(stdout), 2);
     std::string exe = bin + "/mtc-server";
+    std::string hb = f.Get("heartbeat-ms");
     execl(exe.c_str(), exe.c_str(), "--home", home.c_str(), "--catalog", catalog.c_str(),
-          "--client-bind", "tcp://127.0.0.1:*", "--cluster-bind", "tcp://127.0.0.1:*", "--log=warn",
-          static_cast<char*>(nullptr));
+          "--client-bind", "tcp://127.0.0.1:*", "--cluster-bind", "tcp://127.0.0.1:*",
+          "--heartbeat-ms", hb.c_str(), "--log=warn", static_cast<char*>(nullptr));
     std::perror("exec mtc-server");
     _exit(127);
   }

@@ -46,11 +46,14 @@ cleanup() {
 }
 trap cleanup EXIT
 fail() {
+  trap - ERR
   echo "FAULT TEST $case_name FAILED: $*" >&2
   echo "--- server log (tail)" >&2
   tail -60 "$tmp/server.log" >&2 || true
   exit 1
 }
+set -E
+trap 'fail "command failed at line $LINENO: $BASH_COMMAND"' ERR
 now_ms() { date +%s%3N; }
 mtc() { "$bin/mtc" "$@"; }
 
@@ -89,10 +92,12 @@ worker_of() {  # the worker currently assigned to a train job (newest "assigned"
 }
 episodes_done() { events "$1" | grep -c "worker $2: episode" || true; }
 watch_ok() { timeout "$2" "$bin/mtc" watch "$1" > "$tmp/$1.watch" 2>&1; }
-# A small, fast training job (seconds of SAC on 2 cores).
-submit_train() {  # submit_train MAX_UPDATES WORKERS [extra flags]
-  local u="$1" w="$2"; shift 2
-  mtc submit train --split train --penetration 1.0 --max-updates "$u" --episode-steps 150 \
+# A small training job with a wall-clock budget (the learner runs 100 to 2000
+# updates/s here depending on the machine's load, so an update budget would
+# end some jobs before the fault is injected).
+submit_train() {  # submit_train MAX_WALL_S WORKERS [extra flags]
+  local t="$1" w="$2"; shift 2
+  mtc submit train --split train --penetration 1.0 --max-wall-s "$t" --episode-steps 150 \
     --checkpoint-every 100 --batch-size 64 --hidden 32,32 --workers "$w" "$@"
 }
 
@@ -101,7 +106,7 @@ submit_train() {  # submit_train MAX_UPDATES WORKERS [extra flags]
 case "$case_name" in
 worker_kill)
   start_server 2
-  job=$(submit_train 3000 1)
+  job=$(submit_train 12 1)
   wait_for 60 worker_assigned "$job" ||
     fail "no worker assigned"
   victim=$(worker_of "$job")
@@ -145,7 +150,7 @@ worker_kill)
 
 learner_kill)
   start_server 2
-  job=$(submit_train 2000 2)
+  job=$(submit_train 15 2)
   wait_for 90 updates_at_least "$job" 250 ||
     fail "the learner did not reach 250 updates"
   pid=$(child_pid local-learner-0)
@@ -173,7 +178,7 @@ learner_kill)
       grep -q 'received [1-9]' || fail "$w sent nothing to the restarted learner"
   done
   final=$(last_updates "$job")
-  [ "$final" -ge 2000 ] || fail "job ended at $final updates"
+  [ "$final" -gt "$resumed" ] || fail "no update after the resume (ended at $final)"
   low=$((lost > 0 ? lost : 0))
   echo "FAULT-FIGURE learner_kill: detected after $detect ms (timeout $timeout_ms ms);" \
     "last reported updates $before, resumed at update $resumed (newest checkpoint):" \
@@ -183,7 +188,7 @@ learner_kill)
 
 server_kill)
   start_server 1
-  train=$(submit_train 2000 1)
+  train=$(submit_train 15 1)
   ev=$(mtc submit eval --split test --methods notl --repeats 1 --horizon 60 --workers 1)
   wait_for 90 updates_at_least "$train" 150 ||
     fail "the learner did not reach 150 updates"
@@ -210,7 +215,7 @@ server_kill)
 
 worker_stop)
   start_server 2
-  job=$(submit_train 5000 1)
+  job=$(submit_train 20 1)
   wait_for 60 worker_assigned "$job" ||
     fail "no worker assigned"
   victim=$(worker_of "$job")
@@ -266,7 +271,7 @@ disk_full)
   mtc results "$ev1" --format csv > "$tmp/ev1.before"
   sum1=$(sha256sum "$art/$ev1/report.pb" "$art/$ev1/report.md")
   # Job 2 trains while there is room, then the disk fills mid-run.
-  train=$(submit_train 100000 1 --checkpoint-every 50)
+  train=$(submit_train 600 1 --checkpoint-every 50)
   wait_for 90 has_periodic_ckpt "$art/$train/checkpoints" ||
     fail "no periodic checkpoint"
   dd if=/dev/zero of="$art/filler" bs=64k 2> /dev/null || true  # until ENOSPC
