@@ -15,6 +15,7 @@
 // started / finished events, one event and one stored result per task.
 // Exit code 0 when nothing was lost and no request failed, 1 otherwise.
 #include <signal.h>
+#include <spdlog/spdlog.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -111,6 +112,10 @@ int main(int argc, char** argv) {
   f.Add("bin-dir", "", "directory of mtc-server and mtc-scenarios (default: next to this binary)");
   f.Add("home", "", "MTC_HOME to use and keep (default: a temporary one, removed)");
   if (auto rc = f.Parse(argc, argv)) return *rc;
+  // 32 members log every assignment at info: the figures are the output.
+  if (f.Get("log").empty() && std::getenv("MTC_LOG") == nullptr) {
+    spdlog::set_level(spdlog::level::warn);
+  }
   const int n_clients = static_cast<int>(f.GetInt("clients"));
   const int n_jobs = static_cast<int>(f.GetInt("jobs"));
   const int n_members = static_cast<int>(f.GetInt("members"));
