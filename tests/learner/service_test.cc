@@ -216,6 +216,56 @@ TEST(LearnerServiceTest, BadTransitionsAreRejectedAndCountedWithoutTouchingRepla
   EXPECT_EQ(m.malformed(), 2u);
 }
 
+TEST(LearnerServiceTest, LeasesRefuseAndCountStaleBatches) {
+  zmq::context_t ctx(1);
+  LearnerServiceOptions opt;
+  opt.config = SmallConfig();
+  opt.config.set_min_replay(1000);  // no training: the replay size is exact
+  opt.leases_enforced = true;
+  opt.leases = {{"w1", "a1"}};
+  auto svc = MakeService(ctx, opt);
+  const auto ep = svc->endpoints();
+  auto batch = [](int n, const std::string& worker, const std::string& assignment,
+                  uint64_t before) {
+    auto b = Transitions(n, worker);
+    b.set_assignment_id(assignment);
+    b.set_transitions_before(before);
+    b.set_batch_seq(before / 10 + 1);
+    return b;
+  };
+  transport::Pusher push(ctx, ep.transitions(), false, transport::OverflowPolicy::kBlock);
+  {
+    ServiceThread loop(svc.get());
+    ASSERT_TRUE(push.Send(batch(7, "w1", "a0", 0)));  // an earlier assignment
+    ASSERT_TRUE(push.Send(batch(8, "w2", "a1", 0)));  // another worker's lease id
+    ASSERT_TRUE(push.Send(batch(10, "w1", "a1", 0)));
+    ASSERT_TRUE(WaitFor([&] { return svc->inserted_atomic() >= 10; }));
+    std::this_thread::sleep_for(milliseconds(50));
+  }
+  EXPECT_EQ(svc->stale_batches(), 2u);
+  EXPECT_EQ(svc->trainer().replay().size(), 10u);
+  // The server moves w1 to a new assignment: the old lease ends.
+  svc->SetLeases({{"w1", "a2"}});
+  {
+    ServiceThread loop(svc.get());
+    ASSERT_TRUE(push.Send(batch(9, "w1", "a1", 10)));
+    ASSERT_TRUE(push.Send(batch(5, "w1", "a2", 20)));  // batches before #3 never arrived
+    ASSERT_TRUE(WaitFor([&] { return svc->inserted_atomic() >= 15; }));
+    std::this_thread::sleep_for(milliseconds(50));
+  }
+  EXPECT_EQ(svc->stale_batches(), 3u);
+  EXPECT_EQ(svc->trainer().replay().size(), 15u);
+  EXPECT_EQ(svc->TakeMetrics().stale_batches(), 3u);
+  const auto& stats = svc->lease_stats();
+  ASSERT_EQ(stats.count({"w1", "a2"}), 1u);
+  const LeaseStats& s = stats.at({"w1", "a2"});
+  EXPECT_EQ(s.transitions, 5u);
+  EXPECT_EQ(s.max_seq, 3u);
+  EXPECT_EQ(s.max_end, 25u);
+  EXPECT_EQ(s.gap(), 20u);
+  EXPECT_EQ(stats.count({"w1", "a0"}), 0u);  // refused batches are not counted as received
+}
+
 TEST(LearnerServiceTest, FloodPolicyDropCountsAndBlockKeepsRatio) {
   // Each inserted transition must be sampled S = 256 times (8 updates of 32):
   // training can not keep up with the pusher below, so the limiter is flooded.
