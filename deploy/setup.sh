@@ -7,7 +7,8 @@
 #   bash deploy/setup.sh bench      ... plus the benchmark references (PyTorch)
 #
 # Environment: MTC_BUILD_DIR (default ./build), MTC_BUILD_TYPE (Release),
-# MTC_JOBS (default: nproc), MTC_SKIP_APT=1 to skip package installation.
+# MTC_JOBS (default: nproc), MTC_SKIP_APT=1 to skip package installation,
+# MTC_SKIP_FUZZ=1 to leave out the fuzz run of `test`.
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -31,6 +32,11 @@ packages=(
 # an existing kubectl (maybe another vendor's package) is kept.
 if [ "$mode" = "test" ] && ! command -v kubectl >/dev/null; then
   packages+=(kubernetes-client)
+fi
+# `test` also runs the short libFuzzer run (deploy/fuzz.sh): clang and its
+# runtime libraries (libFuzzer, ASan, UBSan).
+if [ "$mode" = "test" ] && [ "${MTC_SKIP_FUZZ:-0}" != "1" ]; then
+  packages+=(clang libclang-rt-dev)
 fi
 bench_packages=(python3-torch libopenblas0-pthread)
 
@@ -77,6 +83,11 @@ case "$mode" in
     log "running tests"
     cd "$build_dir"
     ctest --output-on-failure -j "$jobs" --timeout 600
+    cd "$here"
+    if [ "${MTC_SKIP_FUZZ:-0}" != "1" ]; then
+      log "short fuzz run (15 s per target; deploy/fuzz.sh SECONDS for a longer one)"
+      MTC_JOBS="$jobs" bash "$here/deploy/fuzz.sh" 15
+    fi
     ;;
   demo)
     MTC_BUILD_DIR="$build_dir" bash "$here/deploy/demo.sh"
