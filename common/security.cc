@@ -40,7 +40,9 @@ std::string Trim(const std::string& s) {
   return s.substr(b, e - b + 1);
 }
 
-std::string FirstToken(const std::string& line) { return line.substr(0, line.find_first_of(" \t")); }
+std::string FirstToken(const std::string& line) {
+  return line.substr(0, line.find_first_of(" \t"));
+}
 
 // Lines of `text` without blanks and comments, with their 1-based numbers.
 // '#' is a Z85 character, so a line starting with '#' is a comment unless its
@@ -144,15 +146,17 @@ Status WriteKeyFiles(const std::string& base, const CurveKeyPair& keys, bool ove
   std::error_code ec;
   if (!overwrite) {
     for (const auto& p : {key_path, pub_path}) {
-      if (fs::exists(p, ec)) return FailedPrecondition(p + " exists already (give --force to replace it)");
+      if (fs::exists(p, ec))
+        return FailedPrecondition(p + " exists already (give --force to replace it)");
     }
   }
   fs::path parent = fs::path(base).parent_path();
   if (!parent.empty()) fs::create_directories(parent, ec);
   const std::string name = fs::path(base).filename().string();
   MTC_RETURN_IF_ERROR(WriteWithMode(key_path,
-                                    "# mtc CURVE secret key '" + name + "' (keep private)\n# public " +
-                                        keys.public_key + "\n" + keys.secret_key + "\n",
+                                    "# mtc CURVE secret key '" + name +
+                                        "' (keep private)\n# public " + keys.public_key + "\n" +
+                                        keys.secret_key + "\n",
                                     0600, overwrite));
   Status st = WriteWithMode(pub_path, keys.public_key + " " + name + "\n", 0644, overwrite);
   if (!st.ok()) ::unlink(key_path.c_str());
@@ -169,7 +173,8 @@ StatusOr<CurveKeyPair> ReadSecretKeyFile(const std::string& path) {
                  path, sb.st_mode & 0777);
   }
   auto text = ReadFile(path);
-  if (!text.ok()) return InvalidArgument("secret key file " + path + ": " + text.status().message());
+  if (!text.ok())
+    return InvalidArgument("secret key file " + path + ": " + text.status().message());
   auto lines = ContentLines(*text);
   if (lines.empty()) return InvalidArgument("secret key file " + path + " holds no key");
   const std::string key = FirstToken(lines.front().second);
@@ -190,7 +195,8 @@ StatusOr<std::string> ReadPublicKey(const std::string& text_or_path) {
   auto lines = ContentLines(*text);
   if (lines.empty()) return InvalidArgument("public key file " + text_or_path + " holds no key");
   const std::string key = FirstToken(lines.front().second);
-  MTC_RETURN_IF_ERROR(ValidateCurveKey(key, text_or_path + ":" + std::to_string(lines.front().first)));
+  MTC_RETURN_IF_ERROR(
+      ValidateCurveKey(key, text_or_path + ":" + std::to_string(lines.front().first)));
   return key;
 }
 
@@ -226,8 +232,8 @@ bool IsLocalEndpoint(const std::string& endpoint) {
   std::istringstream in(host);
   std::string part;
   while (std::getline(in, part, '.')) {
-    if (part.empty() || part.size() > 3 || part.find_first_not_of("0123456789") != std::string::npos ||
-        std::stoi(part) > 255)
+    if (part.empty() || part.size() > 3 ||
+        part.find_first_not_of("0123456789") != std::string::npos || std::stoi(part) > 255)
       return false;
     ++parts;
   }
@@ -379,8 +385,8 @@ void ZapHandler::Loop() {
       }
     }
     std::array<zmq::const_buffer, 6> reply{zmq::str_buffer("1.0"), zmq::buffer(request_id),
-                                           zmq::buffer(code),       zmq::buffer(text),
-                                           zmq::buffer(user),       zmq::const_buffer(nullptr, 0)};
+                                           zmq::buffer(code),      zmq::buffer(text),
+                                           zmq::buffer(user),      zmq::const_buffer(nullptr, 0)};
     try {
       (void)zmq::send_multipart(socket_, reply, zmq::send_flags::dontwait);
     } catch (const zmq::error_t&) {

@@ -87,8 +87,8 @@ bool IsLocalEndpoint(const std::string& endpoint);
 
 // How one socket is secured.
 struct SocketSecurity {
-  CurveKeyPair keys;       // this side's key pair; empty: plain text
-  std::string server_key;  // connecting side: the bound peer's public key
+  CurveKeyPair keys;                        // this side's key pair; empty: plain text
+  std::string server_key;                   // connecting side: the bound peer's public key
   std::string zap_domain = kMembersDomain;  // binding side: the allow-list checked
   bool allow_plain_remote = false;          // binding side: see the policy above
 

@@ -19,9 +19,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   auto env = mtc::transport::Decode(data, size);
   if (!env.ok()) return 0;
   if (!env->payload_type().empty()) {
-    const auto* desc =
-        google::protobuf::DescriptorPool::generated_pool()->FindMessageTypeByName(
-            env->payload_type());
+    const auto* desc = google::protobuf::DescriptorPool::generated_pool()->FindMessageTypeByName(
+        env->payload_type());
     if (desc != nullptr) {
       const auto* proto = google::protobuf::MessageFactory::generated_factory()->GetPrototype(desc);
       std::unique_ptr<google::protobuf::Message> msg(proto->New());

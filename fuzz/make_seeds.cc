@@ -104,14 +104,14 @@ int main(int argc, char** argv) {
   const mtc::v1::PolicyWeights weights = (*learner)->current_weights();
 
   // envelope: one message of each protocol, and an error envelope.
-  std::vector<std::string> env = {Encode(TrainJob(), 1, "mtc-cli"),
-                                  Encode(EvalJob(), 2, "mtc-cli"),
-                                  Encode(Reg("w1", mtc::v1::MEMBER_ROLE_WORKER), 3, "w1"),
-                                  Encode(Beat("w1", "job-1"), 4, "w1"),
-                                  Encode(Batch(2, 60), 5, "w1"),
-                                  Encode(weights, 6, "learner"),
-                                  mtc::transport::EncodeError(mtc::v1::ERROR_CODE_NOT_FOUND,
-                                                              "no such job", 7)};
+  std::vector<std::string> env = {
+      Encode(TrainJob(), 1, "mtc-cli"),
+      Encode(EvalJob(), 2, "mtc-cli"),
+      Encode(Reg("w1", mtc::v1::MEMBER_ROLE_WORKER), 3, "w1"),
+      Encode(Beat("w1", "job-1"), 4, "w1"),
+      Encode(Batch(2, 60), 5, "w1"),
+      Encode(weights, 6, "learner"),
+      mtc::transport::EncodeError(mtc::v1::ERROR_CODE_NOT_FOUND, "no such job", 7)};
   for (size_t i = 0; i < env.size(); ++i) Write(out / "envelope", static_cast<int>(i), env[i]);
 
   // server: whole conversations.
@@ -189,8 +189,11 @@ int main(int argc, char** argv) {
   wr.set_have_version(0);
   std::vector<std::vector<Frame>> learner_seeds = {
       {{0, Encode(Batch(8, 4), 1, "w1")}, {1, Encode(wr, 2, "w1")}, {0, Encode(Batch(4, 4), 3)}},
-      {{1, Encode(wr, 1)}, {0, Encode(Batch(3, 4), 2)}, {0, Encode(Batch(8, 4), 3)},
-       {0, Encode(Batch(8, 4), 4)}, {1, Encode(wr, 5)}},
+      {{1, Encode(wr, 1)},
+       {0, Encode(Batch(3, 4), 2)},
+       {0, Encode(Batch(8, 4), 3)},
+       {0, Encode(Batch(8, 4), 4)},
+       {1, Encode(wr, 5)}},
   };
   for (size_t i = 0; i < learner_seeds.size(); ++i)
     Write(out / "learner", static_cast<int>(i), mtc::fuzz::JoinFrames(learner_seeds[i]));

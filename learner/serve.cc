@@ -191,8 +191,7 @@ int ServeMain(int argc, char** argv) {
   if (!f.Get("curve-allow-members").empty()) {
     auto list = transport::ReadAllowList(f.Get("curve-allow-members"));
     if (!list.ok()) {
-      std::cerr << "mtc-learner serve: --curve-allow-members: " << list.status().ToString()
-                << "\n";
+      std::cerr << "mtc-learner serve: --curve-allow-members: " << list.status().ToString() << "\n";
       return 2;
     }
     security.extra_members = *list;

@@ -89,9 +89,10 @@ int main(int argc, char** argv) {
   std::vector<std::string> member_curve_args;
   if (options.curve.curve() && workers + learners > 0) {
     auto keys = mtc::transport::GenerateCurveKeyPair();
-    const std::string base = (std::filesystem::path(options.home) / "curve" / "local-member").string();
-    mtc::Status st = keys.ok() ? mtc::transport::WriteKeyFiles(base, *keys, /*overwrite=*/true)
-                               : keys.status();
+    const std::string base =
+        (std::filesystem::path(options.home) / "curve" / "local-member").string();
+    mtc::Status st =
+        keys.ok() ? mtc::transport::WriteKeyFiles(base, *keys, /*overwrite=*/true) : keys.status();
     if (!st.ok()) {
       std::cerr << "mtc-server: local member key: " << st.ToString() << "\n";
       return 1;

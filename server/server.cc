@@ -126,15 +126,14 @@ Status Server::Init() {
   client_ = std::make_unique<transport::RouterServer>(ctx_, options_.client_endpoint, "client-api",
                                                       transport::kDefaultHwm, client_sec);
   MTC_RETURN_IF_ERROR(client_->status());
-  cluster_ = std::make_unique<transport::RouterServer>(ctx_, options_.cluster_endpoint,
-                                                       "cluster-api", transport::kDefaultHwm,
-                                                       cluster_sec);
+  cluster_ = std::make_unique<transport::RouterServer>(
+      ctx_, options_.cluster_endpoint, "cluster-api", transport::kDefaultHwm, cluster_sec);
   MTC_RETURN_IF_ERROR(cluster_->status());
   client_endpoint_ = client_->endpoint();
   cluster_endpoint_ = cluster_->endpoint();
   std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" + cluster_endpoint_ +
-                     "\",\"pid\":" + std::to_string(getpid()) +
-                     ",\"curve_server_key\":\"" + options_.curve.keys.public_key + "\"}\n";
+                     "\",\"pid\":" + std::to_string(getpid()) + ",\"curve_server_key\":\"" +
+                     options_.curve.keys.public_key + "\"}\n";
   MTC_RETURN_IF_ERROR(WriteFileAtomic((fs::path(options_.home) / "server.json").string(), json));
   // Jobs that were running when the server stopped are queued again at the
   // front: the scheduler resumes them (train from the last checkpoint, eval
@@ -992,7 +991,8 @@ void Server::ScheduleTrain() {
       *learn->mutable_spec() = spec;
       learn->set_leases_enforced(true);
       learn->set_artifact_dir(ArtifactDir(run_->job_id));
-      for (const auto& [key, name] : options_.allowed_members) learn->add_curve_allowed_members(key);
+      for (const auto& [key, name] : options_.allowed_members)
+        learn->add_curve_allowed_members(key);
       if (spec.max_wall_s() > 0)
         learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
       if (auto ckpt = ArtifactPath(run_->job_id, "checkpoint"); ckpt && fs::exists(*ckpt)) {

@@ -34,9 +34,9 @@ using namespace std::chrono_literals;
 CurveKeyPair Keys() { return *mtc::transport::GenerateCurveKeyPair(); }
 
 fs::path TempRoot(const std::string& what) {
-  fs::path root = fs::temp_directory_path() /
-                  ("mtc-auth-" + std::to_string(getpid()) + "-" + what + "-" +
-                   ::testing::UnitTest::GetInstance()->current_test_info()->name());
+  fs::path root =
+      fs::temp_directory_path() / ("mtc-auth-" + std::to_string(getpid()) + "-" + what + "-" +
+                                   ::testing::UnitTest::GetInstance()->current_test_info()->name());
   fs::remove_all(root);
   fs::create_directories(root);
   return root;
@@ -148,7 +148,7 @@ TEST_F(AuthServerTest, ClientWithoutAnAllowedKeyCanNeitherSubmitReadNorCancel) {
   }
   // A member key is for the cluster API only (tried above as a client).
   auto jobs = Jobs();
-  ASSERT_EQ(jobs.size(), 1u);  // no job from the refused submissions
+  ASSERT_EQ(jobs.size(), 1u);                             // no job from the refused submissions
   EXPECT_EQ(jobs[0].state(), mtc::v1::JOB_STATE_QUEUED);  // not cancelled
 
   mtc::v1::CancelJob cancel;
@@ -341,9 +341,8 @@ TEST(AuthProcessTest, CliWithoutAnAllowedKeyIsRefusedAndToldWhy) {
     EXPECT_EQ(rc, 4) << out;  // no silent overwrite of a key
     EXPECT_NE(out.find("exists already"), std::string::npos) << out;
   }
-  ASSERT_TRUE(mtc::WriteFileAtomic(keys + "/clients.allow",
-                                   "# who may use the client API\n" +
-                                       *mtc::ReadFile(keys + "/alice.pub"))
+  ASSERT_TRUE(mtc::WriteFileAtomic(keys + "/clients.allow", "# who may use the client API\n" +
+                                                                *mtc::ReadFile(keys + "/alice.pub"))
                   .ok());
   const std::string home = (root / "home").string();
   pid_t pid = fork();
@@ -381,14 +380,14 @@ TEST(AuthProcessTest, CliWithoutAnAllowedKeyIsRefusedAndToldWhy) {
   EXPECT_NE(out.find("catalog"), std::string::npos) << out;
   // Mallory's key is not allowed; a plain client has none.
   std::tie(rc, out) = Shell(base + " list --curve-secret " + keys + "/mallory.key --server " +
-                          endpoint + " --curve-server-key " + server_pub);
+                            endpoint + " --curve-server-key " + server_pub);
   EXPECT_EQ(rc, 3) << out;
   EXPECT_NE(out.find("not on its allow-list"), std::string::npos) << out;
   std::tie(rc, out) = Shell(mtc + " status job-1 --server " + endpoint);
   EXPECT_EQ(rc, 3) << out;
   EXPECT_NE(out.find("requires CURVE"), std::string::npos) << out;
   std::tie(rc, out) = Shell(mtc + " list --server " + endpoint + " --curve-secret " + keys +
-                          "/alice.key --curve-server-key " + keys + "/mallory.pub");
+                            "/alice.key --curve-server-key " + keys + "/mallory.pub");
   EXPECT_EQ(rc, 3) << out;  // wrong server key
   EXPECT_NE(out.find("--curve-server-key"), std::string::npos) << out;
   kill(pid, SIGTERM);
@@ -404,7 +403,8 @@ TEST(AuthProcessTest, CliWithoutAnAllowedKeyIsRefusedAndToldWhy) {
 TEST(AuthProcessTest, ServerRefusesBadKeyFlagsAndPlainRemoteBinds) {
   const fs::path root = TempRoot("flags");
   const std::string server = Exe("mtc-server") + " --home " + (root / "home").string();
-  auto [rc, out] = Shell(server + " --client-bind tcp://0.0.0.0:* --cluster-bind tcp://127.0.0.1:*");
+  auto [rc, out] =
+      Shell(server + " --client-bind tcp://0.0.0.0:* --cluster-bind tcp://127.0.0.1:*");
   EXPECT_EQ(rc, 1) << out;
   EXPECT_NE(out.find("refusing to bind tcp://0.0.0.0:*"), std::string::npos) << out;
   EXPECT_NE(out.find("--allow-plain-remote"), std::string::npos) << out;

@@ -32,8 +32,8 @@ CurveKeyPair Keys() {
 }
 
 fs::path TempDir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() /
-               ("mtc_security_" + name + "_" + std::to_string(::getpid()));
+  fs::path d =
+      fs::temp_directory_path() / ("mtc_security_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(d);
   fs::create_directories(d);
   return d;
@@ -257,8 +257,8 @@ TEST(CurveDataTest, OnlyAllowedMembersPushAndSubscribe) {
   mtc::transport::Pusher good(wctx, pull.endpoint(), false,
                               mtc::transport::OverflowPolicy::kDropAndCount, 100, Millis(100),
                               connect_sec(member));
-  mtc::transport::Receiver sub_bad(wctx, mtc::transport::Receiver::Kind::kSubscribe,
-                                   pub.endpoint(), false, "sub-bad", 100, connect_sec(stranger));
+  mtc::transport::Receiver sub_bad(wctx, mtc::transport::Receiver::Kind::kSubscribe, pub.endpoint(),
+                                   false, "sub-bad", 100, connect_sec(stranger));
   mtc::transport::Receiver sub_good(wctx, mtc::transport::Receiver::Kind::kSubscribe,
                                     pub.endpoint(), false, "sub-good", 100, connect_sec(member));
   for (auto* p : {&bad, &plain, &good}) ASSERT_TRUE(p->status().ok());
