@@ -95,6 +95,16 @@ watch_ok() { timeout "$2" "$bin/mtc" watch "$1" > "$tmp/$1.watch" 2>&1; }
 # A small training job with a wall-clock budget (the learner runs 100 to 2000
 # updates/s here depending on the machine's load, so an update budget would
 # end some jobs before the fault is injected).
+# pick_victim JOB MIN_EPISODES: waits for the worker training JOB to finish
+# MIN_EPISODES episodes; sets $victim (member id) and $pid (its process).
+pick_victim() {
+  wait_for 60 worker_assigned "$1" || fail "no worker assigned"
+  victim=$(worker_of "$1")
+  wait_for 60 episodes_at_least "$1" "$victim" "$2" || fail "$victim finished fewer than $2 episodes"
+  pid=$(child_pid "$victim")
+  [ -n "$pid" ] || fail "no pid for $victim"
+}
+
 submit_train() {  # submit_train MAX_WALL_S WORKERS [extra flags]
   local t="$1" w="$2"; shift 2
   mtc submit train --split train --penetration 1.0 --max-wall-s "$t" --episode-steps 150 \
@@ -107,13 +117,7 @@ case "$case_name" in
 worker_kill)
   start_server 2
   job=$(submit_train 12 1)
-  wait_for 60 worker_assigned "$job" ||
-    fail "no worker assigned"
-  victim=$(worker_of "$job")
-  wait_for 60 episodes_at_least "$job" "$victim" 2 ||
-    fail "$victim finished no episodes"
-  pid=$(child_pid "$victim")
-  [ -n "$pid" ] || fail "no pid for $victim"
+  pick_victim "$job" 2
   t_kill=$(now_ms)
   kill -KILL "$pid"
   watch_ok "$job" 120 || { cat "$tmp/$job.watch"; fail "job did not succeed after the kill"; }
@@ -216,12 +220,7 @@ server_kill)
 worker_stop)
   start_server 2
   job=$(submit_train 20 1)
-  wait_for 60 worker_assigned "$job" ||
-    fail "no worker assigned"
-  victim=$(worker_of "$job")
-  wait_for 60 episodes_at_least "$job" "$victim" 1 ||
-    fail "$victim finished no episode"
-  pid=$(child_pid "$victim")
+  pick_victim "$job" 1
   t_stop=$(now_ms)
   kill -STOP "$pid"
   stopped_pid="$pid"
