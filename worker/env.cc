@@ -1,7 +1,7 @@
 #include "worker/env.h"
 
 #include <algorithm>
-#include <ctime>
+#include <chrono>
 #include <cmath>
 #include <utility>
 
@@ -11,9 +11,10 @@ constexpr const char* kHvType = "mtc_hv";
 constexpr const char* kRvType = "mtc_rv";
 constexpr int kDefaultSpeedMode = 31;  // SUMO's default: all checks on
 
-// Adds the CPU time of this thread since the last call to *slot (CPU time:
-// on a shared machine, wall time measures the other load too). Does nothing
-// when disabled (no clock reads).
+// Adds the time since the last call to *slot. Wall time from the vDSO clock
+// (tens of ns a read): a thread CPU clock is a system call (about 1.2 us a
+// read on the PVM guests this runs on, ~10 reads a step) and distorted the
+// figures it was meant to explain. Does nothing when disabled (no clock reads).
 class PhaseTimer {
  public:
   explicit PhaseTimer(bool enabled) : enabled_(enabled) { last_ = Now(); }
@@ -27,9 +28,8 @@ class PhaseTimer {
  private:
   double Now() const {
     if (!enabled_) return 0;
-    timespec ts;
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+        .count();
   }
   bool enabled_;
   double last_ = 0;

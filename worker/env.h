@@ -52,7 +52,7 @@ struct EnvConfig {
   int hv_speed_mode = 7;   // no right-of-way checks (upstream value)
   int rv_speed_mode = 39;  // safe speed, accel/decel bounds, ignore junction priority
   std::vector<std::string> extra_sumo_args;
-  // Fill Env::profile() (a few clock reads per step; for benchmarks).
+  // Fill Env::profile() (8 clock reads per step; for benchmarks).
   bool profile = false;
 };
 
@@ -74,8 +74,8 @@ struct MetricSums {
   double return_sum = 0;     // sum of the global reward over steps
 };
 
-// CPU time of the calling thread spent in each phase of Env::Step, summed
-// over the episode (s); zero unless EnvConfig.profile.
+// Wall time spent in each phase of Env::Step, summed over the episode (s);
+// zero unless EnvConfig.profile (a steady-clock read per phase: tens of ns).
 struct StepProfile {
   double commands_s = 0;     // speed commands, vType/speed mode of new vehicles
   double sim_step_s = 0;     // SUMO's step and its event lists

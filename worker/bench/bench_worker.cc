@@ -61,11 +61,21 @@ double CpuNow() {
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
-// CPU time of this thread (s), as Env's step profile counts it.
-double ThreadCpuNow() {
+// The clock of Env's step profile (steady wall clock, s).
+double PhaseNow() { return std::chrono::duration<double>(Clock::now().time_since_epoch()).count(); }
+
+// What a thread CPU clock read costs (s): the clock the breakdown used before.
+double ThreadCpuReadCost() {
+  const int n = 20000;
   timespec ts;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+  const auto t0 = Clock::now();
+  long sink = 0;
+  for (int i = 0; i < n; ++i) {
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    sink += ts.tv_nsec;
+  }
+  const double s = Since(t0) / n;
+  return sink == -1 ? 0 : s;
 }
 
 double ChildrenCpu() {
@@ -182,9 +192,9 @@ class ShadowSimulator final : public mtc::worker::Simulator {
 
 Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scenario,
               double penetration, mtc::worker::TrafficRules rules, uint64_t seed, int steps,
-              mtc::worker::ActionSource* actions) {
+              mtc::worker::ActionSource* actions, bool profile) {
   mtc::worker::EnvConfig config;
-  config.profile = true;
+  config.profile = profile;
   mtc::worker::Env env(sim, config);
   mtc::worker::EpisodeSpec spec;
   spec.penetration = penetration;
@@ -198,13 +208,13 @@ Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scen
   MTC_CHECK(st.ok(), st.ToString());
   Eigen::MatrixXf act;
   while (!env.episode_over()) {
-    const double ti = ThreadCpuNow();
+    const double ti = profile ? PhaseNow() : 0.0;
     if (env.rv_count() > 0) {
       actions->Act(env.observations(), &act);
     } else {
       act.resize(1, 0);
     }
-    r.inference_s += ThreadCpuNow() - ti;
+    if (profile) r.inference_s += PhaseNow() - ti;
     st = env.Step(act, nullptr);
     MTC_CHECK(st.ok(), st.ToString());
     r.rv_steps += env.rv_count();
@@ -220,7 +230,8 @@ Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scen
 }
 
 // The plain run's simulation through libsumo, nothing else per step.
-Run RunLibsumo(mtc::worker::Simulator* sim, const mtc::worker::SimLaunch& launch, int steps) {
+Run RunLibsumo(mtc::worker::Simulator* sim, const mtc::worker::SimLaunch& launch, int steps,
+               bool profile) {
   Run r;
   const auto t0 = Clock::now();
   const double c0 = CpuNow();
@@ -228,10 +239,10 @@ Run RunLibsumo(mtc::worker::Simulator* sim, const mtc::worker::SimLaunch& launch
   MTC_CHECK(st.ok(), st.ToString());
   mtc::worker::StepEvents events;
   for (int i = 0; i < steps; ++i) {
-    const double ts = ThreadCpuNow();
+    const double ts = profile ? PhaseNow() : 0.0;
     st = sim->Step(&events);
     MTC_CHECK(st.ok(), st.ToString());
-    r.profile.sim_step_s += ThreadCpuNow() - ts;
+    if (profile) r.profile.sim_step_s += PhaseNow() - ts;
   }
   r.wall_s = Since(t0);
   r.cpu_s = CpuNow() - c0;
@@ -258,6 +269,8 @@ int main(int argc, char** argv) {
   f.Add("steps", "3000", "horizon (steps)");
   f.Add("runs", "5", "repetitions of every configuration (medians reported)");
   f.Add("seed", "1", "seed");
+  f.Add("profile-runs", "3",
+        "extra profiled runs of every configuration for the per-phase breakdown (medians)");
   f.Add("sumo", MTC_SUMO_BINARY, "plain sumo binary");
   f.Add("configs", "sumo,libsumo,w0,w100,shadow",
         "configurations to run (sumo,libsumo,w0,w100,shadow)");
@@ -273,6 +286,7 @@ int main(int argc, char** argv) {
   const int steps = static_cast<int>(f.GetInt("steps"));
   const int runs = static_cast<int>(f.GetInt("runs"));
   const uint64_t seed = static_cast<uint64_t>(f.GetInt("seed"));
+  const int profile_runs = static_cast<int>(f.GetInt("profile-runs"));
   const std::vector<std::string> configs = Split(f.Get("configs"));
   for (const auto& c : configs) {
     if (c != "sumo" && c != "libsumo" && c != "w0" && c != "w100" && c != "shadow") {
@@ -343,37 +357,44 @@ int main(int argc, char** argv) {
     }
   }
 
+  // One run of configuration c; `profile`: with the per-phase breakdown
+  // (clock reads in every step: slower, so timed runs go without it).
+  auto run_config = [&](const std::string& c, bool profile, Run* r) -> bool {
+    if (c == "sumo") {
+      if (!RunSumoBinary(f.Get("sumo"), launch, steps, "", r)) {
+        std::cerr << "sumo binary failed: " << f.Get("sumo") << "\n";
+        return false;
+      }
+    } else if (c == "libsumo") {
+      *r = RunLibsumo(&sim, launch, steps, profile);
+    } else {
+      mtc::worker::PolicyActions actions(shared, /*deterministic=*/false, seed);
+      if (c == "w0") {
+        *r = RunWorker(&sim, *scenario, 0.0, mtc::worker::TrafficRules::kNoRightOfWay, seed, steps,
+                       &actions, profile);
+      } else if (c == "w100") {
+        *r = RunWorker(&sim, *scenario, 1.0, mtc::worker::TrafficRules::kNoRightOfWay, seed, steps,
+                       &actions, profile);
+      } else {
+        *r = RunWorker(&shadow_sim, *scenario, 1.0, mtc::worker::TrafficRules::kSignals, seed,
+                       steps, &actions, profile);
+      }
+    }
+    if (c == "sumo" || c == "libsumo") {
+      r->vehicle_steps = plain_traffic.vehicle_steps;
+      r->arrived = plain_traffic.arrived;
+      r->collisions = plain_traffic.collisions;
+    }
+    return true;
+  };
+
+  // Timed runs (no profiling), repetitions interleaved.
   std::map<std::string, std::vector<Run>> all;
   for (int rep = 0; rep < runs; ++rep) {
     std::string line = "run " + std::to_string(rep + 1) + ":";
     for (const std::string& c : configs) {
       Run r;
-      if (c == "sumo") {
-        if (!RunSumoBinary(f.Get("sumo"), launch, steps, "", &r)) {
-          std::cerr << "sumo binary failed: " << f.Get("sumo") << "\n";
-          return 1;
-        }
-        r.vehicle_steps = plain_traffic.vehicle_steps;
-        r.arrived = plain_traffic.arrived;
-        r.collisions = plain_traffic.collisions;
-      } else if (c == "libsumo") {
-        r = RunLibsumo(&sim, launch, steps);
-        r.vehicle_steps = plain_traffic.vehicle_steps;
-        r.arrived = plain_traffic.arrived;
-        r.collisions = plain_traffic.collisions;
-      } else {
-        mtc::worker::PolicyActions actions(shared, /*deterministic=*/false, seed);
-        if (c == "w0") {
-          r = RunWorker(&sim, *scenario, 0.0, mtc::worker::TrafficRules::kNoRightOfWay, seed, steps,
-                        &actions);
-        } else if (c == "w100") {
-          r = RunWorker(&sim, *scenario, 1.0, mtc::worker::TrafficRules::kNoRightOfWay, seed, steps,
-                        &actions);
-        } else {
-          r = RunWorker(&shadow_sim, *scenario, 1.0, mtc::worker::TrafficRules::kSignals, seed,
-                        steps, &actions);
-        }
-      }
+      if (!run_config(c, /*profile=*/false, &r)) return 1;
       all[c].push_back(r);
       char buf[96];
       std::snprintf(buf, sizeof(buf), " %s %.0f steps/s", c.c_str(), steps / r.wall_s);
@@ -381,6 +402,28 @@ int main(int argc, char** argv) {
     }
     std::fprintf(stderr, "%s\n", line.c_str());
   }
+  // Profiled runs, for the breakdown only.
+  std::map<std::string, std::vector<Run>> prof;
+  for (int rep = 0; rep < profile_runs; ++rep) {
+    for (const std::string& c : configs) {
+      if (c == "sumo") continue;
+      Run r;
+      if (!run_config(c, /*profile=*/true, &r)) return 1;
+      prof[c].push_back(r);
+    }
+  }
+  // What a profiling clock read costs here, and what the thread CPU clock
+  // (a system call on some VMs) would cost instead.
+  double clock_read_us = 0;
+  {
+    const int n = 20000;
+    const auto t0 = Clock::now();
+    double sink = 0;
+    for (int i = 0; i < n; ++i) sink += PhaseNow();
+    clock_read_us = 1e6 * Since(t0) / n;
+    if (sink < 0) std::printf("%g", sink);
+  }
+  const double cpu_clock_read_us = 1e6 * ThreadCpuReadCost();
 
   // Medians over runs of per-run figures; ratios to sumo within each run.
   auto med = [&](const std::string& c, auto get) {
@@ -417,20 +460,29 @@ int main(int argc, char** argv) {
                 med(c, [](const Run& r) { return r.arrived; }),
                 med(c, [](const Run& r) { return r.collisions; }));
   }
-  std::printf("\nper step (us, CPU)   %8s %8s %8s %8s %8s %8s | %9s\n", "sumo", "fetch", "neigh",
-              "infer", "cmds", "other", "sumo/veh");
+  auto pmed = [&](const std::string& c, auto get) {
+    std::vector<double> x;
+    for (const Run& r : prof[c]) x.push_back(get(r));
+    return Median(x);
+  };
+  std::printf(
+      "\nper step (us, wall), medians of %d separate profiled run(s) per config (10 steady-clock "
+      "reads per worker step at %.3f us each; a thread CPU clock read would cost %.2f us here)\n",
+      profile_runs, clock_read_us, cpu_clock_read_us);
+  std::printf("%-20s %8s %8s %8s %8s %8s %8s | %9s %9s\n", "config", "sumo", "fetch", "neigh",
+              "infer", "cmds", "other", "sumo/veh", "total");
   for (const std::string& c : configs) {
-    if (c == "sumo") continue;
-    auto p = [&](auto get) { return us * med(c, get); };
+    if (c == "sumo" || profile_runs <= 0) continue;
+    auto p = [&](auto get) { return us * pmed(c, get); };
     const double sumo_step = p([](const Run& r) { return r.profile.sim_step_s; });
-    const double veh = med(c, [](const Run& r) { return r.vehicle_steps; }) / steps;
-    std::printf("%-20s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %9.2f\n", c.c_str(), sumo_step,
+    const double veh = pmed(c, [](const Run& r) { return r.vehicle_steps; }) / steps;
+    std::printf("%-20s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %9.2f %9.1f\n", c.c_str(), sumo_step,
                 p([](const Run& r) { return r.profile.fetch_s; }),
                 p([](const Run& r) { return r.profile.observe_s; }),
                 p([](const Run& r) { return r.inference_s; }),
                 p([](const Run& r) { return r.profile.commands_s; }),
                 p([](const Run& r) { return r.profile.bookkeeping_s + r.profile.transitions_s; }),
-                sumo_step / std::max(1.0, veh));
+                sumo_step / std::max(1.0, veh), p([](const Run& r) { return r.wall_s; }));
   }
   if (has("sumo")) {
     std::printf("%-20s %8.1f (whole process incl. start; sumo/veh %.2f)\n", "sumo binary",
@@ -470,8 +522,8 @@ int main(int argc, char** argv) {
       std::printf(",\"ratio\":%.3f,\"cpu_ratio\":%.3f,\"ratio_per_vehicle\":%.3f", ratio(c, wall),
                   ratio(c, cpu), ratio(c, wall_per_veh));
     }
-    if (c != "sumo") {
-      auto p = [&](auto get) { return us * med(c, get); };
+    if (c != "sumo" && profile_runs > 0) {
+      auto p = [&](auto get) { return us * pmed(c, get); };
       std::printf(
           ",\"us_per_step\":{\"sumo_step\":%.1f,\"fetch\":%.1f,\"neighbours\":%.1f,"
           "\"inference\":%.1f,\"commands\":%.1f}",
