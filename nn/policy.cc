@@ -88,7 +88,7 @@ void Policy::Act(const Eigen::MatrixXf& obs, bool deterministic, std::mt19937_64
   MTC_CHECK(obs.rows() == obs_dim_, "Policy::Act: obs has " + std::to_string(obs.rows()) +
                                         " rows, expected " + std::to_string(obs_dim_));
   Eigen::MatrixXf out;
-  net_.Forward(obs, &out);
+  packed_.Forward(obs, &out);
   Eigen::MatrixXf u = out.topRows(act_dim_);
   if (!deterministic) {
     MTC_CHECK(rng != nullptr, "Policy::Act: stochastic actions need an rng");

@@ -16,6 +16,7 @@
 
 #include "common/status.h"
 #include "mtc/v1/policy.pb.h"
+#include "nn/dense.h"
 #include "nn/mlp.h"
 
 namespace mtc::nn {
@@ -48,11 +49,13 @@ class Policy {
  private:
   Policy(Mlp net, uint64_t version, int obs_dim, int act_dim, float scale)
       : net_(std::move(net)),
+        packed_(net_),
         version_(version),
         obs_dim_(obs_dim),
         act_dim_(act_dim),
         action_scale_(scale) {}
   Mlp net_;
+  PackedMlp packed_;  // net_'s weights repacked for inference (nn/dense.h)
   uint64_t version_;
   int obs_dim_, act_dim_;
   float action_scale_;

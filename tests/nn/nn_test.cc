@@ -6,6 +6,7 @@
 #include <random>
 
 #include "common/crc32.h"
+#include "nn/dense.h"
 #include "nn/gemm.h"
 #include "nn/mlp.h"
 #include "nn/policy.h"
@@ -165,6 +166,61 @@ TEST(GemmTest, EveryAvailableKernelMatchesNaiveProduct) {
   }
   EXPECT_GE(kernels, 1);
   std::printf("GEMM kernel in use: %s\n", GemmIsa());
+}
+
+// The inference kernel (nn/dense.h) against a double-precision reference of
+// the same network, for every kernel here: odd layer widths (padding to 16),
+// every column-block remainder, one column, none, and the actor's shape.
+TEST(PackedMlpTest, EveryAvailableKernelMatchesReferenceForward) {
+  std::mt19937_64 rng(7);
+  int kernels = 0;
+  for (const char* isa : {"generic", "avx2", "avx512"}) {
+    if (!GemmIsaAvailable(isa)) continue;
+    ++kernels;
+    for (const std::vector<int>& sizes :
+         {std::vector<int>{60, 256, 256, 2}, {7, 33, 5, 3}, {1, 17}, {40, 16, 48, 1}}) {
+      Mlp net(sizes);
+      net.InitUniform(&rng);
+      // (InitUniform draws the biases too; inputs of scale 2 make ReLUs cut.)
+      const PackedMlp packed(net);
+      ASSERT_EQ(packed.input_dim(), sizes.front());
+      ASSERT_EQ(packed.output_dim(), sizes.back());
+      for (int n : {0, 1, 2, 5, 6, 7, 11, 12, 13, 46}) {
+        Eigen::MatrixXf x = RandomMatrix(sizes.front(), n, &rng, 2.0f), y;
+        packed.ForwardWith(isa, x, &y);
+        ASSERT_EQ(y.rows(), sizes.back());
+        ASSERT_EQ(y.cols(), n);
+        // Reference: the layers in double, W column-major then bias.
+        std::vector<float> params(net.NumParams());
+        net.GetParams(params.data());
+        Eigen::MatrixXd h = x.cast<double>();
+        for (int l = 0; l < net.num_layers(); ++l) {
+          Eigen::Map<const Eigen::MatrixXf> w(params.data() + net.WeightOffset(l), sizes[l + 1],
+                                              sizes[l]);
+          Eigen::Map<const Eigen::VectorXf> b(params.data() + net.BiasOffset(l), sizes[l + 1]);
+          Eigen::MatrixXd next = w.cast<double>() * h;
+          next.colwise() += b.cast<double>();
+          if (l + 1 < net.num_layers()) next = next.cwiseMax(0.0);
+          h = next;
+        }
+        for (int j = 0; j < n; ++j) {
+          for (int i = 0; i < sizes.back(); ++i) {
+            ASSERT_NEAR(y(i, j), h(i, j), 1e-4 * (1.0 + std::abs(h(i, j))))
+                << isa << " net " << sizes.size() << " layers, in " << sizes.front() << ", n "
+                << n << " at " << i << "," << j;
+          }
+        }
+        // And the training network's own forward agrees as closely.
+        Eigen::MatrixXf y_mlp;
+        net.Forward(x, &y_mlp);
+        if (n > 0) {
+          EXPECT_LE((y - y_mlp).cwiseAbs().maxCoeff(), 1e-4f * (1.0f + y_mlp.cwiseAbs().maxCoeff()))
+              << isa;
+        }
+      }
+    }
+  }
+  EXPECT_GE(kernels, 1);
 }
 
 TEST(MlpTest, GradientCheckSingleLinearLayer) { CheckGradients({4, 3}, 1); }
