@@ -10,16 +10,15 @@ namespace {
 
 constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
 
-// Cell keys order cells by column (cx), then row (cy), so that the cells of
-// one column between two rows are one contiguous run of the sorted keys.
-int64_t CellKey(int64_t cx, int64_t cy) { return cx * (int64_t{1} << 32) + (cy + (1 << 30)); }
-
 float Clip(double v) { return static_cast<float>(std::clamp(v, -1.0, 1.0)); }
 
 // Grid cell edge (m). Smaller cells scan fewer vehicles outside the region
 // but need more lookups; a tenth of the 70 m x 10 m region's length is a
 // good balance (measured with bench_worker).
 constexpr double kCellM = 10.0;
+// At most this many cells (the grid spans the vehicles' bounding box and is
+// cleared every step); larger spreads get larger cells.
+constexpr double kMaxCells = 16384;
 
 }  // namespace
 
@@ -31,37 +30,66 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
   const int dim = config_.dim();
   out->resize(dim, static_cast<Eigen::Index>(egos.size()));
   const size_t n = all.size();
-  const double inv_cell = 1.0 / kCellM;
+  // A dense grid over the vehicles' bounding box, column-major (cell = cx *
+  // ny + cy), filled by counting sort: the vehicles of one column between two
+  // rows are then one contiguous run of the sorted arrays, found without a
+  // search.
+  double min_x = 0, min_y = 0, max_x = 0, max_y = 0;
+  if (n > 0) {
+    min_x = max_x = all[0].x;
+    min_y = max_y = all[0].y;
+  }
+  for (size_t i = 1; i < n; ++i) {
+    min_x = std::min(min_x, all[i].x);
+    max_x = std::max(max_x, all[i].x);
+    min_y = std::min(min_y, all[i].y);
+    max_y = std::max(max_y, all[i].y);
+  }
+  double cell = kCellM;
+  const double area_cells = (max_x - min_x + kCellM) * (max_y - min_y + kCellM) / (kCellM * kCellM);
+  if (area_cells > kMaxCells) cell = kCellM * std::sqrt(area_cells / kMaxCells);
+  const double inv_cell = 1.0 / cell;
+  const auto cell_of = [min_x, min_y, inv_cell](double x, double y, int64_t* cx, int64_t* cy) {
+    *cx = static_cast<int64_t>(std::floor((x - min_x) * inv_cell));
+    *cy = static_cast<int64_t>(std::floor((y - min_y) * inv_cell));
+  };
+  int64_t nx = 1, ny = 1;
+  if (n > 0) {
+    cell_of(max_x, max_y, &nx, &ny);
+    ++nx;
+    ++ny;
+  }
   vx_.resize(n);
   vy_.resize(n);
   fx_.resize(n);
   fy_.resize(n);
-  cells_.resize(n);
+  cell_.resize(n);
+  start_.assign(static_cast<size_t>(nx * ny + 1), 0);
   for (size_t i = 0; i < n; ++i) {
     const double a = all[i].angle_deg * kDegToRad;
     fx_[i] = std::sin(a);
     fy_[i] = std::cos(a);
     vx_[i] = all[i].speed * fx_[i];
     vy_[i] = all[i].speed * fy_[i];
-    const auto cx = static_cast<int64_t>(std::floor(all[i].x * inv_cell));
-    const auto cy = static_cast<int64_t>(std::floor(all[i].y * inv_cell));
-    cells_[i] = {CellKey(cx, cy), static_cast<int>(i)};
+    int64_t cx, cy;
+    cell_of(all[i].x, all[i].y, &cx, &cy);
+    cell_[i] = static_cast<int>(cx * ny + cy);
+    ++start_[static_cast<size_t>(cell_[i]) + 1];
   }
-  std::sort(cells_.begin(), cells_.end());
-  keys_.resize(n);
+  for (size_t c = 1; c < start_.size(); ++c) start_[c] += start_[c - 1];
+  fill_.assign(start_.begin(), start_.end() - 1);
   sx_.resize(n);
   sy_.resize(n);
   svx_.resize(n);
   svy_.resize(n);
   sid_.resize(n);
-  for (size_t k = 0; k < n; ++k) {
-    const int i = cells_[k].second;
-    keys_[k] = cells_[k].first;
+  for (size_t i = 0; i < n; ++i) {
+    const int k = fill_[static_cast<size_t>(cell_[i])]++;
     sx_[k] = all[i].x;
     sy_[k] = all[i].y;
     svx_[k] = vx_[i];
     svy_[k] = vy_[i];
-    sid_[k] = i;
+    sid_[k] = static_cast<int>(i);
   }
 
   const double lat_max = config_.lateral_m, front = config_.front_m, rear = config_.rear_m;
@@ -94,15 +122,16 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
     const double x_hi = ex + std::max(-rear * fx, front * fx) + lat_max * std::abs(rx) + kEps;
     const double y_lo = ey + std::min(-rear * fy, front * fy) - lat_max * std::abs(ry) - kEps;
     const double y_hi = ey + std::max(-rear * fy, front * fy) + lat_max * std::abs(ry) + kEps;
-    const auto cx_lo = static_cast<int64_t>(std::floor(x_lo * inv_cell));
-    const auto cx_hi = static_cast<int64_t>(std::floor(x_hi * inv_cell));
-    const auto cy_lo = static_cast<int64_t>(std::floor(y_lo * inv_cell));
-    const auto cy_hi = static_cast<int64_t>(std::floor(y_hi * inv_cell));
-    for (int64_t cx = cx_lo; cx <= cx_hi; ++cx) {
-      const int64_t first = CellKey(cx, cy_lo), last = CellKey(cx, cy_hi);
-      size_t k =
-          static_cast<size_t>(std::lower_bound(keys_.begin(), keys_.end(), first) - keys_.begin());
-      for (; k < n && keys_[k] <= last; ++k) {
+    int64_t cx_lo, cy_lo, cx_hi, cy_hi;
+    cell_of(x_lo, y_lo, &cx_lo, &cy_lo);
+    cell_of(x_hi, y_hi, &cx_hi, &cy_hi);
+    cx_lo = std::max<int64_t>(cx_lo, 0);
+    cy_lo = std::max<int64_t>(cy_lo, 0);
+    cx_hi = std::min<int64_t>(cx_hi, nx - 1);
+    cy_hi = std::min<int64_t>(cy_hi, ny - 1);
+    for (int64_t cx = cx_lo; cx <= cx_hi && cy_lo <= cy_hi; ++cx) {
+      const int end = start_[static_cast<size_t>(cx * ny + cy_hi + 1)];
+      for (int k = start_[static_cast<size_t>(cx * ny + cy_lo)]; k < end; ++k) {
         const double px = sx_[k] - ex, py = sy_[k] - ey;
         const double lat = px * rx + py * ry;
         if (lat > lat_max || lat < -lat_max) continue;

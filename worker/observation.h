@@ -59,8 +59,8 @@ class ObservationBuilder {
     double lat, lon, vlat, vlon;  // ego frame, not yet normalized
   };
   ObservationConfig config_;
-  std::vector<std::pair<int64_t, int>> cells_;  // (cell key, vehicle) sorted by key
-  std::vector<int64_t> keys_;                   // cells_[k].first, contiguous
+  std::vector<int> cell_;         // grid cell of each vehicle
+  std::vector<int> start_, fill_;  // first sorted index of each cell (+ the end); fill cursor
   // Per vehicle in cell order (structure of arrays for the candidate scan).
   std::vector<double> sx_, sy_, svx_, svy_;
   std::vector<int> sid_;
