@@ -2,7 +2,9 @@
 
 #include <libsumo/libsumo.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cstdlib>
 #include <exception>
 
 namespace mtc::worker {
@@ -22,6 +24,21 @@ std::string Num(double v) {
 
 Status SumoError(const std::string& what, const std::exception& e) {
   return Internal("SUMO: " + what + ": " + e.what());
+}
+
+void InsertSorted(std::vector<std::string>* v, const std::string& id) {
+  auto it = std::lower_bound(v->begin(), v->end(), id);
+  if (it == v->end() || *it != id) v->insert(it, id);
+}
+
+void EraseSorted(std::vector<std::string>* v, const std::string& id) {
+  auto it = std::lower_bound(v->begin(), v->end(), id);
+  if (it != v->end() && *it == id) v->erase(it);
+}
+
+bool EnvFlag(const char* name) {
+  const char* v = std::getenv(name);
+  return v != nullptr && *v != '\0' && std::string(v) != "0";
 }
 
 }  // namespace
@@ -79,6 +96,18 @@ Status LibsumoSimulator::Start(const SimLaunch& launch) {
   }
   loaded_ = true;
   time_s_ = libsumo::Simulation::getTime();
+  if (EnvFlag("MTC_VERIFY_VEHICLE_LIST")) verify_ = true;
+  return Resync();
+}
+
+Status LibsumoSimulator::Resync() {
+  try {
+    present_ = libsumo::Vehicle::getIDList();
+    std::sort(present_.begin(), present_.end());
+    jumping_.clear();
+  } catch (const std::exception& e) {
+    return SumoError("vehicle list", e);
+  }
   return Status::Ok();
 }
 
@@ -91,6 +120,8 @@ void LibsumoSimulator::Close() {
   }
   loaded_ = false;
   g_libsumo_in_use = false;
+  present_.clear();
+  jumping_.clear();
 }
 
 Status LibsumoSimulator::Step(StepEvents* ev) {
@@ -107,6 +138,19 @@ Status LibsumoSimulator::Step(StepEvents* ev) {
       }
     }
     ev->teleports_started = libsumo::Simulation::getStartingTeleportNumber();
+    for (const std::string& id : ev->departed) InsertSorted(&present_, id);
+    for (const std::string& id : ev->arrived) {
+      EraseSorted(&present_, id);
+      EraseSorted(&jumping_, id);
+    }
+    if (ev->teleports_started > 0 || !jumping_.empty()) {
+      for (const std::string& id : libsumo::Simulation::getStartingTeleportIDList()) {
+        InsertSorted(&jumping_, id);
+      }
+      for (const std::string& id : libsumo::Simulation::getEndingTeleportIDList()) {
+        EraseSorted(&jumping_, id);
+      }
+    }
   } catch (const std::exception& e) {
     return SumoError("step at t=" + Num(time_s_), e);
   }
@@ -114,24 +158,53 @@ Status LibsumoSimulator::Step(StepEvents* ev) {
 }
 
 Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
-  try {
-    std::vector<std::string> ids = libsumo::Vehicle::getIDList();
-    out->resize(ids.size());
-    for (size_t i = 0; i < ids.size(); ++i) {
-      VehicleState& v = (*out)[i];
-      const libsumo::TraCIPosition p = libsumo::Vehicle::getPosition(ids[i]);
-      v.x = p.x;
-      v.y = p.y;
-      v.angle_deg = libsumo::Vehicle::getAngle(ids[i]);
-      v.speed = libsumo::Vehicle::getSpeed(ids[i]);
-      // SUMO resets the waiting time in any step that ends above the halting
-      // speed (0.1 m/s), so only slow vehicles can have one: one call less
-      // for every moving vehicle.
-      v.waiting_s = v.speed > kHaltingSpeed ? 0.0 : libsumo::Vehicle::getWaitingTime(ids[i]);
-      v.id = std::move(ids[i]);
+  for (int attempt = 0;; ++attempt) {
+    size_t n = 0;
+    try {
+      out->resize(present_.size());
+      auto jump = jumping_.begin();
+      for (const std::string& id : present_) {
+        // Both sorted: skip the teleporting ones in one merge pass.
+        while (jump != jumping_.end() && *jump < id) ++jump;
+        if (jump != jumping_.end() && *jump == id) continue;
+        VehicleState& v = (*out)[n++];
+        const libsumo::TraCIPosition p = libsumo::Vehicle::getPosition(id);
+        v.x = p.x;
+        v.y = p.y;
+        v.angle_deg = libsumo::Vehicle::getAngle(id);
+        v.speed = libsumo::Vehicle::getSpeed(id);
+        // SUMO resets the waiting time in any step that ends above the halting
+        // speed (0.1 m/s), so only slow vehicles can have one: one call less
+        // for every moving vehicle.
+        v.waiting_s = v.speed > kHaltingSpeed ? 0.0 : libsumo::Vehicle::getWaitingTime(id);
+        v.id = id;
+      }
+      out->resize(n);
+    } catch (const std::exception& e) {
+      // A vehicle SUMO no longer knows: the kept list went wrong. Rebuild it
+      // from getIDList once; a second failure is SUMO's.
+      if (attempt > 0) return SumoError("vehicle state", e);
+      ++resyncs_;
+      MTC_RETURN_IF_ERROR(Resync());
+      continue;
     }
-  } catch (const std::exception& e) {
-    return SumoError("vehicle state", e);
+    break;
+  }
+  if (verify_) {
+    try {
+      const std::vector<std::string> ids = libsumo::Vehicle::getIDList();
+      bool same = ids.size() == out->size();
+      for (size_t i = 0; same && i < ids.size(); ++i) same = ids[i] == (*out)[i].id;
+      if (!same) {
+        std::string mine, theirs;
+        for (const VehicleState& v : *out) mine += " " + v.id;
+        for (const std::string& id : ids) theirs += " " + id;
+        return Internal("vehicle list differs from SUMO's getIDList at t=" + Num(time_s_) +
+                        ": kept [" + mine + " ] vs SUMO [" + theirs + " ]");
+      }
+    } catch (const std::exception& e) {
+      return SumoError("vehicle list check", e);
+    }
   }
   return Status::Ok();
 }

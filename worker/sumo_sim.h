@@ -36,10 +36,29 @@ class LibsumoSimulator final : public Simulator {
   // The command line for the same launch, for the `sumo` binary.
   static std::vector<std::string> CommandLine(const SimLaunch& launch);
 
+  // Check the vehicle list GetVehicles keeps (see below) against SUMO's
+  // getIDList in every GetVehicles; a difference is an Internal error naming
+  // it. For tests; off by default. MTC_VERIFY_VEHICLE_LIST=1 turns it on too.
+  void set_verify_vehicle_list(bool on) { verify_ = on; }
+  // Times the kept list was rebuilt from getIDList because a getter did not
+  // know one of its vehicles (0 unless SUMO removed one without reporting it).
+  int vehicle_list_resyncs() const { return resyncs_; }
+
  private:
+  Status Resync();
+
   bool loaded_ = false;
   double time_s_ = 0;
   std::vector<std::string> command_;
+  // The vehicles in the network, kept from the step events instead of asking
+  // getIDList (which walks every loaded vehicle, inserted or not: half the
+  // state fetch in dense scenarios): departed in, arrived (incl. removed)
+  // out, sorted as getIDList returns them (by id); teleporting ones (between
+  // a starting and an ending teleport) are in `jumping_`, not visible.
+  std::vector<std::string> present_;
+  std::vector<std::string> jumping_;  // sorted
+  bool verify_ = false;
+  int resyncs_ = 0;
 };
 
 }  // namespace mtc::worker

@@ -103,6 +103,26 @@ TEST_F(SumoTest, SameSeedSameMetricsRandomAndPolicy) {
   EXPECT_NE(x.SerializeAsString(), y.SerializeAsString());
 }
 
+// The vehicle list LibsumoSimulator keeps from the step events (instead of
+// getIDList) against getIDList in every step, through departures, arrivals,
+// collision removals and teleports (a 3 s teleport timeout makes jams teleport).
+TEST_F(SumoTest, KeptVehicleListMatchesSumoThroughCollisionsAndTeleports) {
+  ScenarioInfo s = Cross();
+  EnvConfig config;
+  config.time_to_teleport_s = 3;
+  sim_.set_verify_vehicle_list(true);
+  RandomActions random(3);
+  auto m = RunEvalEpisode(&sim_, config, s, Req("random", 1.0, 2, 400), &random);
+  ASSERT_FALSE(m.failed()) << m.error();
+  EXPECT_GT(m.arrived(), 20u);
+  EXPECT_GT(m.collisions(), 0u);
+  EXPECT_GT(m.teleports(), 0u);
+  EXPECT_EQ(sim_.vehicle_list_resyncs(), 0);
+  auto tl = RunEvalEpisode(&sim_, config, s, Req("tl", 0, 2, 400), nullptr);
+  ASSERT_FALSE(tl.failed()) << tl.error();
+  EXPECT_EQ(sim_.vehicle_list_resyncs(), 0);
+}
+
 TEST_F(SumoTest, SignalsPreventCollisionsThatNoRightOfWayCauses) {
   ScenarioInfo s = Cross();
   auto notl = RunEvalEpisode(&sim_, EnvConfig(), s, Req("notl", 0, 1, 400), nullptr);
