@@ -18,6 +18,8 @@ void DenseAvx512(const float*, const float*, int, int, const float*, int, int, f
 
 namespace {
 constexpr int kPanel = 16;
+// Columns per chunk (a multiple of every kernel's column block: 2 and 6).
+constexpr int kChunkCols = 48;
 
 using KernelFn = void (*)(const float*, const float*, int, int, const float*, int, int, float*,
                           int, bool);
@@ -73,23 +75,33 @@ void PackedMlp::Run(Kernel kernel, const Eigen::MatrixXf& x, Eigen::MatrixXf* y)
   const int n = static_cast<int>(x.cols());
   y->resize(output_dim(), n);
   if (n == 0) return;
-  const float* in = x.data();
-  int ld_in = static_cast<int>(x.rows());
+  // Column chunks through all layers: the activations between layers stay
+  // in L1/L2 (2 x 256 x 48 floats) instead of spanning the whole batch.
   AlignedFloats* bufs[2] = {&tls_scratch.a, &tls_scratch.b};
-  for (size_t l = 0; l < layers_.size(); ++l) {
-    const Layer& layer = layers_[l];
-    AlignedFloats& out = *bufs[l % 2];
-    const size_t need = static_cast<size_t>(layer.out_pad) * static_cast<size_t>(n);
-    if (out.size() < need) out.resize(need);
-    const bool last = l + 1 == layers_.size();
-    kernel(layer.w.data(), layer.b.data(), layer.in, layer.out_pad, in, ld_in, n, out.data(),
-           layer.out_pad, !last);
-    in = out.data();
-    ld_in = layer.out_pad;
+  size_t widest = 0;
+  for (const Layer& layer : layers_) widest = std::max(widest, static_cast<size_t>(layer.out_pad));
+  const int chunk = std::min(n, kChunkCols);
+  for (AlignedFloats* b : bufs) {
+    if (b->size() < widest * static_cast<size_t>(chunk)) b->resize(widest * chunk);
   }
   const int rows = output_dim();
-  for (int j = 0; j < n; ++j) {
-    std::memcpy(y->col(j).data(), in + static_cast<size_t>(j) * ld_in, sizeof(float) * rows);
+  for (int j0 = 0; j0 < n; j0 += chunk) {
+    const int cols = std::min(chunk, n - j0);
+    const float* in = x.data() + static_cast<ptrdiff_t>(j0) * x.rows();
+    int ld_in = static_cast<int>(x.rows());
+    for (size_t l = 0; l < layers_.size(); ++l) {
+      const Layer& layer = layers_[l];
+      AlignedFloats& out = *bufs[l % 2];
+      const bool last = l + 1 == layers_.size();
+      kernel(layer.w.data(), layer.b.data(), layer.in, layer.out_pad, in, ld_in, cols, out.data(),
+             layer.out_pad, !last);
+      in = out.data();
+      ld_in = layer.out_pad;
+    }
+    for (int j = 0; j < cols; ++j) {
+      std::memcpy(y->col(j0 + j).data(), in + static_cast<size_t>(j) * ld_in,
+                  sizeof(float) * rows);
+    }
   }
 }
 
