@@ -21,8 +21,8 @@ constexpr int kPanel = 16;
 // Columns per chunk (a multiple of every kernel's column block: 2 and 6).
 constexpr int kChunkCols = 48;
 
-using KernelFn = void (*)(const float*, const float*, int, int, const float*, int, int, float*,
-                          int, bool);
+using KernelFn = void (*)(const float*, const float*, int, int, const float*, int, int, float*, int,
+                          bool);
 
 KernelFn KernelFor(const std::string& isa) {
 #if MTC_GEMM_X86_VARIANTS
@@ -69,9 +69,8 @@ PackedMlp::PackedMlp(const Mlp& net) {
 
 void PackedMlp::Run(Kernel kernel, const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const {
   MTC_CHECK(!layers_.empty(), "PackedMlp::Forward on an empty network");
-  MTC_CHECK(x.rows() == input_dim(), "PackedMlp::Forward: input has " +
-                                         std::to_string(x.rows()) + " rows, expected " +
-                                         std::to_string(input_dim()));
+  MTC_CHECK(x.rows() == input_dim(), "PackedMlp::Forward: input has " + std::to_string(x.rows()) +
+                                         " rows, expected " + std::to_string(input_dim()));
   const int n = static_cast<int>(x.cols());
   y->resize(output_dim(), n);
   if (n == 0) return;
@@ -99,8 +98,7 @@ void PackedMlp::Run(Kernel kernel, const Eigen::MatrixXf& x, Eigen::MatrixXf* y)
       ld_in = layer.out_pad;
     }
     for (int j = 0; j < cols; ++j) {
-      std::memcpy(y->col(j0 + j).data(), in + static_cast<size_t>(j) * ld_in,
-                  sizeof(float) * rows);
+      std::memcpy(y->col(j0 + j).data(), in + static_cast<size_t>(j) * ld_in, sizeof(float) * rows);
     }
   }
 }
@@ -111,8 +109,8 @@ void PackedMlp::Forward(const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const {
 }
 
 void PackedMlp::ForwardWith(const char* isa, const Eigen::MatrixXf& x, Eigen::MatrixXf* y) const {
-  MTC_CHECK(GemmIsaAvailable(isa), std::string("PackedMlp::ForwardWith: kernel not available: ") +
-                                       isa);
+  MTC_CHECK(GemmIsaAvailable(isa),
+            std::string("PackedMlp::ForwardWith: kernel not available: ") + isa);
   Run(KernelFor(isa), x, y);
 }
 

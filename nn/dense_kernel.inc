@@ -13,8 +13,8 @@
 namespace mtc::nn::detail {
 namespace {
 
-constexpr int kW = MTC_DENSE_WIDTH;  // floats per register
-constexpr int kV = 16 / kW;           // registers per 16-row panel
+constexpr int kW = MTC_DENSE_WIDTH;                      // floats per register
+constexpr int kV = 16 / kW;                              // registers per 16-row panel
 typedef float Vec __attribute__((vector_size(4 * kW)));  // aligned to its size
 
 // y[0:16P, 0:C] = act(W[0:16P, :] x[:, 0:C] + b): P panels (each k x 16,

@@ -59,7 +59,7 @@ class ObservationBuilder {
     double lat, lon, vlat, vlon;  // ego frame, not yet normalized
   };
   ObservationConfig config_;
-  std::vector<int> cell_;         // grid cell of each vehicle
+  std::vector<int> cell_;          // grid cell of each vehicle
   std::vector<int> start_, fill_;  // first sorted index of each cell (+ the end); fill cursor
   // Per vehicle in cell order (structure of arrays for the candidate scan).
   std::vector<double> sx_, sy_, svx_, svy_;

@@ -206,8 +206,8 @@ TEST(PackedMlpTest, EveryAvailableKernelMatchesReferenceForward) {
         for (int j = 0; j < n; ++j) {
           for (int i = 0; i < sizes.back(); ++i) {
             ASSERT_NEAR(y(i, j), h(i, j), 1e-4 * (1.0 + std::abs(h(i, j))))
-                << isa << " net " << sizes.size() << " layers, in " << sizes.front() << ", n "
-                << n << " at " << i << "," << j;
+                << isa << " net " << sizes.size() << " layers, in " << sizes.front() << ", n " << n
+                << " at " << i << "," << j;
           }
         }
         // And the training network's own forward agrees as closely.
