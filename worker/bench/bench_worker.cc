@@ -18,6 +18,8 @@
 //           (setSpeed -1), so SUMO keeps driving and the traffic is the plain
 //           run's. The equal-traffic comparison.
 // Ratios are taken within one repetition (same machine load), then medians.
+// Timed runs are not profiled (no clock read inside a step); the per-phase
+// breakdown comes from --profile-runs separate runs with EnvConfig.profile.
 #include <fcntl.h>
 #include <spawn.h>
 #include <sys/resource.h>
