@@ -15,7 +15,8 @@ namespace {
 
 constexpr int kW = MTC_DENSE_WIDTH;                      // floats per register
 constexpr int kV = 16 / kW;                              // registers per 16-row panel
-typedef float Vec __attribute__((vector_size(4 * kW)));  // aligned to its size
+// may_alias: W and b are float arrays read through this type.
+typedef float Vec __attribute__((vector_size(4 * kW), __may_alias__));  // aligned to its size
 
 // y[0:16P, 0:C] = act(W[0:16P, :] x[:, 0:C] + b): P panels (each k x 16,
 // panel_stride floats apart) times C columns, P*kV*C accumulators.
