@@ -84,6 +84,9 @@ void LearnerService::PublishNow() {
                                  static_cast<int>(c.obs_dim()), static_cast<int>(c.act_dim()));
   weights_.set_job_id(options_.job_id);
   weights_.set_updates(trainer_->sac().updates());
+  weights_.set_rules(options_.rules);
+  weights_.set_observation(options_.observation);
+  weights_.set_learning_reward(options_.learning_reward);
   has_weights_ = true;
   if (pub_) pub_->Publish(weights_, options_.member_id);
 }

@@ -65,6 +65,9 @@ struct LearnerServiceOptions {
   int max_drain_batches = 256;
   double max_drain_ms = 2.0;
   bool publish_initial = true;            // publish the initial actor (version 1) in Bind()
+  // Recorded in every PolicyWeights published or written (what the policy
+  // was trained under: TrainSpec.env's rules, observation, learning reward).
+  std::string rules, observation, learning_reward;
   std::set<std::string> allowed_workers;  // empty: any non-empty worker id
   // High-water mark (messages) of the three sockets. Kept small: under the
   // "block" flood policy, what waits in PULL's queue ages, and a 1000-message

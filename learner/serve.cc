@@ -1,5 +1,7 @@
 #include "learner/serve.h"
 
+#include "common/observation_layout.h"
+
 #include <spdlog/spdlog.h>
 
 #include <csignal>
@@ -52,6 +54,28 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
     security.zap->Allow(transport::kMembersDomain, std::move(members));
   }
   opt.config = spec.sac();
+  // What the policy is trained under, recorded in every policy file; its
+  // observation sizes the networks.
+  const auto& env = spec.env();
+  opt.rules = env.rules().empty() ? "mtc" : env.rules();
+  opt.observation = env.observation().empty() ? "paper" : env.observation();
+  opt.learning_reward = env.learning_reward().empty()
+                            ? (opt.rules == "paper" ? "global" : "local")
+                            : env.learning_reward();
+  const int obs_dim = ObservationDimOf(opt.observation);
+  if (obs_dim < 0) {
+    return InvalidArgument("env.observation: unknown observation '" + opt.observation +
+                           "' (want paper|conflict)");
+  }
+  if (opt.config.obs_dim() != 0 && opt.config.obs_dim() != static_cast<uint32_t>(obs_dim)) {
+    return InvalidArgument("sac.obs_dim " + std::to_string(opt.config.obs_dim()) +
+                           " does not match env.observation '" + opt.observation + "' (" +
+                           std::to_string(obs_dim) + " floats)");
+  }
+  opt.config.set_obs_dim(static_cast<uint32_t>(obs_dim));
+  // Training jobs keep about an hour of transitions (the paper's 5e4 held a
+  // third of one episode at ~160 RVs).
+  if (opt.config.replay_capacity() == 0) opt.config.set_replay_capacity(1000000);
   if (spec.checkpoint_every() > 0) opt.config.set_checkpoint_every(spec.checkpoint_every());
   if (opt.config.seed() == 0) opt.config.set_seed(spec.seed());
   opt.job_id = a.job_id();
@@ -64,14 +88,15 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   opt.snapshot_every = spec.eval_every_updates();
   opt.snapshot_dir = (fs::path(work.artifact_dir()) / "snapshots").string();
   opt.metrics_every_s = 2;
-  // Freshness over completeness for jobs: with "block", the ZeroMQ queues
-  // between workers and learner fill up and the transitions that reach the
-  // replay are minutes old (measured: a mean policy lag of ~145 versions,
-  // ~12 minutes, with 2 workers and a 256x256 learner on 2 cores). "drop"
-  // keeps the queues empty and inserts the newest transitions the limiter
-  // admits. A job can still ask for "block" in TrainSpec.sac.flood_policy.
-  if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("drop");
-  opt.hwm = 64;
+  // Workers are paced at the source (worker/train_loop.h): with "block" the
+  // learner stops reading when its samples-per-insert limiter says so, the
+  // workers' small queues (4 batches + PUSH HWM 2) fill and their
+  // simulations wait, so the learner gets the CPU and what reaches the replay
+  // is seconds old. (Before pacing, "block" with HWM 64 queues held minutes
+  // of stale transitions: a mean policy lag of ~145 versions.) "drop" stays
+  // available in TrainSpec.sac.flood_policy.
+  if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("block");
+  opt.hwm = 2;
   // Resume from the newest valid checkpoint of the job's directory: it may be
   // newer than the one the server last heard of (progress reports lag the
   // checkpoints by up to metrics_every_s, and a learner killed before its

@@ -1,5 +1,7 @@
 #include "server/server.h"
 
+#include "common/observation_layout.h"
+
 #include <google/protobuf/util/json_util.h>
 #include <spdlog/spdlog.h>
 #include <unistd.h>
@@ -26,7 +28,9 @@ int64_t NowMs() {
       .count();
 }
 
-bool IsBaseline(const std::string& m) { return m == "notl" || m == "tl" || m == "random"; }
+bool IsBaseline(const std::string& m) {
+  return m == "notl" || m == "tl" || m == "random" || m == "full-throttle";
+}
 
 std::string PenetrationKey(double p) {
   char buf[16];
@@ -37,6 +41,43 @@ std::string PenetrationKey(double p) {
 constexpr char kPeriodicPrefix[] = "periodic|";
 
 bool IsPeriodicKey(const std::string& key) { return key.rfind(kPeriodicPrefix, 0) == 0; }
+
+// TL on the periodic evaluation set, once per train job: the collision
+// reference of safe model selection ("periodic-tl|<scenario>|<seed>").
+constexpr char kPeriodicTlPrefix[] = "periodic-tl|";
+bool IsPeriodicTlKey(const std::string& key) { return key.rfind(kPeriodicTlPrefix, 0) == 0; }
+constexpr char kPeriodicTlMethod[] = "tl@periodic";
+
+// Names of TrainSpec/EvalSpec.env checked at submission (the worker checks
+// the numbers again with the rest of the config).
+Status ValidateEnvNames(const mtc::v1::EnvConfig& env) {
+  if (!env.rules().empty() && env.rules() != "mtc" && env.rules() != "paper") {
+    return InvalidArgument("env.rules: unknown rule set '" + env.rules() + "' (want mtc|paper)");
+  }
+  if (ObservationDimOf(env.observation()) < 0) {
+    return InvalidArgument("env.observation: unknown observation '" + env.observation() +
+                           "' (want paper|conflict)");
+  }
+  if (!env.learning_reward().empty() && env.learning_reward() != "global" &&
+      env.learning_reward() != "local") {
+    return InvalidArgument("env.learning_reward: unknown '" + env.learning_reward() +
+                           "' (want global|local)");
+  }
+  return Status::Ok();
+}
+
+// What a policy file records of its training (rules, observation); empty
+// fields for older files or an unreadable one (the worker reports those).
+mtc::v1::PolicyWeights PolicyRecord(const std::string& path) {
+  mtc::v1::PolicyWeights w;
+  auto data = ReadFile(path);
+  if (!data.ok() || !w.ParseFromString(*data)) return mtc::v1::PolicyWeights();
+  mtc::v1::PolicyWeights record;
+  record.set_rules(w.rules());
+  record.set_observation(w.observation());
+  record.set_obs_dim(w.obs_dim());
+  return record;
+}
 
 // "periodic|<updates>|..." -> updates.
 uint64_t PeriodicUpdates(const std::string& key) {
@@ -269,6 +310,14 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     }
     MTC_RETURN_IF_ERROR(check_pen(t.penetrations()));
     if (t.max_wall_s() < 0) return InvalidArgument("max_wall_s must not be negative");
+    MTC_RETURN_IF_ERROR(ValidateEnvNames(t.env()));
+    const int dim = ObservationDimOf(t.env().observation());
+    if (t.sac().obs_dim() != 0 && t.sac().obs_dim() != static_cast<uint32_t>(dim)) {
+      return InvalidArgument("sac.obs_dim " + std::to_string(t.sac().obs_dim()) +
+                             " does not match env.observation '" +
+                             (t.env().observation().empty() ? "paper" : t.env().observation()) +
+                             "' (" + std::to_string(dim) + " floats)");
+    }
     if (auto sc = resolver_(t.scenarios()); !sc.ok()) {
       return Status(sc.status().code(), "scenarios: " + sc.status().message());
     }
@@ -288,10 +337,28 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     MTC_RETURN_IF_ERROR(check_pen(e.penetrations()));
     if (e.repeats() > 100) return InvalidArgument("repeats must be at most 100");
     if (e.horizon_steps() > 1000000) return InvalidArgument("horizon_steps too large");
+    MTC_RETURN_IF_ERROR(ValidateEnvNames(e.env()));
     for (int i = 0; i < e.methods_size(); ++i) {
-      if (auto p = ResolvePolicy(e.methods(i)); !p.ok()) {
+      auto p = ResolvePolicy(e.methods(i));
+      if (!p.ok()) {
         return Status(p.status().code(),
                       "methods[" + std::to_string(i) + "]: " + p.status().message());
+      }
+      if (p->empty()) continue;
+      // A policy runs under the rules and observation it was trained with.
+      const mtc::v1::PolicyWeights rec = PolicyRecord(*p);
+      const std::string obs = rec.observation().empty() && rec.obs_dim() == 60
+                                  ? "paper"
+                                  : rec.observation();
+      if (!e.env().observation().empty() && !obs.empty() && obs != e.env().observation()) {
+        return InvalidArgument("methods[" + std::to_string(i) + "]: policy " + e.methods(i) +
+                               " was trained with observation '" + obs +
+                               "', env.observation asks for '" + e.env().observation() + "'");
+      }
+      if (!e.env().rules().empty() && !rec.rules().empty() && rec.rules() != e.env().rules()) {
+        return InvalidArgument("methods[" + std::to_string(i) + "]: policy " + e.methods(i) +
+                               " was trained with rules '" + rec.rules() +
+                               "', env.rules asks for '" + e.env().rules() + "'");
       }
     }
     mtc::v1::ScenarioSelector sel = e.scenarios();
@@ -604,6 +671,8 @@ void Server::HandleCluster(const transport::Request& req) {
     mtc::v1::EpisodeMetrics metrics = r.metrics();
     if (IsPeriodicKey(r.task_key())) {
       metrics.set_method("policy@" + std::to_string(PeriodicUpdates(r.task_key())));
+    } else if (IsPeriodicTlKey(r.task_key())) {
+      metrics.set_method(kPeriodicTlMethod);
     } else if (current(r.job_id()) && !run_->is_train) {
       for (const auto& t : run_->tasks) {
         if (t.task.task_key() == r.task_key() && !t.label.empty()) metrics.set_method(t.label);
@@ -612,7 +681,8 @@ void Server::HandleCluster(const transport::Request& req) {
     // Stored even when the job moved on: results are keyed and idempotent.
     auto st = store_->PutResult(r.job_id(), r.task_key(), metrics);
     if (!st.ok()) return bad(st);
-    if (current(r.job_id()) && run_->is_train && IsPeriodicKey(r.task_key())) {
+    if (current(r.job_id()) && run_->is_train &&
+        (IsPeriodicKey(r.task_key()) || IsPeriodicTlKey(r.task_key()))) {
       bool all_done = !run_->periodic.empty();
       for (auto& t : run_->periodic) {
         if (t.task.task_key() == r.task_key()) t.done = true;
@@ -828,7 +898,7 @@ StatusOr<std::string> Server::ResolvePolicy(const std::string& method) const {
   }
   if (!fs::exists(method)) {
     return NotFound("policy '" + method +
-                    "' is neither a baseline (notl, tl, random), a job "
+                    "' is neither a baseline (notl, tl, random, full-throttle), a job "
                     "reference (job:<id>) nor an existing policy file on the server");
   }
   return method;
@@ -853,6 +923,11 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
       // A resumed job keeps the best score of the evaluations already stored.
       std::map<std::string, std::vector<mtc::v1::EpisodeMetrics>> by_method;
       for (auto& m : store_->Results(job.job_id())) by_method[m.method()].push_back(m);
+      double tl_coll = -1;
+      for (const auto& row : AggregateRows(by_method[kPeriodicTlMethod])) {
+        if (row.subset() == "all") tl_coll = row.collisions_per_1000();
+      }
+      by_method.erase(kPeriodicTlMethod);
       for (const auto& [method, eps] : by_method) {
         for (const auto& row : AggregateRows(eps)) {
           if (row.subset() != "all") continue;
@@ -861,8 +936,18 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
             run.evaluated_updates = std::max<uint64_t>(
                 run.evaluated_updates, std::strtoull(method.c_str() + at + 1, nullptr, 10));
           }
-          if (!run.has_best || row.throughput_rate_e3() > run.best_throughput) {
+          // The same rule as CompletePeriodic.
+          const bool eligible = tl_coll >= 0 && row.collisions_per_1000() <= tl_coll;
+          bool better = false;
+          if (eligible) {
+            better = !run.best_eligible || row.throughput_rate_e3() > run.best_throughput;
+          } else if (!run.best_eligible) {
+            better = !run.has_best || row.collisions_per_1000() < run.best_collisions;
+          }
+          if (better) {
             run.has_best = true;
+            run.best_eligible = eligible;
+            run.best_collisions = row.collisions_per_1000();
             run.best_throughput = row.throughput_rate_e3();
             run.best_wait = row.avg_wait_s();
           }
@@ -885,6 +970,20 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
   // (e.g. job:<id> and job:<id>:best) each keeps its reference as its name.
   size_t policies = 0;
   for (const auto& method : spec.methods()) policies += !IsBaseline(method);
+  // Baselines run under the same rule set as the policies: when the spec
+  // names none, the first policy's recorded rules (else the default, mtc).
+  mtc::v1::EnvConfig env = spec.env();
+  if (env.rules().empty()) {
+    for (const auto& method : spec.methods()) {
+      auto policy = ResolvePolicy(method);
+      if (!policy.ok() || policy->empty()) continue;
+      const std::string rules = PolicyRecord(*policy).rules();
+      if (!rules.empty()) {
+        env.set_rules(rules);
+        break;
+      }
+    }
+  }
   for (const auto& method : spec.methods()) {
     auto policy = ResolvePolicy(method);
     if (!policy.ok()) return policy.status();
@@ -903,7 +1002,7 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
           t.task.set_seed(spec.seed() + r);
           t.task.set_horizon_steps(horizon);
           t.task.set_policy_path(*policy);
-          *t.task.mutable_env() = spec.env();
+          *t.task.mutable_env() = env;
           t.task.set_task_key(s.id + "|" + method + "|" + PenetrationKey(p) + "|" +
                               std::to_string(spec.seed() + r));
           run.tasks.push_back(std::move(t));
@@ -1103,6 +1202,25 @@ void Server::MaybeStartPeriodic() {
       run_->periodic.push_back(std::move(t));
     }
   }
+  if (!run_->tl_reference_started) {
+    // TL once, unless a resumed job has its results already.
+    bool stored = false;
+    for (const auto& m : store_->Results(run_->job_id)) stored |= m.method() == kPeriodicTlMethod;
+    run_->tl_reference_started = true;
+    for (const auto& s : run_->eval_scenarios) {
+      if (stored) break;
+      EvalTaskState t;
+      t.task.set_scenario_id(s.id);
+      t.task.set_scenario_dir(s.dir);
+      t.task.set_method("tl");
+      t.task.set_penetration(0);
+      t.task.set_seed(spec.seed());
+      t.task.set_horizon_steps(spec.episode_steps() ? spec.episode_steps() : 1000);
+      *t.task.mutable_env() = spec.env();
+      t.task.set_task_key(std::string(kPeriodicTlPrefix) + s.id + "|" + std::to_string(spec.seed()));
+      run_->periodic.push_back(std::move(t));
+    }
+  }
   Event(run_->job_id, "periodic evaluation of the policy at " + u +
                           " updates: " + std::to_string(run_->periodic.size()) + " episodes on " +
                           std::to_string(run_->eval_scenarios.size()) + " scenarios");
@@ -1174,15 +1292,34 @@ void Server::CompletePeriodic() {
     Event(run_->job_id, msg);
     return NextPeriodic();
   }
-  const bool better =
-      !run_->has_best || all->throughput_rate_e3() > run_->best_throughput ||
-      (all->throughput_rate_e3() == run_->best_throughput && all->avg_wait_s() < run_->best_wait);
+  // TL's collisions on the same scenarios: the bar a snapshot must meet.
+  std::vector<mtc::v1::EpisodeMetrics> tl_eps;
+  for (auto& m : results) {
+    if (m.method() == kPeriodicTlMethod) tl_eps.push_back(std::move(m));
+  }
+  double tl_coll = -1;
+  for (const auto& r : AggregateRows(tl_eps)) {
+    if (r.subset() == "all") tl_coll = r.collisions_per_1000();
+  }
+  const bool eligible = tl_coll >= 0 && all->collisions_per_1000() <= tl_coll;
+  bool better = false;
+  if (eligible) {
+    better = !run_->best_eligible || all->throughput_rate_e3() > run_->best_throughput ||
+             (all->throughput_rate_e3() == run_->best_throughput &&
+              all->avg_wait_s() < run_->best_wait);
+  } else if (!run_->best_eligible) {
+    better = !run_->has_best || all->collisions_per_1000() < run_->best_collisions;
+  }
+  char tl_text[64] = "TL not measured";
+  if (tl_coll >= 0) std::snprintf(tl_text, sizeof(tl_text), "TL %.1f", tl_coll);
   std::snprintf(msg, sizeof(msg),
                 "periodic evaluation at %llu updates: throughput %.2f e-3, wait %.2f s, "
-                "collisions %.1f /1000 over %u episodes%s",
+                "collisions %.1f /1000 (%s) over %u episodes%s",
                 static_cast<unsigned long long>(updates), all->throughput_rate_e3(),
-                all->avg_wait_s(), all->collisions_per_1000(), all->episodes(),
-                better ? " (best so far)" : "");
+                all->avg_wait_s(), all->collisions_per_1000(), tl_text, all->episodes(),
+                better ? (eligible ? " (best so far)"
+                                   : " (fewest collisions so far; none as safe as TL yet)")
+                       : "");
   mtc::v1::JobEvent e;
   e.set_updates(updates);
   Event(run_->job_id, msg, e);
@@ -1198,6 +1335,8 @@ void Server::CompletePeriodic() {
     }
     (void)store_->PutArtifact(run_->job_id, "best", best);
     run_->has_best = true;
+    run_->best_eligible = eligible;
+    run_->best_collisions = all->collisions_per_1000();
     run_->best_throughput = all->throughput_rate_e3();
     run_->best_wait = all->avg_wait_s();
   }

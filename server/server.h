@@ -132,6 +132,14 @@ class Server {
     bool has_best = false;
     bool final_eval = false;  // training over: evaluating the final policy
     double best_throughput = 0, best_wait = 0;
+    // Safe model selection: a snapshot is eligible when its collisions per
+    // 1000 are at most TL's on the same evaluation set (TL runs once per job,
+    // with the first periodic evaluation); the best is the eligible one with
+    // the highest throughput (then lowest wait). Until one is eligible, the
+    // one with the fewest collisions stands in (best_eligible false).
+    bool best_eligible = false;
+    double best_collisions = 0;
+    bool tl_reference_started = false;
     // eval
     std::vector<EvalTaskState> tasks;
     std::map<std::string, ResolvedScenario> scenario_by_id;

@@ -36,6 +36,19 @@ class RandomActions final : public ActionSource {
   float limit_;
 };
 
+// The `full-throttle` baseline: every RV at the maximum acceleration.
+class ConstantActions final : public ActionSource {
+ public:
+  explicit ConstantActions(float value) : value_(value) {}
+  void Act(const Eigen::MatrixXf& obs, Eigen::MatrixXf* actions) override {
+    actions->setConstant(1, obs.cols(), value_);
+  }
+  uint64_t version() const override { return 0; }
+
+ private:
+  float value_;
+};
+
 // A policy network (nn::Policy, the learner's own network code). The policy
 // can be swapped between steps (SetPolicy); stochastic sampling is seeded.
 class PolicyActions final : public ActionSource {

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <utility>
+#include <unordered_set>
 
 namespace mtc::worker {
 namespace {
@@ -36,6 +37,53 @@ class PhaseTimer {
 };
 }  // namespace
 
+const char* RuleSetName(RuleSet r) { return r == RuleSet::kPaper ? "paper" : "mtc"; }
+const char* ObservationName(ObservationKind o) {
+  return o == ObservationKind::kConflict ? "conflict" : "paper";
+}
+const char* LearningRewardName(LearningReward l) {
+  return l == LearningReward::kGlobal ? "global" : "local";
+}
+
+StatusOr<RuleSet> ParseRuleSet(const std::string& s, const std::string& what) {
+  if (s == "mtc") return RuleSet::kMtc;
+  if (s == "paper") return RuleSet::kPaper;
+  return InvalidArgument(what + ": unknown rule set '" + s + "' (want mtc|paper)");
+}
+StatusOr<ObservationKind> ParseObservation(const std::string& s, const std::string& what) {
+  if (s == "paper") return ObservationKind::kPaper;
+  if (s == "conflict") return ObservationKind::kConflict;
+  return InvalidArgument(what + ": unknown observation '" + s + "' (want paper|conflict)");
+}
+StatusOr<LearningReward> ParseLearningReward(const std::string& s, const std::string& what) {
+  if (s == "global") return LearningReward::kGlobal;
+  if (s == "local") return LearningReward::kLocal;
+  return InvalidArgument(what + ": unknown learning reward '" + s + "' (want global|local)");
+}
+
+int ObservationDim(ObservationKind o) {
+  const int paper = ObservationConfig().dim();
+  return o == ObservationKind::kConflict ? paper + ConflictConfig().dim() : paper;
+}
+
+void ApplyRuleSet(RuleSet r, EnvConfig* c) {
+  c->rules = r;
+  const LearningConfig defaults;
+  if (r == RuleSet::kPaper) {
+    c->speed_mode = 39;
+    c->human_speed_noise = true;
+    c->learning = defaults;
+    c->learning.reward = LearningReward::kGlobal;
+    c->learning.collision_penalty = 0;
+    c->learning.conflict_cost = 0;
+    c->learning.collision_terminal = false;
+  } else {
+    c->speed_mode = 7;
+    c->human_speed_noise = false;
+    c->learning = defaults;
+  }
+}
+
 Env::Env(Simulator* sim, EnvConfig config)
     : sim_(sim), config_(std::move(config)), builder_(config_.observation) {}
 
@@ -59,14 +107,17 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   if (oc.max_speed <= 0)
     oc.max_speed = scenario.max_lane_speed > 0 ? scenario.max_lane_speed : 13.89;
   builder_ = ObservationBuilder(oc);
-  // Distinct stream from SUMO's own use of the seed.
+  // Distinct streams from SUMO's own use of the seed.
   rv_rng_.seed(spec.seed * 0x9E3779B97F4A7C15ull + 0x6D7463ull);
+  noise_rng_.seed(spec.seed * 0xBF58476D1CE4E5B9ull + 0x6E6F6973ull);
+  sample_rng_.seed(spec.seed * 0x94D049BB133111EBull + 0x73756273ull);
   records_.clear();
   states_.clear();
   rv_index_.clear();
   rv_records_.clear();
   rv_ids_.clear();
-  obs_.resize(oc.dim(), 0);
+  danger_.clear();
+  obs_.resize(obs_dim(), 0);
   sums_ = MetricSums();
   profile_ = StepProfile();
   last_reward_ = RewardTerms();
@@ -93,13 +144,9 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   return Status::Ok();
 }
 
-Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) {
-  MTC_CHECK(running_, "Env::Step without a running episode");
-  MTC_CHECK(actions.rows() == 1 && actions.cols() == rv_count(), "actions must be 1 x rv_count()");
+// Phase 1: speed commands clamp(v + a dt, 0, allowed) for the current RVs.
+Status Env::ApplyActions(const Eigen::MatrixXf& actions) {
   const double dt = config_.step_length_s;
-  PhaseTimer timer(config_.profile);
-
-  // 1. Speed commands for the current RVs.
   for (int j = 0; j < rv_count(); ++j) {
     float a = actions(0, j);
     if (!std::isfinite(a)) a = 0.0f;
@@ -121,14 +168,34 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
       r.last_command = target;
     }
   }
+  return Status::Ok();
+}
 
-  timer.Lap(&profile_.commands_s);
-  // 2. Advance.
-  MTC_RETURN_IF_ERROR(sim_->Step(&events_));
-  ++sums_.steps;
-  timer.Lap(&profile_.sim_step_s);
+// Phase 1b (rule set paper): every HV in the network gets v +/- 10 m/s^2 dt,
+// the sign 50/50 (upstream's accl_control with max_acc / min_acc).
+Status Env::ApplyHumanNoise() {
+  if (!config_.human_speed_noise) return Status::Ok();
+  const double dt = config_.step_length_s;
+  std::bernoulli_distribution up(0.5);
+  for (const VehicleState& v : states_) {
+    auto it = records_.find(v.id);
+    if (it == records_.end() || it->second.is_rv || it->second.collided) continue;
+    double target = v.speed + (up(noise_rng_) ? 10.0 : -10.0) * dt;
+    if (target > 0.0) {
+      StatusOr<double> allowed = sim_->AllowedSpeed(v.id);
+      if (!allowed.ok()) return allowed.status();
+      target = std::min(target, *allowed);
+    } else {
+      target = 0.0;
+    }
+    MTC_RETURN_IF_ERROR(sim_->SetSpeed(v.id, target));
+  }
+  return Status::Ok();
+}
 
-  // 3. New vehicles: RV with probability P_rv.
+// Phase 3: departed vehicles become RVs with probability P_rv; every vehicle
+// without signals gets the rule set's one speed mode (TL keeps SUMO's).
+Status Env::AdmitDeparted() {
   std::uniform_real_distribution<double> uniform(0.0, 1.0);
   for (const std::string& id : events_.departed) {
     Record& r = records_[id];
@@ -136,22 +203,27 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     r.is_rv = uniform(rv_rng_) < spec_.penetration;
     ++sums_.departed;
     MTC_RETURN_IF_ERROR(sim_->SetVehicleType(id, r.is_rv ? kRvType : kHvType));
-    int mode = kDefaultSpeedMode;
-    if (spec_.rules == TrafficRules::kNoRightOfWay) {
-      mode = r.is_rv ? config_.rv_speed_mode : config_.hv_speed_mode;
-    }
+    const int mode = SpeedModeOf(spec_.rules);
     if (mode != kDefaultSpeedMode) MTC_RETURN_IF_ERROR(sim_->SetSpeedMode(id, mode));
   }
-  timer.Lap(&profile_.commands_s);
+  return Status::Ok();
+}
 
-  // 4. Collisions.
+int Env::SpeedModeOf(TrafficRules rules) const {
+  return rules == TrafficRules::kNoRightOfWay ? config_.speed_mode : kDefaultSpeedMode;
+}
+
+// Phase 4: collision events; marks the vehicles newly involved. Returns their count.
+int Env::CountCollisions() {
   int collided_now = 0;
+  collided_ids_.clear();
   for (const CollisionEvent& c : events_.collisions) {
     bool fresh = false;
     for (const std::string* id : {&c.collider, &c.victim}) {
       auto it = records_.find(*id);
       if (it == records_.end() || it->second.collided) continue;
       it->second.collided = true;
+      collided_ids_.insert(*id);
       fresh = true;
       ++collided_now;
     }
@@ -159,27 +231,36 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   }
   sums_.collided_vehicles += collided_now;
   sums_.teleports += events_.teleports_started;
+  return collided_now;
+}
 
-  // 5. Arrivals (and zone exits of arriving vehicles).
-  int passed = 0, arrived_now = 0;
-  std::vector<std::string> gone_rvs;
+// Phase 5: arrivals (collision removals excluded) and zone exits of arriving
+// vehicles; records of vehicles that left are dropped.
+int Env::CountArrivals(int* passed) {
+  int arrived_now = 0;
+  arrived_clean_.clear();
   for (const std::string& id : events_.arrived) {
     auto it = records_.find(id);
     if (it == records_.end()) continue;
     const Record& r = it->second;
     if (!r.collided) {
       ++arrived_now;
+      arrived_clean_.insert(id);
       sums_.trip_wait_sum += r.trip_wait_s;
-      if (r.in_zone) ++passed;
+      if (r.in_zone) ++*passed;
+    } else {
+      arrived_wreck_.insert(id);
     }
     records_.erase(it);
   }
   sums_.arrived += arrived_now;
+  return arrived_now;
+}
 
-  timer.Lap(&profile_.bookkeeping_s);
-  // 6. State of the network.
+// Phase 6: the network's state, the RVs that act next, the metrics of the step.
+Status Env::ReadNetwork(int arrived_now, int* passed) {
+  const double dt = config_.step_length_s;
   MTC_RETURN_IF_ERROR(sim_->GetVehicles(&states_));
-  timer.Lap(&profile_.fetch_s);
   kin_.resize(states_.size());
   rv_index_.clear();
   rv_records_.clear();
@@ -191,62 +272,145 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
     Record& r = records_[v.id];  // a vehicle without record (never seen departing) is an HV
     if (v.waiting_s > 0) r.trip_wait_s += dt;
     const bool in = InZone(v.x, v.y);
-    if (r.in_zone && !in && !r.collided) ++passed;
+    if (r.in_zone && !in && !r.collided) ++*passed;
     r.in_zone = in;
-    if (r.is_rv) {
+    // Under mtc a wreck acts no more (and emits no transitions) while it stands.
+    if (r.is_rv && !(r.collided && config_.learning.collision_terminal)) {
       rv_index_.push_back(static_cast<int>(i));
-      rv_records_.push_back(
-          &r);  // stable: records_ is not erased from until the next Step's arrivals
+      rv_records_.push_back(&r);  // stable: records_ is not erased from until the next arrivals
     }
   }
-  const double mean_wait = states_.empty() ? 0.0 : wait_sum / states_.size();
+  mean_wait_ = states_.empty() ? 0.0 : wait_sum / states_.size();
   if (!states_.empty() || arrived_now > 0) {
     // Vehicles in the network during this step: still there, or arrived.
     ++sums_.counted_steps;
-    sums_.wait_mean_sum += mean_wait;
+    sums_.wait_mean_sum += mean_wait_;
     sums_.throughput_sum += static_cast<double>(arrived_now) / (states_.size() + arrived_now);
   }
-  last_reward_ = ComputeReward(config_.reward, passed, collided_now, mean_wait);
+  return Status::Ok();
+}
+
+// Phase 7: the next observations (and the conflict flags of the RVs).
+void Env::Observe() {
+  rv_ids_.clear();
+  rv_ids_.reserve(rv_index_.size());
+  for (int i : rv_index_) rv_ids_.push_back(states_[i].id);
+  builder_.Build(kin_, rv_index_, &obs_);  // resizes to the paper's rows
+  const bool conflict_obs = config_.observation_kind == ObservationKind::kConflict;
+  const bool need_danger = config_.learning.reward == LearningReward::kLocal &&
+                           config_.learning.conflict_cost > 0;
+  if (!conflict_obs && !need_danger) {
+    danger_.clear();
+    return;
+  }
+  ConflictZone zone;
+  zone.x = scenario_.zone_x;
+  zone.y = scenario_.zone_y;
+  zone.radius_m = scenario_.zone_radius_m > 0 ? scenario_.zone_radius_m : 50.0;
+  zone.max_speed = builder_.config().max_speed;
+  const ConflictConfig cc;
+  if (conflict_obs) {
+    const int paper_rows = builder_.config().dim();
+    Eigen::MatrixXf full(paper_rows + cc.dim(), obs_.cols());
+    full.topRows(paper_rows) = obs_;
+    BuildConflictFeatures(kin_, rv_index_, zone, cc, paper_rows, &full, &danger_);
+    obs_.swap(full);
+  } else {
+    BuildConflictFeatures(kin_, rv_index_, zone, cc, 0, nullptr, &danger_);
+  }
+}
+
+// Phase 8: one transition per RV of the previous step (see the class comment).
+void Env::EmitTransitions(const Eigen::MatrixXf& actions, const Eigen::MatrixXf& prev_obs,
+                          const std::vector<std::string>& prev_ids,
+                          mtc::v1::TransitionBatch* out) {
+  const int dim = obs_dim();
+  out->set_obs_dim(dim);
+  out->set_act_dim(1);
+  rv_col_.clear();
+  for (int j = 0; j < rv_count(); ++j) rv_col_.emplace(rv_ids_[j], j);
+  const bool time_limit = episode_over();
+  const LearningConfig& lc = config_.learning;
+  const bool local = lc.reward == LearningReward::kLocal;
+  const float global = static_cast<float>(last_reward_.total);
+  const double fraction = std::clamp(config_.transition_fraction, 0.0, 1.0);
+  std::uniform_real_distribution<double> uniform(0.0, 1.0);
+  for (size_t j = 0; j < prev_ids.size(); ++j) {
+    const std::string& id = prev_ids[j];
+    auto it = rv_col_.find(id);
+    const bool still = it != rv_col_.end();
+    const bool collided = collided_ids_.count(id) > 0;
+    bool done = false, truncated = false;
+    double reward = local ? 0.0 : global;
+    if (collided && lc.collision_terminal) {
+      done = true;  // its own crash ends its episode, with its own penalty
+      reward -= lc.collision_penalty;
+    } else if (!still && arrived_clean_.count(id) > 0) {
+      done = true;  // left the network
+    } else if (!still && !lc.collision_terminal && arrived_wreck_.count(id) > 0) {
+      done = true;  // paper: a removed wreck is an arrival
+    } else {
+      if (collided) reward -= lc.collision_penalty;
+      truncated = time_limit || !still;  // time limit, or vanished (teleport)
+    }
+    if (local) {
+      reward -= lc.step_cost;
+      if (still) {
+        if (states_[rv_index_[it->second]].speed < 0.1) reward -= lc.halt_cost;
+        if (!danger_.empty() && danger_[it->second] > 0) reward -= lc.conflict_cost;
+      }
+    }
+    if (!done && fraction < 1.0 && uniform(sample_rng_) >= fraction) continue;
+    const float* o = prev_obs.col(static_cast<Eigen::Index>(j)).data();
+    out->mutable_obs()->Add(o, o + dim);
+    float a = actions(0, static_cast<Eigen::Index>(j));
+    if (!std::isfinite(a)) a = 0.0f;
+    out->add_action(std::clamp(a, static_cast<float>(-config_.action_limit),
+                               static_cast<float>(config_.action_limit)));
+    out->add_reward(static_cast<float>(reward));
+    const float* next = still ? obs_.col(it->second).data() : o;
+    out->mutable_next_obs()->Add(next, next + dim);
+    out->add_done(done);
+    out->add_truncated(truncated);
+  }
+}
+
+Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) {
+  MTC_CHECK(running_, "Env::Step without a running episode");
+  MTC_CHECK(actions.rows() == 1 && actions.cols() == rv_count(), "actions must be 1 x rv_count()");
+  PhaseTimer timer(config_.profile);
+
+  MTC_RETURN_IF_ERROR(ApplyActions(actions));
+  MTC_RETURN_IF_ERROR(ApplyHumanNoise());
+  timer.Lap(&profile_.commands_s);
+
+  MTC_RETURN_IF_ERROR(sim_->Step(&events_));
+  ++sums_.steps;
+  timer.Lap(&profile_.sim_step_s);
+
+  MTC_RETURN_IF_ERROR(AdmitDeparted());
+  timer.Lap(&profile_.commands_s);
+
+  arrived_wreck_.clear();
+  const int collided_now = CountCollisions();
+  int passed = 0;
+  const int arrived_now = CountArrivals(&passed);
+  timer.Lap(&profile_.bookkeeping_s);
+
+  MTC_RETURN_IF_ERROR(ReadNetwork(arrived_now, &passed));
+  timer.Lap(&profile_.fetch_s);
+  last_reward_ = ComputeReward(config_.reward, passed, collided_now, mean_wait_);
   sums_.return_sum += last_reward_.total;
   timer.Lap(&profile_.bookkeeping_s);
 
-  // 7. Next observations.
   Eigen::MatrixXf prev_obs;
   prev_obs.swap(obs_);
   std::vector<std::string> prev_ids;
   prev_ids.swap(rv_ids_);
-  rv_ids_.reserve(rv_index_.size());
-  for (int i : rv_index_) rv_ids_.push_back(states_[i].id);
-  builder_.Build(kin_, rv_index_, &obs_);
+  Observe();
   timer.Lap(&profile_.observe_s);
 
-  // 8. Transitions of the previous step's RVs.
-  if (out != nullptr && !prev_ids.empty()) {
-    const int dim = obs_dim();
-    out->set_obs_dim(dim);
-    out->set_act_dim(1);
-    rv_col_.clear();
-    for (int j = 0; j < rv_count(); ++j) rv_col_.emplace(rv_ids_[j], j);
-    std::unordered_map<std::string, bool> arrived_set;
-    for (const std::string& id : events_.arrived) arrived_set.emplace(id, true);
-    const bool time_limit = episode_over();
-    const float reward = static_cast<float>(last_reward_.total);
-    for (size_t j = 0; j < prev_ids.size(); ++j) {
-      const float* o = prev_obs.col(static_cast<Eigen::Index>(j)).data();
-      out->mutable_obs()->Add(o, o + dim);
-      float a = actions(0, static_cast<Eigen::Index>(j));
-      if (!std::isfinite(a)) a = 0.0f;
-      out->add_action(std::clamp(a, static_cast<float>(-config_.action_limit),
-                                 static_cast<float>(config_.action_limit)));
-      out->add_reward(reward);
-      auto it = rv_col_.find(prev_ids[j]);
-      const float* next = it != rv_col_.end() ? obs_.col(it->second).data() : o;
-      out->mutable_next_obs()->Add(next, next + dim);
-      const bool left = it == rv_col_.end() && arrived_set.count(prev_ids[j]) > 0;
-      out->add_done(left);
-      out->add_truncated(!left && (time_limit || it == rv_col_.end()));
-    }
-  }
+  if (out != nullptr && !prev_ids.empty()) EmitTransitions(actions, prev_obs, prev_ids, out);
   timer.Lap(&profile_.transitions_s);
   return Status::Ok();
 }
@@ -273,6 +437,9 @@ mtc::v1::EpisodeMetrics Env::Metrics() {
   m.set_arrived(static_cast<uint32_t>(sums_.arrived));
   m.set_collision_stoptime_s(config_.collision_stoptime_s);
   if (sums_.steps > 0) m.set_mean_reward(sums_.return_sum / sums_.steps);
+  m.set_rules(RuleSetName(config_.rules));
+  m.set_observation(ObservationName(config_.observation_kind));
+  m.set_speed_mode(SpeedModeOf(spec_.rules));
   return m;
 }
 

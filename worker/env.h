@@ -6,8 +6,10 @@
 // P_rv (seeded: same seed => same assignment), HVs/RVs get their vType and
 // speed mode, collisions/arrivals/zone exits are counted, the global reward is
 // computed, the next observations are built, and one transition per RV of the
-// previous step is emitted: done=1 when it left the network, truncated=1 when
-// the episode hit its step limit (or the RV vanished into a teleport).
+// previous step is emitted (EnvConfig.learning): done=1 when it left the
+// network or (rule set mtc) collided this step, truncated=1 when the episode
+// hit its step limit (or the RV vanished into a teleport). Under mtc a
+// collided RV acts no more and emits no transitions while it stands.
 //
 // Not thread-safe. Errors from the simulator end the episode (the caller
 // reports it failed and Closes).
@@ -18,6 +20,7 @@
 #include <random>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 #include <vector>
 
 #include "common/status.h"
@@ -32,14 +35,59 @@ namespace mtc::worker {
 
 // How vehicles treat junctions.
 enum class TrafficRules {
-  kNoRightOfWay,  // RL and NoTL: lights held all-green, right of way dropped
+  kNoRightOfWay,  // RL, NoTL, full-throttle: lights held all-green, right of way dropped
   kSignals,       // TL: static signal programs, SUMO's default speed mode
+};
+
+// The two named rule sets of ARCHITECTURE.md "Environment" (recorded with
+// every result and in every policy file). ApplyRuleSet gives each its
+// defaults; single knobs may be overridden afterwards (and are recorded).
+enum class RuleSet {
+  kMtc,    // one speed mode (7) for every vehicle of every method, no noise, per-agent signal
+  kPaper,  // the authors' code: speed mode 39 for RVs and HVs, human noise, global reward
+};
+enum class ObservationKind {
+  kPaper,     // the paper's 60 floats
+  kConflict,  // the 60 floats + ego and conflict features (worker/observation.h)
+};
+enum class LearningReward {
+  kGlobal,  // the paper's R, shared by every RV
+  kLocal,   // per-agent terms, every step <= 0 (leaving is never a loss)
+};
+
+const char* RuleSetName(RuleSet r);
+const char* ObservationName(ObservationKind o);
+const char* LearningRewardName(LearningReward l);
+// InvalidArgument naming `what` and the accepted values.
+StatusOr<RuleSet> ParseRuleSet(const std::string& s, const std::string& what);
+StatusOr<ObservationKind> ParseObservation(const std::string& s, const std::string& what);
+StatusOr<LearningReward> ParseLearningReward(const std::string& s, const std::string& what);
+// Floats of an observation kind (60 or 88).
+int ObservationDim(ObservationKind o);
+
+// The learning signal (one transition per RV per step).
+struct LearningConfig {
+  LearningReward reward = LearningReward::kLocal;
+  double step_cost = 0.1;           // every step in the network (local)
+  double halt_cost = 0.1;           // every step standing (< 0.1 m/s) (local)
+  double collision_penalty = 30.0;  // the RV's own collision (added to either signal)
+  // A crossing vehicle reaches the same conflict point within 1.5 s while
+  // both are less than 3 s from it (local; needs the conflict features,
+  // computed for this when the observation is the paper's).
+  double conflict_cost = 0.5;
+  // A collided RV: its transition of the collision step is terminal, none
+  // follow while it stands (mtc); paper: it goes on acting until SUMO
+  // removes it, and that removal is an arrival (done).
+  bool collision_terminal = true;
 };
 
 struct EnvConfig {
   double step_length_s = 1.0;
+  RuleSet rules = RuleSet::kMtc;
+  ObservationKind observation_kind = ObservationKind::kPaper;
   ObservationConfig observation;
-  RewardConfig reward;
+  RewardConfig reward;  // the paper's global R: always the reported reward
+  LearningConfig learning;
   double action_limit = 10.0;  // |a| <= this (m/s^2)
   // Collisions (recorded with every result): collided vehicles stand still
   // for stoptime, then SUMO removes them (--collision.action remove).
@@ -49,12 +97,22 @@ struct EnvConfig {
   // Car-following model of every vehicle (HV and RV types are copies of
   // SUMO's default type, built with --default.carfollowmodel this).
   std::string car_follow_model = "IDM";
-  int hv_speed_mode = 7;   // no right-of-way checks (upstream value)
-  int rv_speed_mode = 39;  // safe speed, accel/decel bounds, ignore junction priority
+  // Speed mode of every vehicle (RV and HV) of every method without signals:
+  // 7 = safe speed, acceleration and deceleration bounds, no right of way,
+  // but foes already inside the junction are respected; 39 also ignores those.
+  int speed_mode = 7;
+  // Upstream's human noise: each HV gets v +/- 10 m/s^2 * dt (50/50) each step.
+  bool human_speed_noise = false;
+  // Fraction of the RVs whose (non-terminal) transition is emitted per step.
+  double transition_fraction = 1.0;
   std::vector<std::string> extra_sumo_args;
   // Fill Env::profile() (8 clock reads per step; for benchmarks).
   bool profile = false;
 };
+
+// Sets the defaults of rule set `r` in *c (rules, speed mode, noise, learning
+// signal, collision semantics); other fields are left alone.
+void ApplyRuleSet(RuleSet r, EnvConfig* c);
 
 struct EpisodeSpec {
   double penetration = 0;  // P_rv
@@ -108,8 +166,12 @@ class Env {
   // RVs to act now and their observations (obs_dim x rv_count, column j = rv_ids()[j]).
   const std::vector<std::string>& rv_ids() const { return rv_ids_; }
   int rv_count() const { return static_cast<int>(rv_ids_.size()); }
+  // Per current RV (as rv_ids()): 1 when a crossing vehicle reaches the same
+  // conflict point within 1.5 s and both are under 3 s from it (filled when
+  // the conflict features are computed, else empty).
+  const std::vector<float>& danger() const { return danger_; }
   const Eigen::MatrixXf& observations() const { return obs_; }
-  int obs_dim() const { return config_.observation.dim(); }
+  int obs_dim() const { return ObservationDim(config_.observation_kind); }
   const RewardTerms& last_reward() const { return last_reward_; }
   int vehicles_in_network() const { return static_cast<int>(states_.size()); }
   const MetricSums& sums() const { return sums_; }
@@ -140,6 +202,17 @@ class Env {
     double last_command = -1;  // last speed command sent (m/s); <0: none yet
   };
   bool InZone(double x, double y) const;
+  int SpeedModeOf(TrafficRules rules) const;
+  // The phases of Step, in order.
+  Status ApplyActions(const Eigen::MatrixXf& actions);
+  Status ApplyHumanNoise();
+  Status AdmitDeparted();
+  int CountCollisions();
+  int CountArrivals(int* passed);
+  Status ReadNetwork(int arrived_now, int* passed);
+  void Observe();
+  void EmitTransitions(const Eigen::MatrixXf& actions, const Eigen::MatrixXf& prev_obs,
+                       const std::vector<std::string>& prev_ids, mtc::v1::TransitionBatch* out);
 
   Simulator* sim_;
   EnvConfig config_;
@@ -157,6 +230,14 @@ class Env {
   Eigen::MatrixXf obs_;
   std::unordered_map<std::string, int> rv_col_;  // scratch: id -> column of obs_
   StepEvents events_;
+  std::vector<VehicleState> hv_states_;  // scratch of ApplyHumanNoise
+  std::vector<float> danger_;            // per current RV: in a predicted conflict
+  std::unordered_map<std::string, int> prev_col_;  // scratch: id -> column of prev step
+  std::mt19937_64 noise_rng_, sample_rng_;
+  std::unordered_set<std::string> collided_ids_;   // newly collided this step
+  std::unordered_set<std::string> arrived_clean_;  // arrived this step, not collided
+  std::unordered_set<std::string> arrived_wreck_;  // removed this step after a collision
+  double mean_wait_ = 0;                           // mean current waiting time after the step
   RewardTerms last_reward_;
   MetricSums sums_;
   StepProfile profile_;

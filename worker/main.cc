@@ -29,6 +29,15 @@ namespace {
 using mtc::Flags;
 
 void AddEnvFlags(Flags* f) {
+  f->Add("rules", "",
+         "rule set: mtc (one speed mode, 7, for every vehicle of every method; per-agent "
+         "learning signal) or paper (the authors' code: speed mode 39 for RVs and HVs, human "
+         "noise, global reward). Default: mtc, or the rules a --policy file records");
+  f->Add("observation", "",
+         "paper (60 floats) or conflict (88: + ego and conflict features). Default: paper, or "
+         "what a --policy file records");
+  f->Add("speed-mode", "", "override the rule set's speed mode of every vehicle (0..127)");
+  f->Add("human-noise", "", "1: upstream's +/-10 m/s^2 human noise each step (paper: on)");
   f->Add("step-length", "1", "simulation step length (s)");
   f->Add("collision-stoptime", "10", "collided vehicles stand still this long before removal (s)");
   f->Add("collision-action", "remove",
@@ -40,46 +49,40 @@ void AddEnvFlags(Flags* f) {
   f->Add("gamma", "5", "reward weight of waiting");
   f->Add("wait-low", "20", "W_l (s)");
   f->Add("wait-high", "30", "W_h (s)");
-  f->Add("hv-speed-mode", "7",
-         "SUMO speed mode of HVs under NoTL/RL rules (upstream: 7; 39 also drops right of way "
-         "inside the junction)");
-  f->Add("rv-speed-mode", "39", "SUMO speed mode of RVs under NoTL/RL rules (upstream: 39)");
 }
 
-// A SUMO speed mode flag: bits 0..6, else exit 2 naming the flag.
-int SpeedModeFlag(const Flags& f, const std::string& name) {
-  const int64_t v = f.GetInt(name);
-  if (v < 0 || v > 127) {
-    std::cerr << "--" << name << ": a SUMO speed mode is 0..127, got " << v << "\n";
-    std::exit(2);
-  }
-  return static_cast<int>(v);
+// The env flags as the job contract's EnvConfig, so that the CLI and the
+// service validate them with one function (EnvConfigFromProto).
+mtc::v1::EnvConfig EnvProtoFromFlags(const Flags& f) {
+  mtc::v1::EnvConfig p;
+  p.set_rules(f.Get("rules"));
+  p.set_observation(f.Get("observation"));
+  if (!f.Get("speed-mode").empty()) p.set_speed_mode(static_cast<int32_t>(f.GetInt("speed-mode")));
+  if (!f.Get("human-noise").empty()) p.set_human_speed_noise(f.GetInt("human-noise") != 0);
+  p.set_step_length_s(f.GetDouble("step-length"));
+  p.set_collision_stoptime_s(f.GetDouble("collision-stoptime"));
+  p.set_reward_alpha(f.GetDouble("alpha"));
+  p.set_reward_beta(f.GetDouble("beta"));
+  p.set_reward_gamma(f.GetDouble("gamma"));
+  p.set_wait_low_s(f.GetDouble("wait-low"));
+  p.set_wait_high_s(f.GetDouble("wait-high"));
+  return p;
 }
 
-mtc::worker::EnvConfig EnvConfigFromFlags(const Flags& f) {
-  mtc::worker::EnvConfig c;
-  c.step_length_s = f.GetDouble("step-length");
-  c.collision_stoptime_s = f.GetDouble("collision-stoptime");
-  c.collision_action = f.Get("collision-action");
-  c.time_to_teleport_s = f.GetDouble("time-to-teleport");
-  c.car_follow_model = f.Get("car-follow-model");
-  c.reward.alpha = f.GetDouble("alpha");
-  c.reward.beta = f.GetDouble("beta");
-  c.reward.gamma = f.GetDouble("gamma");
-  c.reward.wait_low_s = f.GetDouble("wait-low");
-  c.reward.wait_high_s = f.GetDouble("wait-high");
-  c.hv_speed_mode = SpeedModeFlag(f, "hv-speed-mode");
-  c.rv_speed_mode = SpeedModeFlag(f, "rv-speed-mode");
-  return c;
+// Knobs the contract does not carry (SUMO options of the CLI only).
+void ApplySumoFlags(const Flags& f, mtc::worker::EnvConfig* c) {
+  c->collision_action = f.Get("collision-action");
+  c->time_to_teleport_s = f.GetDouble("time-to-teleport");
+  c->car_follow_model = f.Get("car-follow-model");
 }
 
 int Rollout(int argc, char** argv) {
   Flags f("mtc-worker rollout",
-          "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random [options]",
+          "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random|full-throttle [options]",
           "Runs one evaluation episode and prints its mtc.v1.EpisodeMetrics as JSON.");
   f.Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)");
   f.Add("policy", "notl",
-        "policy file (binary mtc.v1.PolicyWeights) or a baseline: notl|tl|random");
+        "policy file (binary mtc.v1.PolicyWeights) or a baseline: notl|tl|random|full-throttle");
   f.Add("penetration", "1", "RV share P_rv for policy/random");
   f.Add("steps", "3000", "horizon (steps)");
   f.Add("seed", "0", "seed (SUMO and RV assignment)");
@@ -90,7 +93,11 @@ int Rollout(int argc, char** argv) {
     std::cerr << "mtc-worker rollout: --scenario is required\n";
     return 2;
   }
-  const mtc::worker::EnvConfig env_config = EnvConfigFromFlags(f);  // usage errors first
+  const mtc::v1::EnvConfig env_proto = EnvProtoFromFlags(f);
+  if (auto checked = mtc::worker::EnvConfigFromProto(env_proto); !checked.ok()) {
+    std::cerr << "mtc-worker rollout: " << checked.status().ToString() << "\n";  // usage first
+    return 2;
+  }
   auto scenario = mtc::worker::LoadScenarioDir(f.Get("scenario"));
   if (!scenario.ok()) {
     std::cerr << "mtc-worker rollout: " << scenario.status().ToString() << "\n";
@@ -101,19 +108,23 @@ int Rollout(int argc, char** argv) {
   req.steps = static_cast<int>(f.GetInt("steps"));
   req.penetration = f.GetDouble("penetration");
   const std::string policy = f.Get("policy");
-  req.method = (policy == "notl" || policy == "tl" || policy == "random") ? policy : "policy";
+  req.method = (policy == "notl" || policy == "tl" || policy == "random" ||
+                policy == "full-throttle")
+                   ? policy
+                   : "policy";
   if (req.method == "policy") req.policy_ref = policy;
-  auto made = mtc::worker::MakeEvalActions(&req, mtc::worker::EnvConfig().observation.dim(),
-                                           !f.GetBool("stochastic"));
-  if (!made.ok()) {
-    std::cerr << "mtc-worker rollout: " << made.status().ToString() << "\n";
-    return 1;
-  }
-  std::unique_ptr<mtc::worker::ActionSource> actions = std::move(*made);
   if (req.penetration < 0 || req.penetration > 1) {
     std::cerr << "mtc-worker rollout: --penetration must be in [0, 1]\n";
     return 2;
   }
+  auto setup = mtc::worker::PrepareEval(&req, env_proto, !f.GetBool("stochastic"));
+  if (!setup.ok()) {
+    std::cerr << "mtc-worker rollout: " << setup.status().ToString() << "\n";
+    return 1;
+  }
+  std::unique_ptr<mtc::worker::ActionSource> actions = std::move(setup->actions);
+  mtc::worker::EnvConfig env_config = setup->env;
+  ApplySumoFlags(f, &env_config);
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
       mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
@@ -178,7 +189,8 @@ int Train(int argc, char** argv) {
   f.Add("seed", "0", "seed (episodes, RV assignment, action sampling)");
   f.Add("worker-id", "", "worker id carried by every batch (default worker-<pid>)");
   f.Add("batch", "512", "transitions per TransitionBatch");
-  f.Add("send-queue", "64", "batches queued for sending at most (oldest dropped beyond)");
+  f.Add("send-queue", "4", "batches queued for sending at most (the simulation waits beyond)");
+  f.Add("transition-fraction", "1", "share of the RVs whose transition is sent each step");
   AddEnvFlags(&f);
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   mtc::worker::TrainConfig c;
@@ -218,7 +230,14 @@ int Train(int argc, char** argv) {
       f.Get("worker-id").empty() ? "worker-" + std::to_string(getpid()) : f.Get("worker-id");
   c.batch_transitions = static_cast<int>(f.GetInt("batch"));
   c.send_queue_batches = static_cast<int>(f.GetInt("send-queue"));
-  c.env = EnvConfigFromFlags(f);
+  auto env = mtc::worker::EnvConfigFromProto(EnvProtoFromFlags(f));
+  if (!env.ok()) {
+    std::cerr << "mtc-worker train: " << env.status().ToString() << "\n";
+    return 2;
+  }
+  c.env = *env;
+  ApplySumoFlags(f, &c.env);
+  c.env.transition_fraction = f.GetDouble("transition-fraction");
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
   mtc::worker::LibsumoSimulator sim;
@@ -230,6 +249,7 @@ int Train(int argc, char** argv) {
             << ",\"transitions\":" << s.transitions << ",\"batches_sent\":" << s.batches_sent
             << ",\"batches_dropped_queue\":" << s.batches_dropped_queue
             << ",\"batches_dropped_socket\":" << s.batches_dropped_socket
+            << ",\"send_stalls\":" << s.send_stalls << ",\"paced_s\":" << s.paced_s
             << ",\"weights_applied\":" << s.weights_applied
             << ",\"weights_rejected_invalid\":" << s.weights_rejected_invalid
             << ",\"weights_rejected_stale\":" << s.weights_rejected_stale

@@ -165,3 +165,88 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
 }
 
 }  // namespace mtc::worker
+
+namespace mtc::worker {
+
+void BuildConflictFeatures(const std::vector<Kinematics>& all, const std::vector<int>& egos,
+                           const ConflictZone& zone, const ConflictConfig& config, int row0,
+                           Eigen::MatrixXf* out, std::vector<float>* danger) {
+  MTC_CHECK(zone.max_speed > 0 && zone.radius_m > 0 && config.radius_m > 0,
+            "BuildConflictFeatures: zone radius, max_speed and radius_m must be positive");
+  MTC_CHECK(out == nullptr || (out->rows() >= row0 + config.dim() &&
+                               out->cols() == static_cast<Eigen::Index>(egos.size())),
+            "BuildConflictFeatures: output too small");
+  danger->assign(egos.size(), 0.0f);
+  const size_t n = all.size();
+  // Unit headings, once per vehicle.
+  std::vector<double> hx(n), hy(n);
+  for (size_t i = 0; i < n; ++i) {
+    const double a = all[i].angle_deg * kDegToRad;
+    hx[i] = std::sin(a);
+    hy[i] = std::cos(a);
+  }
+  const double r2 = config.radius_m * config.radius_m;
+  const double min_cross = std::sin(config.min_angle_deg * kDegToRad);
+  const double inv_r = 1.0 / config.radius_m, inv_v = 1.0 / zone.max_speed;
+  struct Conflict {
+    double key, se, sf, vf, te, tf;
+  };
+  std::vector<Conflict> found;
+  for (size_t j = 0; j < egos.size(); ++j) {
+    const int e = egos[j];
+    const Kinematics& k = all[e];
+    found.clear();
+    const double te_speed = std::max(k.speed, 1.0);
+    for (size_t i = 0; i < n; ++i) {
+      if (static_cast<int>(i) == e) continue;
+      const double rx = all[i].x - k.x, ry = all[i].y - k.y;
+      if (rx * rx + ry * ry > r2) continue;
+      // Rays p_e + s_e h_e = p_f + s_f h_f.
+      const double cross = hx[e] * hy[i] - hy[e] * hx[i];
+      if (std::abs(cross) < min_cross) continue;  // (anti)parallel: no crossing
+      const double se = (rx * hy[i] - ry * hx[i]) / cross;
+      const double sf = (rx * hy[e] - ry * hx[e]) / cross;
+      if (se < -config.reach_back_m || sf < -config.reach_back_m || se > config.radius_m ||
+          sf > config.radius_m) {
+        continue;
+      }
+      const double te = std::max(se, 0.0) / te_speed;
+      const double tf = std::max(sf, 0.0) / std::max(all[i].speed, 1.0);
+      found.push_back({std::max(te, tf), se, sf, all[i].speed, te, tf});
+      if (te < 3.0 && tf < 3.0 && std::abs(te - tf) < 1.5) (*danger)[j] = 1.0f;
+    }
+    if (out == nullptr) continue;
+    float* o = out->col(static_cast<Eigen::Index>(j)).data() + row0;
+    const double dx = zone.x - k.x, dy = zone.y - k.y;
+    const double d = std::sqrt(dx * dx + dy * dy);
+    o[0] = Clip(k.speed * inv_v);
+    o[1] = Clip(d / zone.radius_m);
+    o[2] = d > 1e-6 ? Clip((dx * hx[e] + dy * hy[e]) / d) : 1.0f;
+    o[3] = d <= zone.radius_m ? 1.0f : -1.0f;
+    const size_t keep = std::min(found.size(), static_cast<size_t>(config.slots));
+    std::partial_sort(found.begin(), found.begin() + static_cast<std::ptrdiff_t>(keep),
+                      found.end(),
+                      [](const Conflict& a, const Conflict& b) { return a.key < b.key; });
+    for (int s = 0; s < config.slots; ++s) {
+      float* slot = o + 4 + 6 * s;
+      if (static_cast<size_t>(s) < keep) {
+        const Conflict& c = found[static_cast<size_t>(s)];
+        slot[0] = 1.0f;
+        slot[1] = Clip(c.se * inv_r);
+        slot[2] = Clip(c.sf * inv_r);
+        slot[3] = Clip(c.vf * inv_v);
+        slot[4] = Clip((c.te - c.tf) / 5.0);
+        slot[5] = Clip(c.tf / 10.0);
+      } else {
+        slot[0] = -1.0f;
+        slot[1] = 1.0f;
+        slot[2] = 1.0f;
+        slot[3] = 0.0f;
+        slot[4] = 1.0f;
+        slot[5] = 1.0f;
+      }
+    }
+  }
+}
+
+}  // namespace mtc::worker

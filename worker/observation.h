@@ -39,6 +39,43 @@ struct Kinematics {
   double speed = 0;
 };
 
+// The "conflict" observation's extra features, after the paper's floats
+// (ConflictFeatures::dim() = 4 + 6 * slots; 28 with the defaults: 88 in all).
+// Ego (4): speed / max_speed; distance to the control zone's centre / zone
+// radius (clipped to 1); cos of the angle between the ego's heading and the
+// direction to the centre (1: driving at it); 1 inside the zone, else -1.
+// Conflict slots (6 each): another vehicle within radius_m whose heading
+// differs from the ego's by more than min_angle_deg, and whose forward ray
+// meets the ego's forward ray at a point P ahead of both (distances s_e, s_f
+// from each front bumper in [-reach_back_m, radius_m]: a point under a
+// vehicle's own body still counts). t = s / max(v, 1 m/s) is the time to
+// reach P. The `slots` soonest conflicts (smallest max(t_e, t_f)) are kept,
+// each as (1, s_e / radius, s_f / radius, v_f / max_speed, clip((t_e - t_f)
+// / 5 s), clip(t_f / 10 s)); missing slots are (-1, 1, 1, 0, 1, 1). All
+// values in [-1, 1]. Parallel or diverging paths (rays that do not meet
+// ahead) are not conflicts. An ego is in danger when some conflict has both
+// t below 3 s and |t_e - t_f| below 1.5 s (the learning signal's
+// conflict_cost).
+struct ConflictConfig {
+  double radius_m = 60;
+  double min_angle_deg = 25;
+  double reach_back_m = 5;
+  int slots = 4;
+  int dim() const { return 4 + 6 * slots; }
+};
+
+struct ConflictZone {
+  double x = 0, y = 0, radius_m = 1;
+  double max_speed = 13.89;  // > 0
+};
+
+// Writes rows [row0, row0 + config.dim()) of column j of *out (when out is
+// not null; out must have the rows and egos.size() columns) and (*danger)[j]
+// (resized to egos.size()) for each ego j. Pure; O(egos x all).
+void BuildConflictFeatures(const std::vector<Kinematics>& all, const std::vector<int>& egos,
+                           const ConflictZone& zone, const ConflictConfig& config, int row0,
+                           Eigen::MatrixXf* out, std::vector<float>* danger);
+
 // Builds observations for vehicles `egos` (indices into `all`) against every
 // other vehicle in `all`. Neighbour search: vehicles sorted by grid cell;
 // per ego only the cells under the bounding box of its region are scanned.

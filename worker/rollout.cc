@@ -5,13 +5,19 @@
 #include <chrono>
 #include <memory>
 
+#include <spdlog/spdlog.h>
+
+#include "worker/serve.h"
+
 namespace mtc::worker {
 
 Status ValidateMethod(const std::string& method) {
-  if (method == "notl" || method == "tl" || method == "random" || method == "policy") {
+  if (method == "notl" || method == "tl" || method == "random" || method == "full-throttle" ||
+      method == "policy") {
     return Status::Ok();
   }
-  return InvalidArgument("unknown method '" + method + "' (want notl|tl|random|policy)");
+  return InvalidArgument("unknown method '" + method +
+                         "' (want notl|tl|random|full-throttle|policy)");
 }
 
 mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
@@ -22,7 +28,7 @@ mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
   EpisodeSpec spec;
   spec.seed = request.seed;
   spec.max_steps = request.steps;
-  const bool baseline = request.method == "notl" || request.method == "tl";
+  const bool baseline = request.method == "notl" || request.method == "tl";  // 0 % RV
   spec.penetration = baseline ? 0.0 : request.penetration;
   spec.rules = request.method == "tl" ? TrafficRules::kSignals : TrafficRules::kNoRightOfWay;
 
@@ -67,6 +73,9 @@ StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, in
     return std::unique_ptr<ActionSource>(
         std::make_unique<RandomActions>(request->seed ^ 0x72616e64ull));
   }
+  if (request->method == "full-throttle") {
+    return std::unique_ptr<ActionSource>(std::make_unique<ConstantActions>(10.0f));
+  }
   if (request->method != "policy") return std::unique_ptr<ActionSource>();
   const std::string path = request->policy_ref;
   auto weights = nn::LoadPolicyFile(path);
@@ -81,6 +90,57 @@ StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, in
   request->policy_ref = path + "@v" + std::to_string(p->version());
   return std::unique_ptr<ActionSource>(std::make_unique<PolicyActions>(
       std::make_shared<const nn::Policy>(std::move(*p)), deterministic, request->seed));
+}
+
+}  // namespace mtc::worker
+
+namespace mtc::worker {
+
+StatusOr<EvalSetup> PrepareEval(EvalRequest* request, const mtc::v1::EnvConfig& env,
+                                bool deterministic) {
+  MTC_RETURN_IF_ERROR(ValidateMethod(request->method));
+  mtc::v1::EnvConfig resolved = env;
+  if (request->method == "policy") {
+    const std::string& path = request->policy_ref;
+    auto weights = nn::LoadPolicyFile(path);
+    if (!weights.ok()) return weights.status();
+    if (weights->rules().empty() && weights->observation().empty()) {
+      spdlog::warn("{}: the policy records no rules or observation (an older file): "
+                   "loading it under the paper's 60-float observation",
+                   path);
+      if (resolved.observation().empty()) resolved.set_observation("paper");
+    }
+    struct Field {
+      const char* name;
+      const std::string& recorded;
+      std::string* wanted;
+    };
+    std::string rules = resolved.rules(), observation = resolved.observation();
+    std::string learning = resolved.learning_reward();
+    for (const Field& f : {Field{"rules", weights->rules(), &rules},
+                           Field{"observation", weights->observation(), &observation},
+                           Field{"learning_reward", weights->learning_reward(), &learning}}) {
+      if (f.recorded.empty()) continue;
+      if (f.wanted->empty()) {
+        *f.wanted = f.recorded;
+      } else if (*f.wanted != f.recorded && std::string(f.name) != "learning_reward") {
+        return InvalidArgument(path + ": the policy was trained with " + f.name + " '" +
+                               f.recorded + "', the evaluation asks for env." + f.name + " '" +
+                               *f.wanted + "'");
+      }
+    }
+    resolved.set_rules(rules);
+    resolved.set_observation(observation);
+    resolved.set_learning_reward(learning);
+  }
+  auto config = EnvConfigFromProto(resolved);
+  if (!config.ok()) return config.status();
+  EvalSetup setup;
+  setup.env = *config;
+  auto actions = MakeEvalActions(request, ObservationDim(setup.env.observation_kind), deterministic);
+  if (!actions.ok()) return actions.status();
+  setup.actions = std::move(*actions);
+  return setup;
 }
 
 }  // namespace mtc::worker

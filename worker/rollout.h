@@ -6,6 +6,7 @@
 #include <string>
 
 #include "mtc/v1/eval.pb.h"
+#include "mtc/v1/jobs.pb.h"
 #include "worker/actions.h"
 #include "worker/env.h"
 #include "worker/scenario.h"
@@ -15,8 +16,9 @@ namespace mtc::worker {
 
 struct EvalRequest {
   // "notl" (0 % RV, lights off, no right of way), "tl" (0 % RV, static
-  // signals, SUMO's default driving), "random" or "policy" (P_rv RVs, lights
-  // off, no right of way).
+  // signals, SUMO's default driving), "random", "full-throttle" (every RV
+  // at +action_limit: the sanity floor) or "policy" (P_rv RVs, lights off,
+  // no right of way).
   std::string method = "notl";
   double penetration = 0;  // ignored (0) for notl and tl
   uint64_t seed = 0;
@@ -24,7 +26,7 @@ struct EvalRequest {
   std::string policy_ref;  // recorded in the metrics
 };
 
-// Method name check: InvalidArgument unless notl|tl|random|policy.
+// Method name check: InvalidArgument unless notl|tl|random|full-throttle|policy.
 Status ValidateMethod(const std::string& method);
 
 // The action source an evaluation request needs: nullptr for notl/tl, the
@@ -33,6 +35,21 @@ Status ValidateMethod(const std::string& method);
 // name the file. Blocking (reads the file).
 StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, int obs_dim,
                                                         bool deterministic);
+
+// What an evaluation episode runs with: the action source and the
+// environment. For a policy, the rules, observation and learning reward it
+// records (PolicyWeights.rules/observation) fill those left empty in `env`,
+// and one set explicitly to something else is refused (InvalidArgument
+// naming the file, the field and both values); a file that records nothing
+// (older versions) loads under the paper's 60-float observation with a
+// warning naming the file. Baselines take `env` as given. Blocking (reads
+// the policy file).
+struct EvalSetup {
+  std::unique_ptr<ActionSource> actions;  // null for notl/tl
+  EnvConfig env;
+};
+StatusOr<EvalSetup> PrepareEval(EvalRequest* request, const mtc::v1::EnvConfig& env,
+                                bool deterministic);
 
 // Runs one evaluation episode. `actions` chooses the RVs' actions (required
 // for random/policy, ignored for notl/tl). Never fails as a call: a SUMO error

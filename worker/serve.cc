@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <filesystem>
 #include <iostream>
@@ -120,8 +121,6 @@ mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
     failed.set_error(st.ToString());
     return failed;
   };
-  auto env = EnvConfigFromProto(task.env());
-  if (!env.ok()) return fail(env.status());
   auto scenario = LoadScenarioDir(ResolveDir(task.scenario_dir(), catalog_dir));
   if (!scenario.ok()) return fail(scenario.status());
   EvalRequest req;
@@ -130,10 +129,10 @@ mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
   req.seed = task.seed();
   req.steps = task.horizon_steps() > 0 ? static_cast<int>(task.horizon_steps()) : 3000;
   req.policy_ref = task.policy_path();
-  if (Status st = ValidateMethod(req.method); !st.ok()) return fail(st);
-  auto made = MakeEvalActions(&req, env->observation.dim(), /*deterministic=*/true);
-  if (!made.ok()) return fail(made.status());
-  std::unique_ptr<ActionSource> actions = std::move(*made);
+  auto setup = PrepareEval(&req, task.env(), /*deterministic=*/true);
+  if (!setup.ok()) return fail(setup.status());
+  std::unique_ptr<ActionSource> actions = std::move(setup->actions);
+  const EnvConfig* env = &setup->env;
   mtc::v1::EpisodeMetrics m =
       RunEvalEpisode(sim, *env, *scenario, req, actions.get(), [&] { return ctx.cancelled(); });
   if (m.scenario_id().empty()) m.set_scenario_id(task.scenario_id());
@@ -169,6 +168,60 @@ Status RunEval(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContex
 
 StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
   EnvConfig c;
+  auto rules = ParseRuleSet(p.rules().empty() ? "mtc" : p.rules(), "env.rules");
+  if (!rules.ok()) return rules.status();
+  ApplyRuleSet(*rules, &c);
+  auto obs = ParseObservation(p.observation().empty() ? "paper" : p.observation(),
+                              "env.observation");
+  if (!obs.ok()) return obs.status();
+  c.observation_kind = *obs;
+  if (!p.learning_reward().empty()) {
+    auto lr = ParseLearningReward(p.learning_reward(), "env.learning_reward");
+    if (!lr.ok()) return lr.status();
+    c.learning.reward = *lr;
+  }
+  auto non_negative = [](const char* name, double v) -> Status {
+    if (!(v >= 0) || !std::isfinite(v)) {
+      return InvalidArgument(std::string("env.") + name + " must be a finite number >= 0 (got " +
+                             std::to_string(v) + ")");
+    }
+    return Status::Ok();
+  };
+  if (p.has_step_cost()) {
+    MTC_RETURN_IF_ERROR(non_negative("step_cost", p.step_cost()));
+    c.learning.step_cost = p.step_cost();
+  }
+  if (p.has_halt_cost()) {
+    MTC_RETURN_IF_ERROR(non_negative("halt_cost", p.halt_cost()));
+    c.learning.halt_cost = p.halt_cost();
+  }
+  if (p.has_collision_penalty()) {
+    MTC_RETURN_IF_ERROR(non_negative("collision_penalty", p.collision_penalty()));
+    c.learning.collision_penalty = p.collision_penalty();
+  }
+  if (p.has_conflict_cost()) {
+    MTC_RETURN_IF_ERROR(non_negative("conflict_cost", p.conflict_cost()));
+    c.learning.conflict_cost = p.conflict_cost();
+  }
+  if (p.has_speed_mode()) {
+    if (p.speed_mode() < 0 || p.speed_mode() > 127) {
+      return InvalidArgument("env.speed_mode: a SUMO speed mode is 0..127, got " +
+                             std::to_string(p.speed_mode()));
+    }
+    c.speed_mode = p.speed_mode();
+  }
+  if (p.has_transition_fraction()) {
+    if (!(p.transition_fraction() >= 0 && p.transition_fraction() <= 1)) {
+      return InvalidArgument("env.transition_fraction must be in [0, 1] (got " +
+                             std::to_string(p.transition_fraction()) + ")");
+    }
+    if (p.transition_fraction() > 0) c.transition_fraction = p.transition_fraction();
+  }
+  if (p.human_speed_noise()) c.human_speed_noise = true;
+  if (p.step_length_s() < 0 || p.step_length_s() > 60 || !std::isfinite(p.step_length_s())) {
+    return InvalidArgument("env.step_length_s must be in (0, 60] (got " +
+                           std::to_string(p.step_length_s()) + ")");
+  }
   if (p.step_length_s() > 0) c.step_length_s = p.step_length_s();
   if (p.collision_stoptime_s() > 0) c.collision_stoptime_s = p.collision_stoptime_s();
   if (p.reward_alpha() != 0) c.reward.alpha = p.reward_alpha();
@@ -181,10 +234,6 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
     return InvalidArgument("env: need 0 <= wait_low_s <= wait_high_s and wait_high_s > 0 (got " +
                            std::to_string(c.reward.wait_low_s) + ", " +
                            std::to_string(c.reward.wait_high_s) + ")");
-  }
-  if (p.human_speed_noise()) {
-    return InvalidArgument(
-        "env.human_speed_noise is not offered by this worker (the paper has none)");
   }
   return c;
 }

@@ -58,7 +58,7 @@ struct TrainLoop::Link {
     }
     std::string why;
     std::shared_ptr<const nn::Policy> policy;
-    auto accepted = AcceptPolicyWeights(w, cfg.env.observation.dim());
+    auto accepted = AcceptPolicyWeights(w, ObservationDim(cfg.env.observation_kind));
     if (accepted.ok()) {
       policy = std::move(accepted).value();
     } else {
@@ -76,26 +76,36 @@ struct TrainLoop::Link {
     new_policy = true;
   }
 
+  // Sends the queued batches in order. A batch the socket does not take
+  // within the send timeout (the learner is not reading: its limiter holds
+  // inserts back, or it is away) stays at the head of the queue: the
+  // simulation thread then waits for room (Pace), so the learner paces the
+  // worker at the source instead of the worker producing batches to drop.
   void SendQueued(transport::Pusher* push) {
-    std::deque<mtc::v1::TransitionBatch> out;
-    {
+    for (;;) {
+      mtc::v1::TransitionBatch b;
+      {
+        std::lock_guard<std::mutex> l(mu);
+        if (queue.empty()) return;
+        b = queue.front();
+      }
+      const bool ok = push->Send(b, cfg.worker_id);
       std::lock_guard<std::mutex> l(mu);
-      out.swap(queue);
+      if (!ok) {
+        ++stats.send_stalls;
+        return;
+      }
+      queue.pop_front();
+      ++stats.batches_sent;
     }
-    uint64_t sent = 0, dropped = 0;
-    for (const auto& b : out) (push->Send(b, cfg.worker_id) ? sent : dropped)++;
-    std::lock_guard<std::mutex> l(mu);
-    stats.batches_sent += sent;
-    stats.batches_dropped_socket += dropped;
   }
 
   void Main() {
     const auto& sec = cfg.learner_security;
     transport::Receiver sub(ctx, transport::Receiver::Kind::kSubscribe, cfg.weights_pub_endpoint,
                             false, "weights-sub", transport::kDefaultHwm, sec);
-    transport::Pusher push(ctx, cfg.transitions_endpoint, false,
-                           transport::OverflowPolicy::kDropAndCount, cfg.push_hwm, Millis(1000),
-                           sec);
+    transport::Pusher push(ctx, cfg.transitions_endpoint, false, transport::OverflowPolicy::kBlock,
+                           cfg.push_hwm, Millis(cfg.send_timeout_ms), sec);
     transport::RequestClient snapshot(ctx, cfg.weights_snapshot_endpoint, cfg.worker_id, sec);
     if (!sub.status().ok()) spdlog::error("weights PUB: {}", sub.status().ToString());
     if (!push.status().ok()) spdlog::error("transitions PUSH: {}", push.status().ToString());
@@ -139,6 +149,12 @@ struct TrainLoop::Link {
       }
     }
     SendQueued(&push);
+    {
+      // What the learner did not take by now is lost with the sockets.
+      std::lock_guard<std::mutex> l(mu);
+      stats.batches_dropped_queue += queue.size();
+      queue.clear();
+    }
     // The sockets close with ZMQ_LINGER 0 (transport defaults), which would
     // discard what is still in the PUSH queue: give ZeroMQ a bounded grace to
     // hand the last batches to a connected learner.
@@ -147,12 +163,11 @@ struct TrainLoop::Link {
 };
 
 TrainLoop::TrainLoop(Simulator* sim, TrainConfig config)
-    : sim_(sim), config_(std::move(config)), link_(new Link(config_)) {}
+    : sim_(sim), config_(std::move(config)), link_(std::make_unique<Link>(config_)) {}
 
 TrainLoop::~TrainLoop() {
   link_->quit = true;
   if (link_->thread.joinable()) link_->thread.join();
-  delete link_;
 }
 
 TrainStats TrainLoop::stats() const {
@@ -204,6 +219,8 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
   Eigen::MatrixXf act;
 
   uint64_t batch_seq = 0, transitions_before = 0;
+  bool learner_away = false;    // a pacing wait timed out ...
+  uint64_t sent_when_away = 0;  // ... and this many batches had been sent then
   auto enqueue = [&](mtc::v1::TransitionBatch* batch, uint64_t episode_id, const std::string& sid) {
     if (batch->reward_size() == 0) return;
     batch->set_worker_id(config_.worker_id);
@@ -214,14 +231,45 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
     batch->set_batch_seq(++batch_seq);
     batch->set_transitions_before(transitions_before);
     transitions_before += static_cast<uint64_t>(batch->reward_size());
-    std::lock_guard<std::mutex> l(link.mu);
-    link.stats.transitions += batch->reward_size();
-    ++link.stats.batches_queued;
-    if (static_cast<int>(link.queue.size()) >= config_.send_queue_batches) {
-      link.queue.pop_front();
-      ++link.stats.batches_dropped_queue;
+    // Pacing at the source: wait for room in the send queue (the link thread
+    // empties it as fast as the learner reads). A learner that takes nothing
+    // for pace_max_wait_ms is away: the oldest batch is dropped and counted,
+    // and the worker goes on with its last policy. A stop or the wall budget
+    // ends the wait too (this batch dropped and counted).
+    auto waited_from = Clock::now();
+    bool waited = false;
+    for (;;) {
+      {
+        std::lock_guard<std::mutex> l(link.mu);
+        if (static_cast<int>(link.queue.size()) < config_.send_queue_batches) {
+          link.stats.transitions += batch->reward_size();
+          ++link.stats.batches_queued;
+          link.queue.push_back(std::move(*batch));
+          if (waited) {
+            link.stats.paced_s += std::chrono::duration<double>(Clock::now() - waited_from).count();
+          }
+          break;
+        }
+        if (out_of_time()) {
+          ++link.stats.batches_queued;  // offered, and dropped at once
+          ++link.stats.batches_dropped_queue;
+          break;
+        }
+        // Away: nothing was sent since the last wait timed out (then no
+        // waiting at all), or nothing is taken for pace_max_wait_ms.
+        const bool still_away = learner_away && link.stats.batches_sent == sent_when_away;
+        if (still_away || Clock::now() - waited_from > Millis(config_.pace_max_wait_ms)) {
+          link.queue.pop_front();
+          ++link.stats.batches_dropped_queue;
+          learner_away = true;
+          sent_when_away = link.stats.batches_sent;
+          continue;
+        }
+        learner_away = false;
+      }
+      waited = true;
+      std::this_thread::sleep_for(Millis(2));
     }
-    link.queue.push_back(std::move(*batch));
     batch->Clear();
   };
 

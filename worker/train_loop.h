@@ -7,12 +7,16 @@
 // (mtc.v1.WeightsRequest) until it has some, subscribes to the weights PUB,
 // validates every PolicyWeights it gets (wrong shape/invalid or a version <=
 // the one held: rejected, counted, current policy kept), and pushes the
-// queued TransitionBatches (PUSH, bounded HWM, OverflowPolicy::kDropAndCount).
+// queued TransitionBatches (PUSH, bounded HWM, OverflowPolicy::kBlock with a
+// short timeout; a batch not taken stays queued). The learner paces the
+// worker: when the send queue is full the simulation thread waits (counted in
+// TrainStats.paced_s), so a learner that reads slowly gets the CPU instead of
+// transitions to drop.
 // The simulation picks newer weights up between steps without waiting, and
 // flushes the open batch first, so every batch names the version that chose
 // its actions. When the learner goes away the worker keeps its last policy;
 // the link re-requests a snapshot with exponential backoff, and the send queue
-// between the threads is bounded (oldest batch dropped and counted).
+// between the threads is bounded (the simulation waits for room).
 #pragma once
 
 #include <atomic>
@@ -47,8 +51,13 @@ struct TrainConfig {
   std::string worker_id = "worker";
   std::string assignment_id;    // lease token stamped on every batch (empty: none)
   int batch_transitions = 512;  // flush a batch at this many transitions
-  int send_queue_batches = 64;  // bound of the queue between the threads
-  int push_hwm = 64;            // ZMQ high-water mark of the PUSH socket
+  // Bound of the queue between the threads, and the PUSH socket's high-water
+  // mark: small, so that what waits in flight is fresh (a few seconds of the
+  // learner's consumption, not minutes).
+  int send_queue_batches = 4;
+  int push_hwm = 2;
+  int send_timeout_ms = 50;     // a send not taken this fast is retried later
+  int pace_max_wait_ms = 5000;  // a learner that takes nothing this long is away
   int snapshot_timeout_ms = 1000;
   int resync_after_ms = 10000;  // re-request a snapshot after this long without weights
   int backoff_max_ms = 8000;
@@ -65,8 +74,10 @@ StatusOr<std::shared_ptr<const nn::Policy>> AcceptPolicyWeights(const mtc::v1::P
 struct TrainStats {
   uint64_t episodes = 0, failed_episodes = 0, env_steps = 0, transitions = 0;
   uint64_t batches_queued = 0, batches_sent = 0;
-  uint64_t batches_dropped_queue = 0;   // send queue full: oldest dropped
-  uint64_t batches_dropped_socket = 0;  // PUSH HWM reached (kDropAndCount)
+  uint64_t batches_dropped_queue = 0;   // dropped at stop while the queue was full
+  uint64_t batches_dropped_socket = 0;  // unused since pacing (kept for the JSON output)
+  uint64_t send_stalls = 0;             // sends not taken within send_timeout_ms (retried)
+  double paced_s = 0;                   // simulation time spent waiting for the learner
   uint64_t weights_applied = 0, weights_rejected_invalid = 0, weights_rejected_stale = 0;
   uint64_t snapshot_requests = 0, snapshot_failures = 0;
   uint64_t policy_version = 0;
@@ -96,7 +107,7 @@ class TrainLoop {
   struct Link;
   Simulator* sim_;
   TrainConfig config_;
-  Link* link_;  // created with the loop, so that stats() never races with Run()
+  std::unique_ptr<Link> link_;  // created with the loop, so that stats() never races with Run()
   bool started_ = false;
 };
 

@@ -54,7 +54,7 @@ TEST(EnvTest, RvAssignmentSpeedModesAndLights) {
     ASSERT_TRUE(env.Step(Actions(0, 0), nullptr).ok());
     const std::string type = p > 0 ? "mtc_rv" : "mtc_hv";
     EXPECT_EQ(sim.types["a"], type);
-    EXPECT_EQ(sim.speed_modes["a"], p > 0 ? 39 : 7);
+    EXPECT_EQ(sim.speed_modes["a"], 7);  // rule set mtc: one speed mode for RVs and HVs
     EXPECT_EQ(env.rv_count(), p > 0 ? 2 : 0);
   }
   // TL: signals kept, SUMO's default speed mode.
@@ -184,7 +184,9 @@ TEST(EnvTest, TransitionsDoneAndTruncated) {
   sim.frames.push_back({{{"a", "b"}, {}, {}, 0}, {V("a", -50, 0), V("b", 0, 0)}});
   sim.frames.push_back({{{}, {"b"}, {}, 0}, {V("a", -45, 0)}});
   sim.frames.push_back({{}, {V("a", -40, 0)}});
-  Env env(&sim, EnvConfig());
+  EnvConfig config;
+  config.learning.reward = LearningReward::kGlobal;  // the paper's shared R
+  Env env(&sim, config);
   EpisodeSpec spec;
   spec.penetration = 1;
   spec.max_steps = 3;

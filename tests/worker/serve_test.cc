@@ -2,6 +2,8 @@
 // a real socket, with real SUMO.
 #include "worker/serve.h"
 
+#include "common/observation_layout.h"
+
 #include <gtest/gtest.h>
 
 #include <thread>
@@ -125,8 +127,71 @@ TEST(ServeTest, EnvConfigFromProtoKeepsDefaultsAndRejectsNoise) {
   ASSERT_FALSE(bad.ok());
   EXPECT_NE(bad.status().message().find("wait_high_s"), std::string::npos);
   p.set_wait_high_s(4);
-  p.set_human_speed_noise(true);
-  EXPECT_FALSE(EnvConfigFromProto(p).ok());
+  p.set_human_speed_noise(true);  // upstream's noise, on its own
+  c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_TRUE(c->human_speed_noise);
+  EXPECT_EQ(c->rules, RuleSet::kMtc);
+  EXPECT_EQ(c->speed_mode, 7);
+}
+
+TEST(ServeTest, EnvConfigFromProtoAppliesRuleSetsAndNamesBadFields) {
+  mtc::v1::EnvConfig p;
+  auto c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->rules, RuleSet::kMtc);
+  EXPECT_EQ(c->speed_mode, 7);
+  EXPECT_FALSE(c->human_speed_noise);
+  EXPECT_EQ(c->learning.reward, LearningReward::kLocal);
+  EXPECT_TRUE(c->learning.collision_terminal);
+  EXPECT_EQ(c->observation_kind, ObservationKind::kPaper);
+  p.set_rules("paper");
+  c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->speed_mode, 39);
+  EXPECT_TRUE(c->human_speed_noise);
+  EXPECT_EQ(c->learning.reward, LearningReward::kGlobal);
+  EXPECT_FALSE(c->learning.collision_terminal);
+  EXPECT_DOUBLE_EQ(c->learning.collision_penalty, 0.0);
+  p.set_speed_mode(7);  // a single knob overridden on top of the rule set
+  p.set_observation("conflict");
+  p.set_collision_penalty(80);
+  c = EnvConfigFromProto(p);
+  ASSERT_TRUE(c.ok());
+  EXPECT_EQ(c->speed_mode, 7);
+  EXPECT_EQ(c->observation_kind, ObservationKind::kConflict);
+  EXPECT_EQ(ObservationDim(c->observation_kind), 88);
+  EXPECT_DOUBLE_EQ(c->learning.collision_penalty, 80.0);
+  struct Bad {
+    const char* field;
+    mtc::v1::EnvConfig env;
+  };
+  std::vector<Bad> bad(6);
+  bad[0] = {"env.rules", {}};
+  bad[0].env.set_rules("fast");
+  bad[1] = {"env.observation", {}};
+  bad[1].env.set_observation("lidar");
+  bad[2] = {"env.learning_reward", {}};
+  bad[2].env.set_learning_reward("selfish");
+  bad[3] = {"env.speed_mode", {}};
+  bad[3].env.set_speed_mode(128);
+  bad[4] = {"env.collision_penalty", {}};
+  bad[4].env.set_collision_penalty(-1);
+  bad[5] = {"env.transition_fraction", {}};
+  bad[5].env.set_transition_fraction(1.5);
+  for (const Bad& b : bad) {
+    auto r = EnvConfigFromProto(b.env);
+    ASSERT_FALSE(r.ok()) << b.field;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find(b.field), std::string::npos) << r.status().ToString();
+  }
+}
+
+TEST(ServeTest, ObservationSizesAgreeWithTheSharedLayout) {
+  EXPECT_EQ(ObservationDim(ObservationKind::kPaper), ObservationDimOf("paper"));
+  EXPECT_EQ(ObservationDim(ObservationKind::kConflict), ObservationDimOf("conflict"));
+  EXPECT_EQ(ObservationDimOf(""), 60);
+  EXPECT_EQ(ObservationDimOf("lidar"), -1);
 }
 
 }  // namespace

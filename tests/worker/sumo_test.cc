@@ -109,6 +109,7 @@ TEST_F(SumoTest, SameSeedSameMetricsRandomAndPolicy) {
 TEST_F(SumoTest, KeptVehicleListMatchesSumoThroughCollisionsAndTeleports) {
   ScenarioInfo s = Cross();
   EnvConfig config;
+  ApplyRuleSet(RuleSet::kPaper, &config);  // speed mode 39 and noise: collisions happen
   config.time_to_teleport_s = 3;
   sim_.set_verify_vehicle_list(true);
   RandomActions random(3);
