@@ -233,7 +233,7 @@ int Submit(int argc, char** argv) {
     f.Add("checkpoint-every", "0", "checkpoint every N updates (0 = learner default)");
     f.Add("episode-steps", "0", "steps per training episode (0 = 1000)");
     f.Add("batch-size", "0", "SAC minibatch (0 = 256)");
-    f.Add("replay-capacity", "0", "replay capacity (0 = 5e4)");
+    f.Add("replay-capacity", "0", "replay capacity (0 = 1e6 for training jobs)");
     f.Add("hidden", "", "hidden layer sizes, e.g. 256,256");
     f.Add("eval-every", "0",
           "evaluate a policy snapshot every N updates on held-out scenarios (0 = never); "
@@ -242,14 +242,25 @@ int Submit(int argc, char** argv) {
     f.Add("eval-ids", "", "periodic evaluation: comma list of scenario ids (overrides split)");
     f.Add("eval-demands", "", "periodic evaluation: comma list of demand levels, veh/h");
   } else {
-    f.Add("methods", "notl,tl", "comma list: notl, tl, random, job:<id>, or a policy file");
+    f.Add("methods", "notl,tl",
+          "comma list: notl, tl, full-throttle, random, job:<id>[:best], or a policy file");
     f.Add("penetrations", "0.4,0.5,0.6,0.7,0.8,0.9,1.0", "RV penetrations for policies");
     f.Add("repeats", "5", "episodes per scenario and penetration (seeds seed..seed+n-1)");
     f.Add("horizon", "3000", "steps per evaluation episode");
   }
+  f.Add("rules", "",
+        "rule set: mtc (default: one speed mode, 7, for every vehicle; per-agent learning "
+        "signal) or paper (the authors' code); an eval job defaults to its policy's");
+  f.Add("observation", "",
+        "RV observation: paper (60 floats, default) or conflict (88: + ego and conflict "
+        "features); an eval job defaults to each policy's");
   if (auto rc = f.Parse(argc, argv, 3)) return *rc;
 
   mtc::v1::SubmitJob submit;
+  auto set_env = [&](mtc::v1::EnvConfig* env) {
+    if (f.IsSet("rules")) env->set_rules(f.Get("rules"));
+    if (f.IsSet("observation")) env->set_observation(f.Get("observation"));
+  };
   std::string spec_json;
   if (!f.Get("spec").empty()) {
     auto text = mtc::ReadFile(f.Get("spec"));
@@ -268,6 +279,7 @@ int Submit(int argc, char** argv) {
   if (train) {
     auto* t = submit.mutable_train();
     if (!parse_spec(t)) return kExitUsage;
+    set_env(t->mutable_env());
     if (f.IsSet("name") || t->name().empty()) t->set_name(f.Get("name"));
     if (spec_json.empty() || f.IsSet("split") || f.IsSet("category") || f.IsSet("ids") ||
         f.IsSet("demands") || f.IsSet("limit")) {
@@ -312,6 +324,7 @@ int Submit(int argc, char** argv) {
   } else {
     auto* e = submit.mutable_eval();
     if (!parse_spec(e)) return kExitUsage;
+    set_env(e->mutable_env());
     if (f.IsSet("name") || e->name().empty()) e->set_name(f.Get("name"));
     if (spec_json.empty() || f.IsSet("split") || f.IsSet("category") || f.IsSet("ids") ||
         f.IsSet("demands") || f.IsSet("limit")) {

@@ -7,14 +7,16 @@
 #      3000 veh/h, built into $MTC_HOME/catalog
 #   2. mtc-server --local-workers 2 (plus one local learner)
 #   3. mtc submit train  (SAC, 100 % RV, wall-clock budget)
-#   4. mtc submit eval   (the trained policy at 40/70/100 % RV vs NoTL and TL)
+#   4. mtc submit eval   (the trained policy and the shipped one in models/ at
+#      40/70/100 % RV vs NoTL, TL and full-throttle)
 #   5. the comparison table (the paper's Table III layout)
 #
 # Knobs (environment): MTC_HOME (default ./mtc-data/demo), MTC_DEMO_TRAIN_S
 # (training seconds, default 180), MTC_DEMO_HORIZON (eval steps, default 600),
 # MTC_DEMO_REPEATS (default 2), MTC_DEMO_WORKERS (default 2),
 # MTC_BENCHMARK_DIR (default ../shared/benchmark), MTC_DEMO_MAPS (regular
-# expression of the topology ids to build).
+# expression of the topology ids to build), MTC_DEMO_SHIPPED (the pretrained
+# policy evaluated beside the fresh one; default models/mtc-conflict-v1.pb).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
@@ -62,10 +64,17 @@ train_id=$("$bin/mtc" submit train --name demo-train --split train --penetration
   --max-wall-s "$train_s" --episode-steps 500 --workers "$workers")
 "$bin/mtc" watch "$train_id"
 
-# 4. evaluate against the baselines
-log "evaluating $train_id against NoTL and TL on the test split"
+# 4. evaluate against the baselines, beside the shipped pretrained policy
+shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v1.pb}"
+methods="job:$train_id,notl,tl,full-throttle"
+if [ -f "$shipped" ]; then
+  methods="job:$train_id,$shipped,notl,tl,full-throttle"
+else
+  log "no shipped policy at $shipped: evaluating the fresh one alone"
+fi
+log "evaluating $methods on the test split"
 eval_id=$("$bin/mtc" submit eval --name demo-eval --split test \
-  --methods "job:$train_id,notl,tl" --penetrations 0.4,0.7,1.0 \
+  --methods "$methods" --penetrations 0.4,0.7,1.0 \
   --repeats "$repeats" --horizon "$horizon" --workers "$workers")
 "$bin/mtc" watch "$eval_id" | grep -v 'episodes:' || true
 "$bin/mtc" status "$eval_id"

@@ -58,7 +58,10 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // observation sizes the networks.
   const auto& env = spec.env();
   opt.rules = env.rules().empty() ? "mtc" : env.rules();
+  // An explicit observation fixes obs_dim; without one, a given sac.obs_dim
+  // stands (the server refuses a mismatch with real workers at submission).
   opt.observation = env.observation().empty() ? "paper" : env.observation();
+  const bool explicit_observation = !env.observation().empty();
   opt.learning_reward = env.learning_reward().empty()
                             ? (opt.rules == "paper" ? "global" : "local")
                             : env.learning_reward();
@@ -67,12 +70,15 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
     return InvalidArgument("env.observation: unknown observation '" + opt.observation +
                            "' (want paper|conflict)");
   }
-  if (opt.config.obs_dim() != 0 && opt.config.obs_dim() != static_cast<uint32_t>(obs_dim)) {
+  if (explicit_observation && opt.config.obs_dim() != 0 &&
+      opt.config.obs_dim() != static_cast<uint32_t>(obs_dim)) {
     return InvalidArgument("sac.obs_dim " + std::to_string(opt.config.obs_dim()) +
                            " does not match env.observation '" + opt.observation + "' (" +
                            std::to_string(obs_dim) + " floats)");
   }
-  opt.config.set_obs_dim(static_cast<uint32_t>(obs_dim));
+  if (explicit_observation || opt.config.obs_dim() == 0) {
+    opt.config.set_obs_dim(static_cast<uint32_t>(obs_dim));
+  }
   // Training jobs keep about an hour of transitions (the paper's 5e4 held a
   // third of one episode at ~160 RVs).
   if (opt.config.replay_capacity() == 0) opt.config.set_replay_capacity(1000000);

@@ -70,6 +70,12 @@ Status ValidateEnvNames(const mtc::v1::EnvConfig& env) {
 // fields for older files or an unreadable one (the worker reports those).
 mtc::v1::PolicyWeights PolicyRecord(const std::string& path) {
   mtc::v1::PolicyWeights w;
+  // Only a regular file of a policy's size (2 MB is typical; 64 MiB bounds
+  // it) is read: a device or a huge file named as a method is not.
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec) || fs::file_size(path, ec) > (64u << 20) || ec) {
+    return mtc::v1::PolicyWeights();
+  }
   auto data = ReadFile(path);
   if (!data.ok() || !w.ParseFromString(*data)) return mtc::v1::PolicyWeights();
   mtc::v1::PolicyWeights record;

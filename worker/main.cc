@@ -57,7 +57,14 @@ mtc::v1::EnvConfig EnvProtoFromFlags(const Flags& f) {
   mtc::v1::EnvConfig p;
   p.set_rules(f.Get("rules"));
   p.set_observation(f.Get("observation"));
-  if (!f.Get("speed-mode").empty()) p.set_speed_mode(static_cast<int32_t>(f.GetInt("speed-mode")));
+  if (!f.Get("speed-mode").empty()) {
+    const int64_t v = f.GetInt("speed-mode");
+    if (v < 0 || v > 127) {
+      std::cerr << "--speed-mode: a SUMO speed mode is 0..127, got " << v << "\n";
+      std::exit(2);
+    }
+    p.set_speed_mode(static_cast<int32_t>(v));
+  }
   if (!f.Get("human-noise").empty()) p.set_human_speed_noise(f.GetInt("human-noise") != 0);
   p.set_step_length_s(f.GetDouble("step-length"));
   p.set_collision_stoptime_s(f.GetDouble("collision-stoptime"));

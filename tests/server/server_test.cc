@@ -101,7 +101,11 @@ mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
         if (!data.ok() || !w.ParseFromString(*data)) return mtc::DataLoss("bad policy file");
         const double v = static_cast<double>(w.version());
         m->set_throughput_rate(0.01 - std::abs(v - 50) * 1e-4);
+        // Throughput peaks at version 50, but versions below 75 collide
+        // more than TL does (2 per 1000): safe selection must skip them.
+        m->set_collisions_per_1000(v < 75 ? 8.0 : 1.0);
       }
+      if (t.method() == "tl") m->set_collisions_per_1000(2.0);
       m->set_avg_wait_s(t.method() == "notl" ? 500 : 100);
       if (ctx.cancelled()) return mtc::Cancelled("withdrawn");
       MTC_RETURN_IF_ERROR(ctx.Report(r));
@@ -433,14 +437,15 @@ TEST_F(ServerTest, TrainJobCompletesWithPolicyArtifact) {
 }
 
 // Periodic evaluation with a single worker: it is borrowed from training for
-// each evaluation episode and given back. The "best" artifact is the
-// evaluated snapshot with the highest throughput, and job:<id>:best resolves.
+// each evaluation episode and given back. TL runs once on the same scenarios;
+// the "best" artifact is the evaluated snapshot with the highest throughput
+// among those with collisions per 1000 at most TL's, and job:<id>:best resolves.
 TEST_F(ServerTest, PeriodicEvaluationKeepsTheBestSnapshot) {
   AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
   FakeMember* w = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
   mtc::v1::SubmitJob s;
   auto* t = s.mutable_train();
-  t->set_max_updates(150);  // ~1.5 s at the fake learner's 10 ms per update
+  t->set_max_updates(200);  // ~2 s at the fake learner's 10 ms per update
   t->add_penetrations(1.0);
   t->set_eval_every_updates(25);
   t->mutable_scenarios()->set_split("train");
@@ -455,24 +460,37 @@ TEST_F(ServerTest, PeriodicEvaluationKeepsTheBestSnapshot) {
   mtc::v1::GetResultsReply r;
   ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
   std::map<std::string, double> thr;  // method -> all-subset throughput
+  std::map<std::string, double> coll;
+  double tl_coll = -1;
   for (const auto& row : r.report().rows()) {
     if (row.subset() != "all") continue;
-    EXPECT_EQ(row.method().rfind("policy@", 0), 0u) << row.method();
     EXPECT_EQ(row.episodes(), 2u) << row.method();  // both test scenarios
+    if (row.method() == "tl@periodic") {
+      tl_coll = row.collisions_per_1000();
+      continue;
+    }
+    EXPECT_EQ(row.method().rfind("policy@", 0), 0u) << row.method();
     thr[row.method()] = row.throughput_rate_e3();
+    coll[row.method()] = row.collisions_per_1000();
   }
+  EXPECT_DOUBLE_EQ(tl_coll, 2.0) << "TL ran once on the periodic scenarios";
   ASSERT_GE(thr.size(), 2u) << "expected at least two periodic evaluations";
   // Rows are ordered by the number of updates.
   uint64_t prev = 0;
   for (const auto& row : r.report().rows()) {
+    if (row.method() == "tl@periodic") continue;
     uint64_t u = std::stoull(row.method().substr(7));
     EXPECT_GE(u, prev);
     prev = u;
   }
-  std::string best_method;
+  std::string best_method, fastest;
   for (const auto& [m, v] : thr) {
+    if (fastest.empty() || v > thr[fastest]) fastest = m;
+    if (coll[m] > tl_coll) continue;
     if (best_method.empty() || v > thr[best_method]) best_method = m;
   }
+  ASSERT_FALSE(best_method.empty()) << "no snapshot as safe as TL: the fake's versions >= 75 are";
+  if (coll[fastest] > tl_coll) EXPECT_NE(best_method, fastest) << "it collides more than TL";
   mtc::v1::DownloadArtifact d;
   d.set_job_id(id);
   d.set_name("best");

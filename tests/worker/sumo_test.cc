@@ -346,7 +346,7 @@ TEST(CliTest, BadSpeedModeIsAUsageErrorNamingTheFlag) {
   if (std::getenv("MTC_BINARY_DIR") == nullptr) GTEST_SKIP() << "run through ctest";
   const std::string exe = std::string(std::getenv("MTC_BINARY_DIR")) + "/bin/mtc-worker";
   const std::string cmd =
-      exe + " rollout --scenario /nonexistent --hv-speed-mode 300 2>&1 >/dev/null";
+      exe + " rollout --scenario /nonexistent --speed-mode 300 2>&1 >/dev/null";
   FILE* p = popen(cmd.c_str(), "r");
   std::string err;
   char buf[4096];
@@ -354,7 +354,7 @@ TEST(CliTest, BadSpeedModeIsAUsageErrorNamingTheFlag) {
   const int status = pclose(p);
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 2);
-  EXPECT_NE(err.find("--hv-speed-mode"), std::string::npos) << err;
+  EXPECT_NE(err.find("--speed-mode"), std::string::npos) << err;
 }
 
 }  // namespace
