@@ -1,8 +1,11 @@
 #include "server/server.h"
 
 #include "common/observation_layout.h"
+#include "server/model_selection.h"
 
 #include <google/protobuf/util/json_util.h>
+
+#include <optional>
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
@@ -47,6 +50,18 @@ bool IsPeriodicKey(const std::string& key) { return key.rfind(kPeriodicPrefix, 0
 constexpr char kPeriodicTlPrefix[] = "periodic-tl|";
 bool IsPeriodicTlKey(const std::string& key) { return key.rfind(kPeriodicTlPrefix, 0) == 0; }
 constexpr char kPeriodicTlMethod[] = "tl@periodic";
+
+// The "all" row of TL's periodic episodes, if any.
+std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMetrics>& results) {
+  std::vector<mtc::v1::EpisodeMetrics> tl;
+  for (const auto& m : results) {
+    if (m.method() == kPeriodicTlMethod) tl.push_back(m);
+  }
+  for (const auto& r : AggregateRows(tl)) {
+    if (r.subset() == "all") return r;
+  }
+  return std::nullopt;
+}
 
 // Names of TrainSpec/EvalSpec.env checked at submission (the worker checks
 // the numbers again with the rest of the config).
@@ -929,10 +944,7 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
       // A resumed job keeps the best score of the evaluations already stored.
       std::map<std::string, std::vector<mtc::v1::EpisodeMetrics>> by_method;
       for (auto& m : store_->Results(job.job_id())) by_method[m.method()].push_back(m);
-      double tl_coll = -1;
-      for (const auto& row : AggregateRows(by_method[kPeriodicTlMethod])) {
-        if (row.subset() == "all") tl_coll = row.collisions_per_1000();
-      }
+      const auto tl = TlReference(by_method[kPeriodicTlMethod]);
       by_method.erase(kPeriodicTlMethod);
       for (const auto& [method, eps] : by_method) {
         for (const auto& row : AggregateRows(eps)) {
@@ -943,16 +955,11 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
                 run.evaluated_updates, std::strtoull(method.c_str() + at + 1, nullptr, 10));
           }
           // The same rule as CompletePeriodic.
-          const bool eligible = tl_coll >= 0 && row.collisions_per_1000() <= tl_coll;
-          bool better = false;
-          if (eligible) {
-            better = !run.best_eligible || row.throughput_rate_e3() > run.best_throughput;
-          } else if (!run.best_eligible) {
-            better = !run.has_best || row.collisions_per_1000() < run.best_collisions;
-          }
-          if (better) {
+          const int tier = SnapshotTier(row, tl ? &*tl : nullptr);
+          if (BetterSnapshot(tier, row, run.has_best, run.best_tier, run.best_throughput,
+                             run.best_wait, run.best_collisions)) {
             run.has_best = true;
-            run.best_eligible = eligible;
+            run.best_tier = tier;
             run.best_collisions = row.collisions_per_1000();
             run.best_throughput = row.throughput_rate_e3();
             run.best_wait = row.avg_wait_s();
@@ -1298,37 +1305,30 @@ void Server::CompletePeriodic() {
     Event(run_->job_id, msg);
     return NextPeriodic();
   }
-  // TL's collisions on the same scenarios: the bar a snapshot must meet.
-  std::vector<mtc::v1::EpisodeMetrics> tl_eps;
-  for (auto& m : results) {
-    if (m.method() == kPeriodicTlMethod) tl_eps.push_back(std::move(m));
+  // TL on the same scenarios: the bar a snapshot must meet.
+  const auto tl = TlReference(results);
+  const int tier = SnapshotTier(*all, tl ? &*tl : nullptr);
+  const bool better = BetterSnapshot(tier, *all, run_->has_best, run_->best_tier,
+                                     run_->best_throughput, run_->best_wait,
+                                     run_->best_collisions);
+  char tl_text[96] = "TL not measured";
+  if (tl) {
+    std::snprintf(tl_text, sizeof(tl_text), "TL %.2f e-3, %.2f s, %.1f /1000",
+                  tl->throughput_rate_e3(), tl->avg_wait_s(), tl->collisions_per_1000());
   }
-  double tl_coll = -1;
-  for (const auto& r : AggregateRows(tl_eps)) {
-    if (r.subset() == "all") tl_coll = r.collisions_per_1000();
-  }
-  const bool eligible = tl_coll >= 0 && all->collisions_per_1000() <= tl_coll;
-  bool better = false;
-  if (eligible) {
-    better = !run_->best_eligible || all->throughput_rate_e3() > run_->best_throughput ||
-             (all->throughput_rate_e3() == run_->best_throughput &&
-              all->avg_wait_s() < run_->best_wait);
-  } else if (!run_->best_eligible) {
-    better = !run_->has_best || all->collisions_per_1000() < run_->best_collisions;
-  }
-  char tl_text[64] = "TL not measured";
-  if (tl_coll >= 0) std::snprintf(tl_text, sizeof(tl_text), "TL %.1f", tl_coll);
-  std::snprintf(msg, sizeof(msg),
+  static const char* kTierText[] = {" (fewest collisions so far; none as safe as TL yet)",
+                                    " (best so far: as safe as TL)",
+                                    " (best so far: beats TL on all three)"};
+  char msg2[400];
+  std::snprintf(msg2, sizeof(msg2),
                 "periodic evaluation at %llu updates: throughput %.2f e-3, wait %.2f s, "
                 "collisions %.1f /1000 (%s) over %u episodes%s",
                 static_cast<unsigned long long>(updates), all->throughput_rate_e3(),
                 all->avg_wait_s(), all->collisions_per_1000(), tl_text, all->episodes(),
-                better ? (eligible ? " (best so far)"
-                                   : " (fewest collisions so far; none as safe as TL yet)")
-                       : "");
+                better ? kTierText[tier] : "");
   mtc::v1::JobEvent e;
   e.set_updates(updates);
-  Event(run_->job_id, msg, e);
+  Event(run_->job_id, msg2, e);
   if (better) {
     // The best snapshot is copied (snapshots are the learner's files) and
     // becomes the "best" artifact, resolvable as job:<id>:best.
@@ -1341,7 +1341,7 @@ void Server::CompletePeriodic() {
     }
     (void)store_->PutArtifact(run_->job_id, "best", best);
     run_->has_best = true;
-    run_->best_eligible = eligible;
+    run_->best_tier = tier;
     run_->best_collisions = all->collisions_per_1000();
     run_->best_throughput = all->throughput_rate_e3();
     run_->best_wait = all->avg_wait_s();

@@ -132,12 +132,12 @@ class Server {
     bool has_best = false;
     bool final_eval = false;  // training over: evaluating the final policy
     double best_throughput = 0, best_wait = 0;
-    // Safe model selection: a snapshot is eligible when its collisions per
-    // 1000 are at most TL's on the same evaluation set (TL runs once per job,
-    // with the first periodic evaluation); the best is the eligible one with
-    // the highest throughput (then lowest wait). Until one is eligible, the
-    // one with the fewest collisions stands in (best_eligible false).
-    bool best_eligible = false;
+    // Safe model selection (SnapshotTier in server.cc): against TL on the
+    // same evaluation set (TL runs once per job, with the first periodic
+    // evaluation), tier 2 beats TL on collisions, wait and throughput, tier 1
+    // is as safe as TL; the best is of the highest tier, then the highest
+    // throughput; in tier 0 the fewest collisions.
+    int best_tier = -1;
     double best_collisions = 0;
     bool tl_reference_started = false;
     // eval

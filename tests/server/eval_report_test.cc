@@ -59,3 +59,45 @@ TEST(EvalReport, MeansPerMethodPenetrationAndSubset) {
 }
 
 }  // namespace
+
+#include "server/model_selection.h"
+
+namespace mtc::server {
+namespace {
+
+mtc::v1::EvalRow Row(double thr, double wait, double coll) {
+  mtc::v1::EvalRow r;
+  r.set_throughput_rate_e3(thr);
+  r.set_avg_wait_s(wait);
+  r.set_collisions_per_1000(coll);
+  return r;
+}
+
+TEST(ModelSelectionTest, TiersAgainstTl) {
+  const auto tl = Row(10, 5, 2);
+  EXPECT_EQ(SnapshotTier(Row(20, 1, 3), &tl), 0);   // faster, but collides more
+  EXPECT_EQ(SnapshotTier(Row(20, 1, 2), &tl), 2);   // beats TL on all three (ties count)
+  EXPECT_EQ(SnapshotTier(Row(20, 9, 1), &tl), 1);   // as safe, but waits longer
+  EXPECT_EQ(SnapshotTier(Row(8, 1, 1), &tl), 1);    // as safe, but moves less
+  EXPECT_EQ(SnapshotTier(Row(20, 1, 0), nullptr), 0);  // TL not measured: never "safe"
+}
+
+TEST(ModelSelectionTest, HigherTierThenThroughputThenFewerCollisions) {
+  // Nothing yet: anything is better.
+  EXPECT_TRUE(BetterSnapshot(0, Row(1, 1, 50), false, -1, 0, 0, 0));
+  // Tier 0: fewer collisions win, throughput does not matter.
+  EXPECT_TRUE(BetterSnapshot(0, Row(1, 1, 10), true, 0, 30, 1, 20));
+  EXPECT_FALSE(BetterSnapshot(0, Row(90, 1, 25), true, 0, 30, 1, 20));
+  // A safe snapshot beats any unsafe one, however fast that was.
+  EXPECT_TRUE(BetterSnapshot(1, Row(5, 30, 2), true, 0, 90, 0.1, 3));
+  EXPECT_FALSE(BetterSnapshot(0, Row(90, 0.1, 3), true, 1, 5, 30, 2));
+  // Within a safe tier: throughput, then wait.
+  EXPECT_TRUE(BetterSnapshot(1, Row(6, 30, 2), true, 1, 5, 30, 2));
+  EXPECT_FALSE(BetterSnapshot(1, Row(4, 1, 0), true, 1, 5, 30, 2));
+  EXPECT_TRUE(BetterSnapshot(1, Row(5, 20, 2), true, 1, 5, 30, 2));
+  // Beating TL on all three outranks being only as safe.
+  EXPECT_TRUE(BetterSnapshot(2, Row(4, 1, 2), true, 1, 50, 30, 0));
+}
+
+}  // namespace
+}  // namespace mtc::server
