@@ -290,8 +290,16 @@ int Submit(int argc, char** argv) {
       t->clear_penetrations();
       for (double p : NumberList("penetration", f.Get("penetration"))) t->add_penetrations(p);
     }
+    bool negative = false;
     auto set_u64 = [&](const char* flag, auto setter) {
-      if (f.IsSet(flag) || spec_json.empty()) setter(static_cast<uint64_t>(f.GetInt(flag)));
+      if (!(f.IsSet(flag) || spec_json.empty())) return;
+      const int64_t v = f.GetInt(flag);
+      if (v < 0) {
+        std::cerr << "mtc: --" << flag << " must not be negative (got " << v << ")\n";
+        negative = true;
+        return;
+      }
+      setter(static_cast<uint64_t>(v));
     };
     set_u64("max-updates", [&](uint64_t v) { t->set_max_updates(v); });
     set_u64("max-env-steps", [&](uint64_t v) { t->set_max_env_steps(v); });
@@ -321,6 +329,7 @@ int Submit(int argc, char** argv) {
       for (double h : NumberList("hidden", f.Get("hidden")))
         t->mutable_sac()->add_hidden(static_cast<uint32_t>(h));
     }
+    if (negative) return kExitUsage;
   } else {
     auto* e = submit.mutable_eval();
     if (!parse_spec(e)) return kExitUsage;

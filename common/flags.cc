@@ -1,5 +1,7 @@
 #include "common/flags.h"
 
+#include <cerrno>
+
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
@@ -133,8 +135,9 @@ double Flags::GetDouble(const std::string& name) const {
 int64_t Flags::GetInt(const std::string& name) const {
   std::string v = Get(name);
   char* end = nullptr;
+  errno = 0;
   long long n = std::strtoll(v.c_str(), &end, 10);
-  if (v.empty() || *end != '\0') {
+  if (v.empty() || *end != '\0' || errno == ERANGE) {
     std::fprintf(stderr, "%s: --%s expects an integer, got '%s'\n", program_.c_str(), name.c_str(),
                  v.c_str());
     std::exit(2);

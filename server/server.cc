@@ -324,8 +324,37 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     }
     return Status::Ok();
   };
+  // Bounds on what a client may ask for (names are printed by `mtc list`).
+  auto check_name = [](const std::string& name) -> Status {
+    if (name.size() > 200) {
+      return InvalidArgument("name is " + std::to_string(name.size()) +
+                             " bytes long (at most 200)");
+    }
+    for (unsigned char c : name) {
+      if (c < 0x20 || c == 0x7f) return InvalidArgument("name contains a control character");
+    }
+    return Status::Ok();
+  };
   if (submit.has_train()) {
     const auto& t = submit.train();
+    MTC_RETURN_IF_ERROR(check_name(t.name()));
+    bool any_rv = t.penetrations_size() == 0;  // empty: 100 % RV
+    for (double p : t.penetrations()) any_rv |= p > 0;
+    if (!any_rv) {
+      return InvalidArgument(
+          "penetrations: at least one must be above 0 (without RVs there is no transition to "
+          "learn from, and a budget of updates is never reached)");
+    }
+    if (t.sac().hidden_size() > 8) return InvalidArgument("sac.hidden: at most 8 layers");
+    for (uint32_t h : t.sac().hidden()) {
+      if (h == 0 || h > 4096) {
+        return InvalidArgument("sac.hidden: layer size " + std::to_string(h) +
+                               " is outside [1, 4096]");
+      }
+    }
+    if (t.max_updates() > (1ull << 40) || t.max_env_steps() > (1ull << 40)) {
+      return InvalidArgument("max_updates and max_env_steps must be at most 2^40");
+    }
     if (t.max_updates() == 0 && t.max_env_steps() == 0 && t.max_wall_s() <= 0) {
       return InvalidArgument("train spec needs a budget: max_updates, max_env_steps or max_wall_s");
     }
@@ -351,9 +380,12 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
   }
   if (submit.has_eval()) {
     const auto& e = submit.eval();
+    MTC_RETURN_IF_ERROR(check_name(e.name()));
     if (e.methods_size() == 0) return InvalidArgument("eval spec needs at least one method");
+    if (e.methods_size() > 64) return InvalidArgument("eval spec: at most 64 methods");
     for (const auto& m : e.methods()) {
       if (m.empty()) return InvalidArgument("eval spec has an empty method");
+      if (m.size() > 4096) return InvalidArgument("eval spec: a method of more than 4096 bytes");
     }
     MTC_RETURN_IF_ERROR(check_pen(e.penetrations()));
     if (e.repeats() > 100) return InvalidArgument("repeats must be at most 100");

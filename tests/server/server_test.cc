@@ -360,6 +360,48 @@ TEST_F(ServerTest, InvalidSpecsAreRefusedAtSubmit) {
   mtc::v1::SubmitJob empty;
   st = client_->Call(empty, &reply, 2000ms);
   EXPECT_NE(st.message().find("neither"), std::string::npos) << st.ToString();
+  // Bounds and mixes that cannot work, each refused naming its field.
+  auto train = [] {
+    mtc::v1::SubmitJob s;
+    s.mutable_train()->set_max_updates(10);
+    s.mutable_train()->mutable_scenarios()->set_split("train");
+    return s;
+  };
+  std::vector<std::pair<mtc::v1::SubmitJob, std::string>> bad;
+  bad.push_back({train(), "penetrations"});
+  bad.back().first.mutable_train()->add_penetrations(0);
+  bad.push_back({train(), "sac.hidden"});
+  bad.back().first.mutable_train()->mutable_sac()->add_hidden(65536);
+  bad.push_back({train(), "name"});
+  bad.back().first.mutable_train()->set_name(std::string(300, 'x'));
+  bad.push_back({train(), "control character"});
+  bad.back().first.mutable_train()->set_name("a\x1b[31mred");
+  bad.push_back({train(), "max_updates"});
+  bad.back().first.mutable_train()->set_max_updates(~0ull - 4);
+  bad.push_back({train(), "env.rules"});
+  bad.back().first.mutable_train()->mutable_env()->set_rules("fast");
+  bad.push_back({train(), "env.observation"});
+  bad.back().first.mutable_train()->mutable_env()->set_observation("lidar");
+  // The extended observation with a network sized for the paper's 60 floats.
+  bad.push_back({train(), "sac.obs_dim"});
+  bad.back().first.mutable_train()->mutable_env()->set_observation("conflict");
+  bad.back().first.mutable_train()->mutable_sac()->set_obs_dim(60);
+  // A policy trained on the conflict observation, evaluated on the paper's.
+  mtc::v1::PolicyWeights w;
+  w.set_obs_dim(88);
+  w.set_rules("mtc");
+  w.set_observation("conflict");
+  const std::string policy = (root_ / "conflict.pb").string();
+  ASSERT_TRUE(mtc::WriteFileAtomic(policy, w.SerializeAsString()).ok());
+  bad.push_back({EvalJob(1, {policy, "notl"}), "'conflict'"});
+  bad.back().first.mutable_eval()->mutable_env()->set_observation("paper");
+  bad.push_back({EvalJob(1, {policy}), "rules 'mtc'"});
+  bad.back().first.mutable_eval()->mutable_env()->set_rules("paper");
+  for (const auto& [submit, field] : bad) {
+    st = client_->Call(submit, &reply, 2000ms);
+    EXPECT_EQ(st.code(), mtc::StatusCode::kInvalidArgument) << field;
+    EXPECT_NE(st.message().find(field), std::string::npos) << field << ": " << st.ToString();
+  }
   mtc::v1::ListJobs list;
   mtc::v1::ListJobsReply jobs;
   ASSERT_TRUE(client_->Call(list, &jobs, 2000ms).ok());
