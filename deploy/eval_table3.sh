@@ -8,7 +8,8 @@
 # Two evaluation jobs on every test scenario (72 with the paper's maps), 3000
 # steps: (A) 100 % RV, 3 seeds: the policy, notl, tl, full-throttle; (B) 40,
 # 50, 60, 70, 80, 90 % RV, 1 seed: the policy and full-throttle. Every cell
-# carries collisions per 1000 vehicles. The rules and observation are the
+# carries collisions per 1000 vehicles; job A also by demand level
+# (table3-<name>-100-by-demand.md). The rules and observation are the
 # ones the policy file records (the baselines follow its rule set).
 #
 # Knobs: MTC_HOME (default ./mtc-data/table3), MTC_BENCHMARK_DIR (default
@@ -84,6 +85,8 @@ t1=$(date +%s)
     "$bin/mtc" results "$b" --format md
   fi
 } > "$out"
+"$bin/mtc" results "$a" --format json | /usr/bin/python3 "$here/deploy/tools/by_demand.py" \
+  > "${out%.md}-100-by-demand.md"
 "$bin/mtc" results "$a" --format csv > "${out%.md}-100.csv"
 [ -z "$b" ] || "$bin/mtc" results "$b" --format csv > "${out%.md}-low.csv"
 log "wrote $out"
