@@ -290,14 +290,15 @@ Status Env::ReadNetwork(int arrived_now, int* passed) {
   return Status::Ok();
 }
 
-// Phase 7: the next observations (and the conflict flags of the RVs).
-void Env::Observe() {
+// Phase 7: the next observations (and, when transitions are wanted, the
+// conflict flags of the RVs for the learning signal).
+void Env::Observe(bool learning) {
   rv_ids_.clear();
   rv_ids_.reserve(rv_index_.size());
   for (int i : rv_index_) rv_ids_.push_back(states_[i].id);
   builder_.Build(kin_, rv_index_, &obs_);  // resizes to the paper's rows
   const bool conflict_obs = config_.observation_kind == ObservationKind::kConflict;
-  const bool need_danger = config_.learning.reward == LearningReward::kLocal &&
+  const bool need_danger = learning && config_.learning.reward == LearningReward::kLocal &&
                            config_.learning.conflict_cost > 0;
   if (!conflict_obs && !need_danger) {
     danger_.clear();
@@ -407,7 +408,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   prev_obs.swap(obs_);
   std::vector<std::string> prev_ids;
   prev_ids.swap(rv_ids_);
-  Observe();
+  Observe(/*learning=*/out != nullptr);
   timer.Lap(&profile_.observe_s);
 
   if (out != nullptr && !prev_ids.empty()) EmitTransitions(actions, prev_obs, prev_ids, out);

@@ -168,7 +168,8 @@ class Env {
   int rv_count() const { return static_cast<int>(rv_ids_.size()); }
   // Per current RV (as rv_ids()): 1 when a crossing vehicle reaches the same
   // conflict point within 1.5 s and both are under 3 s from it (filled when
-  // the conflict features are computed, else empty).
+  // the conflict features are computed: conflict observation, or a Step that
+  // emits transitions under a local signal with conflict_cost > 0; else empty).
   const std::vector<float>& danger() const { return danger_; }
   const Eigen::MatrixXf& observations() const { return obs_; }
   int obs_dim() const { return ObservationDim(config_.observation_kind); }
@@ -210,7 +211,7 @@ class Env {
   int CountCollisions();
   int CountArrivals(int* passed);
   Status ReadNetwork(int arrived_now, int* passed);
-  void Observe();
+  void Observe(bool learning);
   void EmitTransitions(const Eigen::MatrixXf& actions, const Eigen::MatrixXf& prev_obs,
                        const std::vector<std::string>& prev_ids, mtc::v1::TransitionBatch* out);
 
