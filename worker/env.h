@@ -231,9 +231,7 @@ class Env {
   Eigen::MatrixXf obs_;
   std::unordered_map<std::string, int> rv_col_;  // scratch: id -> column of obs_
   StepEvents events_;
-  std::vector<VehicleState> hv_states_;  // scratch of ApplyHumanNoise
-  std::vector<float> danger_;            // per current RV: in a predicted conflict
-  std::unordered_map<std::string, int> prev_col_;  // scratch: id -> column of prev step
+  std::vector<float> danger_;  // per current RV: in a predicted conflict
   std::mt19937_64 noise_rng_, sample_rng_;
   std::unordered_set<std::string> collided_ids_;   // newly collided this step
   std::unordered_set<std::string> arrived_clean_;  // arrived this step, not collided

@@ -1,12 +1,12 @@
 #include "worker/rollout.h"
 
-#include "nn/policy.h"
+#include <spdlog/spdlog.h>
 
 #include <chrono>
 #include <memory>
+#include <optional>
 
-#include <spdlog/spdlog.h>
-
+#include "nn/policy.h"
 #include "worker/serve.h"
 
 namespace mtc::worker {
@@ -77,10 +77,16 @@ StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, in
     return std::unique_ptr<ActionSource>(std::make_unique<ConstantActions>(10.0f));
   }
   if (request->method != "policy") return std::unique_ptr<ActionSource>();
-  const std::string path = request->policy_ref;
-  auto weights = nn::LoadPolicyFile(path);
+  auto weights = nn::LoadPolicyFile(request->policy_ref);
   if (!weights.ok()) return weights.status();
-  auto p = nn::Policy::FromWeights(*weights);
+  return PolicyActionsFrom(*weights, request, obs_dim, deterministic);
+}
+
+StatusOr<std::unique_ptr<ActionSource>> PolicyActionsFrom(const mtc::v1::PolicyWeights& weights,
+                                                          EvalRequest* request, int obs_dim,
+                                                          bool deterministic) {
+  const std::string path = request->policy_ref;
+  auto p = nn::Policy::FromWeights(weights);
   if (!p.ok()) return Status(p.status().code(), path + ": " + p.status().message());
   if (p->obs_dim() != obs_dim || p->act_dim() != 1) {
     return InvalidArgument(path + ": policy maps " + std::to_string(p->obs_dim()) + " -> " +
@@ -100,14 +106,17 @@ StatusOr<EvalSetup> PrepareEval(EvalRequest* request, const mtc::v1::EnvConfig& 
                                 bool deterministic) {
   MTC_RETURN_IF_ERROR(ValidateMethod(request->method));
   mtc::v1::EnvConfig resolved = env;
+  std::optional<mtc::v1::PolicyWeights> weights;  // read once, for the record and the network
   if (request->method == "policy") {
     const std::string& path = request->policy_ref;
-    auto weights = nn::LoadPolicyFile(path);
-    if (!weights.ok()) return weights.status();
+    auto loaded = nn::LoadPolicyFile(path);
+    if (!loaded.ok()) return loaded.status();
+    weights = std::move(*loaded);
     if (weights->rules().empty() && weights->observation().empty()) {
-      spdlog::warn("{}: the policy records no rules or observation (an older file): "
-                   "loading it under the paper's 60-float observation",
-                   path);
+      spdlog::warn(
+          "{}: the policy records no rules or observation (an older file): "
+          "loading it under the paper's 60-float observation",
+          path);
       if (resolved.observation().empty()) resolved.set_observation("paper");
     }
     struct Field {
@@ -137,7 +146,9 @@ StatusOr<EvalSetup> PrepareEval(EvalRequest* request, const mtc::v1::EnvConfig& 
   if (!config.ok()) return config.status();
   EvalSetup setup;
   setup.env = *config;
-  auto actions = MakeEvalActions(request, ObservationDim(setup.env.observation_kind), deterministic);
+  const int obs_dim = ObservationDim(setup.env.observation_kind);
+  auto actions = weights ? PolicyActionsFrom(*weights, request, obs_dim, deterministic)
+                         : MakeEvalActions(request, obs_dim, deterministic);
   if (!actions.ok()) return actions.status();
   setup.actions = std::move(*actions);
   return setup;

@@ -7,6 +7,7 @@
 
 #include "mtc/v1/eval.pb.h"
 #include "mtc/v1/jobs.pb.h"
+#include "mtc/v1/policy.pb.h"
 #include "worker/actions.h"
 #include "worker/env.h"
 #include "worker/scenario.h"
@@ -35,6 +36,12 @@ Status ValidateMethod(const std::string& method);
 // name the file. Blocking (reads the file).
 StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, int obs_dim,
                                                         bool deterministic);
+
+// The action source of an already loaded policy file (request->policy_ref
+// names it in errors and gets "@v<version>"); the checks of MakeEvalActions.
+StatusOr<std::unique_ptr<ActionSource>> PolicyActionsFrom(const mtc::v1::PolicyWeights& weights,
+                                                          EvalRequest* request, int obs_dim,
+                                                          bool deterministic);
 
 // What an evaluation episode runs with: the action source and the
 // environment. For a policy, the rules, observation and learning reward it

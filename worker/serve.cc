@@ -171,8 +171,8 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
   auto rules = ParseRuleSet(p.rules().empty() ? "mtc" : p.rules(), "env.rules");
   if (!rules.ok()) return rules.status();
   ApplyRuleSet(*rules, &c);
-  auto obs = ParseObservation(p.observation().empty() ? "paper" : p.observation(),
-                              "env.observation");
+  auto obs =
+      ParseObservation(p.observation().empty() ? "paper" : p.observation(), "env.observation");
   if (!obs.ok()) return obs.status();
   c.observation_kind = *obs;
   if (!p.learning_reward().empty()) {
@@ -180,29 +180,22 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
     if (!lr.ok()) return lr.status();
     c.learning.reward = *lr;
   }
-  auto non_negative = [](const char* name, double v) -> Status {
+  // Optional costs of the learning signal: finite and >= 0 when present.
+  auto cost = [](const char* name, bool has, double v, double* out) -> Status {
+    if (!has) return Status::Ok();
     if (!(v >= 0) || !std::isfinite(v)) {
       return InvalidArgument(std::string("env.") + name + " must be a finite number >= 0 (got " +
                              std::to_string(v) + ")");
     }
+    *out = v;
     return Status::Ok();
   };
-  if (p.has_step_cost()) {
-    MTC_RETURN_IF_ERROR(non_negative("step_cost", p.step_cost()));
-    c.learning.step_cost = p.step_cost();
-  }
-  if (p.has_halt_cost()) {
-    MTC_RETURN_IF_ERROR(non_negative("halt_cost", p.halt_cost()));
-    c.learning.halt_cost = p.halt_cost();
-  }
-  if (p.has_collision_penalty()) {
-    MTC_RETURN_IF_ERROR(non_negative("collision_penalty", p.collision_penalty()));
-    c.learning.collision_penalty = p.collision_penalty();
-  }
-  if (p.has_conflict_cost()) {
-    MTC_RETURN_IF_ERROR(non_negative("conflict_cost", p.conflict_cost()));
-    c.learning.conflict_cost = p.conflict_cost();
-  }
+  MTC_RETURN_IF_ERROR(cost("step_cost", p.has_step_cost(), p.step_cost(), &c.learning.step_cost));
+  MTC_RETURN_IF_ERROR(cost("halt_cost", p.has_halt_cost(), p.halt_cost(), &c.learning.halt_cost));
+  MTC_RETURN_IF_ERROR(cost("collision_penalty", p.has_collision_penalty(), p.collision_penalty(),
+                           &c.learning.collision_penalty));
+  MTC_RETURN_IF_ERROR(
+      cost("conflict_cost", p.has_conflict_cost(), p.conflict_cost(), &c.learning.conflict_cost));
   if (p.has_speed_mode()) {
     if (p.speed_mode() < 0 || p.speed_mode() > 127) {
       return InvalidArgument("env.speed_mode: a SUMO speed mode is 0..127, got " +

@@ -6,6 +6,7 @@
 
 #include "nn/mlp.h"
 #include "nn/policy.h"
+#include "tests/worker/env_helpers.h"
 #include "tests/worker/fake_simulator.h"
 #include "tests/worker/test_nets.h"
 #include "worker/rollout.h"
@@ -13,32 +14,11 @@
 namespace mtc::worker {
 namespace {
 
+using testing::Actions;
 using testing::FakeSimulator;
 using testing::Frame;
-
-ScenarioInfo Zone() {
-  ScenarioInfo s;
-  s.scenario.set_id("fake");
-  s.zone_x = 0;
-  s.zone_y = 0;
-  s.zone_radius_m = 30;
-  s.max_lane_speed = 20;
-  return s;
-}
-
-VehicleState V(const std::string& id, double x, double y, double speed = 5, double wait = 0,
-               double angle = 0) {
-  VehicleState v;
-  v.id = id;
-  v.x = x;
-  v.y = y;
-  v.speed = speed;
-  v.waiting_s = wait;
-  v.angle_deg = angle;
-  return v;
-}
-
-Eigen::MatrixXf Actions(int n, float a) { return Eigen::MatrixXf::Constant(1, n, a); }
+using testing::V;
+using testing::Zone;
 
 TEST(EnvTest, RvAssignmentSpeedModesAndLights) {
   for (double p : {0.0, 1.0}) {

@@ -8,6 +8,7 @@
 
 #include "nn/mlp.h"
 #include "nn/policy.h"
+#include "tests/worker/env_helpers.h"
 #include "tests/worker/fake_simulator.h"
 #include "tests/worker/test_nets.h"
 #include "worker/env.h"
@@ -20,25 +21,9 @@ namespace {
 using testing::FakeSimulator;
 using testing::Frame;
 
-ScenarioInfo Zone() {
-  ScenarioInfo s;
-  s.scenario.set_id("fake");
-  s.zone_radius_m = 30;
-  s.max_lane_speed = 20;
-  return s;
-}
-
-VehicleState V(const std::string& id, double x, double y, double speed = 5, double angle = 0) {
-  VehicleState v;
-  v.id = id;
-  v.x = x;
-  v.y = y;
-  v.speed = speed;
-  v.angle_deg = angle;
-  return v;
-}
-
-Eigen::MatrixXf Actions(int n, float a) { return Eigen::MatrixXf::Constant(1, n, a); }
+using testing::Actions;
+using testing::V;
+using testing::Zone;
 
 // Every method without signals gives every vehicle the rule set's one speed
 // mode; TL keeps SUMO's default (no mode set).
@@ -137,8 +122,8 @@ TEST(RulesTest, CollidedRvEndsWithItsPenaltyAndArrivalIsNoLoss) {
   // t1: a, b, c depart (RVs). t2: a and b collide; c drives on.
   // t3: a, b stand (collision reported again). t4: a, b removed (listed as
   // arrived), c arrives. t5: empty.
-  sim.frames.push_back({{{"a", "b", "c"}, {}, {}, 0},
-                        {V("a", 0, 0), V("b", 0, 3), V("c", 200, 0)}});
+  sim.frames.push_back(
+      {{{"a", "b", "c"}, {}, {}, 0}, {V("a", 0, 0), V("b", 0, 3), V("c", 200, 0)}});
   sim.frames.push_back(
       {{{}, {}, {{"a", "b"}}, 0}, {V("a", 0, 0, 0), V("b", 0, 3, 0), V("c", 205, 0)}});
   sim.frames.push_back(
@@ -257,8 +242,8 @@ TEST(ConflictTest, CrossingVehiclesHeadingForOnePointAreAConflict) {
   Eigen::MatrixXf out(cc.dim(), 1);
   std::vector<float> danger;
   BuildConflictFeatures(all, {0}, zone, cc, 0, &out, &danger);
-  EXPECT_FLOAT_EQ(out(0, 0), 0.5f);  // speed / max
-  EXPECT_FLOAT_EQ(out(1, 0), 1.0f);  // 30 m from the centre / 30 m
+  EXPECT_FLOAT_EQ(out(0, 0), 0.5f);    // speed / max
+  EXPECT_FLOAT_EQ(out(1, 0), 1.0f);    // 30 m from the centre / 30 m
   EXPECT_NEAR(out(2, 0), 1.0f, 1e-6);  // heading at the centre
   EXPECT_FLOAT_EQ(out(3, 0), 1.0f);    // on the zone's edge counts as inside
   // Slot 0: the eastbound vehicle. s_e = 30, s_f = 20, t_e = 3, t_f = 2.
@@ -291,7 +276,8 @@ TEST(ConflictTest, CrossingVehiclesHeadingForOnePointAreAConflict) {
 
 TEST(ConflictTest, EnvBuildsTheConflictObservation) {
   FakeSimulator sim;
-  sim.frames.push_back({{{"a", "b"}, {}, {}, 0}, {V("a", 0, -25, 10, 0), V("b", -20, 0, 10, 90)}});
+  sim.frames.push_back(
+      {{{"a", "b"}, {}, {}, 0}, {V("a", 0, -25, 10, 0, 0), V("b", -20, 0, 10, 0, 90)}});
   EnvConfig config;
   config.observation_kind = ObservationKind::kConflict;
   Env env(&sim, config);
