@@ -117,11 +117,20 @@ std::string StateName(mtc::v1::JobState s) {
   return n;
 }
 
+// What the server sends is printed without control characters (an ANSI
+// escape in a stored name would otherwise drive the user's terminal).
+std::string Safe(const std::string& s) {
+  std::string out;
+  out.reserve(s.size());
+  for (unsigned char c : s) out += (c < 0x20 || c == 0x7f) ? '?' : static_cast<char>(c);
+  return out;
+}
+
 void PrintJob(const mtc::v1::JobStatus& j) {
-  std::cout << j.job_id() << "  " << j.kind() << "  " << StateName(j.state());
-  if (!j.name().empty()) std::cout << "  '" << j.name() << "'";
+  std::cout << Safe(j.job_id()) << "  " << Safe(j.kind()) << "  " << StateName(j.state());
+  if (!j.name().empty()) std::cout << "  '" << Safe(j.name()) << "'";
   std::cout << "  " << static_cast<int>(j.progress() * 100) << "%";
-  if (!j.reason().empty()) std::cout << "  (" << j.reason() << ")";
+  if (!j.reason().empty()) std::cout << "  (" << Safe(j.reason()) << ")";
   std::cout << "\n";
 }
 
@@ -176,7 +185,7 @@ int Watch(Client& client, const std::string& job_id) {
       after = e.seq();
       if (tty) std::cout << "\r\033[K";
       std::cout << "[" << job_id << " " << StateName(e.state()) << " "
-                << static_cast<int>(e.progress() * 100) << "%] " << e.message();
+                << static_cast<int>(e.progress() * 100) << "%] " << Safe(e.message());
       if (e.eta_s() > 0) std::cout << "  eta " << static_cast<int>(e.eta_s()) << " s";
       std::cout << "\n";
     }

@@ -3,7 +3,11 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <google/protobuf/descriptor.h>
+#include <google/protobuf/message.h>
+
 #include <fstream>
+#include <memory>
 
 #include "common/version.h"
 
@@ -40,8 +44,25 @@ bool WorkContext::cancelled() const {
 }
 
 Status WorkContext::Report(const google::protobuf::Message& report) {
+  // Every report names its member and the assignment it belongs to (the
+  // server accepts reports only for the sender's current assignment): fill
+  // them in where the work function left them empty.
+  std::unique_ptr<google::protobuf::Message> copy(report.New());
+  copy->CopyFrom(report);
+  const auto* desc = copy->GetDescriptor();
+  const auto* refl = copy->GetReflection();
+  auto fill = [&](const char* name, const std::string& value) {
+    const auto* f = desc->FindFieldByName(name);
+    if (f && f->type() == google::protobuf::FieldDescriptor::TYPE_STRING && !f->is_repeated() &&
+        refl->GetString(*copy, f).empty()) {
+      refl->SetString(copy.get(), f, value);
+    }
+  };
+  fill("member_id", agent_->options_.member_id);
+  fill("assignment_id", assignment_id_);
+  agent_->client_.set_session(agent_->session());
   mtc::v1::Ack ack;
-  return agent_->client_.Call(report, &ack, agent_->options_.request_timeout);
+  return agent_->client_.Call(*copy, &ack, agent_->options_.request_timeout);
 }
 
 const std::string& WorkContext::member_id() const { return agent_->options_.member_id; }
@@ -67,6 +88,11 @@ MemberAgent::~MemberAgent() {
   if (heartbeat_.joinable()) heartbeat_.join();
 }
 
+std::string MemberAgent::session() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return session_;
+}
+
 bool MemberAgent::IsCurrent(const std::string& assignment_id) const {
   std::lock_guard<std::mutex> lock(mu_);
   return latest_.has_value() && latest_->assignment_id() == assignment_id;
@@ -84,6 +110,15 @@ Status MemberAgent::Register(transport::RequestClient& client) {
   mtc::v1::RegisterReply reply;
   MTC_RETURN_IF_ERROR(client.Call(reg, &reply, options_.request_timeout));
   if (reply.heartbeat_interval_ms() > 0) interval_ms_ = reply.heartbeat_interval_ms();
+  client.set_session(reply.session());
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!incarnation_.empty() && incarnation_ != reply.incarnation()) {
+    spdlog::warn("member {}: server {} restarted (incarnation {} -> {}); its earlier "
+                 "assignments are void",
+                 options_.member_id, options_.server, incarnation_, reply.incarnation());
+  }
+  session_ = reply.session();
+  incarnation_ = reply.incarnation();
   return Status::Ok();
 }
 
@@ -181,6 +216,7 @@ Status MemberAgent::Run(const WorkFn& work, const std::atomic<bool>* stop) {
       spdlog::warn("assignment {} failed: {}", next->assignment_id(), result.ToString());
     mtc::v1::Ack ack;
     for (int attempt = 0; attempt < 5 && !(stop && *stop); ++attempt) {
+      client_.set_session(session());
       if (client_.Call(rel, &ack, options_.request_timeout).ok()) break;
     }
   }

@@ -47,8 +47,10 @@ class WorkContext {
   // is stopping. Work functions poll it between steps and return promptly.
   bool cancelled() const;
   // Sends a member report (LearnerReady, LearnerProgress, WorkerProgress,
-  // EvalResult) and waits for the server's Ack. Unavailable when the server
-  // does not answer within the request timeout.
+  // EvalResult) and waits for the server's Ack. Empty member_id and
+  // assignment_id fields are set to this member's and this assignment's;
+  // the envelope carries the member's session token. Unavailable when the
+  // server does not answer within the request timeout.
   Status Report(const google::protobuf::Message& report);
   const std::string& member_id() const;
   // The id of this assignment (the lease token reports and batches carry).
@@ -86,6 +88,7 @@ class MemberAgent {
   void HeartbeatLoop();
   Status Register(transport::RequestClient& client);
   bool IsCurrent(const std::string& assignment_id) const;
+  std::string session() const;
 
   zmq::context_t& ctx_;
   MemberOptions options_;
@@ -96,6 +99,8 @@ class MemberAgent {
   mutable std::mutex mu_;
   std::optional<mtc::v1::Assignment> latest_;  // guarded by mu_
   std::string running_job_;                    // guarded by mu_
+  std::string session_;      // RegisterReply.session, guarded by mu_
+  std::string incarnation_;  // the server incarnation registered with, guarded by mu_
   const std::atomic<bool>* stop_ = nullptr;
   uint64_t assignments_run_ = 0;
 };

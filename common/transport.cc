@@ -52,6 +52,34 @@ bool RecvMultipart(zmq::socket_t& socket, std::vector<zmq::message_t>* frames, b
   }
 }
 
+// RecvMultipart with bounds: frames past `max_frames` or `max_bytes` (all
+// frames together) are read and dropped at once; *oversized says so. The
+// first frame (a ROUTER's routing id) is always kept.
+bool RecvMultipartBounded(zmq::socket_t& socket, std::vector<zmq::message_t>* frames,
+                          bool* terminated, size_t max_frames, int64_t max_bytes,
+                          bool* oversized, int64_t* total_bytes) {
+  frames->clear();
+  *oversized = false;
+  *total_bytes = 0;
+  size_t seen = 0;
+  try {
+    while (true) {
+      zmq::message_t msg;
+      auto got = socket.recv(msg, zmq::recv_flags::dontwait);
+      if (!got) return seen > 0;
+      ++seen;
+      const bool more = msg.more();
+      *total_bytes += static_cast<int64_t>(msg.size());
+      if (seen > max_frames || *total_bytes > max_bytes) *oversized = true;
+      if (!*oversized || frames->empty()) frames->push_back(std::move(msg));
+      if (!more) return true;
+    }
+  } catch (const zmq::error_t& e) {
+    if (e.num() == ETERM || e.num() == ENOTSOCK) *terminated = true;
+    return false;
+  }
+}
+
 StatusOr<std::string> SecureBind(zmq::context_t& ctx, zmq::socket_t& socket,
                                  const std::string& endpoint, const SocketSecurity& security) {
   MTC_RETURN_IF_ERROR(SecureForBind(ctx, socket, security, endpoint));
@@ -72,11 +100,12 @@ Status SecureConnect(zmq::socket_t& socket, const std::string& endpoint,
 }  // namespace
 
 std::string Encode(const google::protobuf::Message& msg, uint64_t request_id,
-                   const std::string& sender_id) {
+                   const std::string& sender_id, const std::string& session) {
   mtc::v1::Envelope env;
   env.set_version(static_cast<mtc::v1::ProtocolVersion>(kProtocolVersion));
   env.set_request_id(request_id);
   env.set_sender_id(sender_id);
+  if (!session.empty()) env.set_session(session);
   env.set_payload_type(msg.GetTypeName());
   msg.SerializeToString(env.mutable_payload());
   env.set_sent_unix_ms(NowUnixMs());
@@ -288,7 +317,7 @@ StatusOr<mtc::v1::Envelope> RequestClient::CallRaw(const google::protobuf::Messa
                                                    Millis timeout) {
   if (!status_.ok()) return Status(status_.code(), endpoint_ + ": " + status_.message());
   const uint64_t id = next_id_++;
-  std::string frame = Encode(request, id, sender_id_);
+  std::string frame = Encode(request, id, sender_id_, session_);
   try {
     std::array<zmq::const_buffer, 2> parts{zmq::const_buffer(nullptr, 0), zmq::buffer(frame)};
     if (!zmq::send_multipart(*socket_, parts, zmq::send_flags::dontwait)) {
@@ -359,6 +388,7 @@ RouterServer::RouterServer(zmq::context_t& ctx, const std::string& endpoint, std
                            int hwm, const SocketSecurity& security)
     : socket_(ctx, zmq::socket_type::router), name_(std::move(name)), rejects_(name_) {
   ConfigureSocket(socket_, hwm);
+  socket_.set(zmq::sockopt::maxmsgsize, kMaxRequestBytes);  // per frame; the total below
   auto bound = SecureBind(ctx, socket_, endpoint, security);
   if (bound.ok())
     endpoint_ = *bound;
@@ -389,11 +419,23 @@ std::optional<Request> RouterServer::Receive(Millis timeout) {
       if (terminated || Clock::now() >= deadline) return std::nullopt;
       continue;
     }
-    if (!RecvMultipart(socket_, &frames, &terminated)) {
+    bool oversized = false;
+    int64_t total = 0;
+    if (!RecvMultipartBounded(socket_, &frames, &terminated, kMaxRequestFrames, kMaxRequestBytes,
+                              &oversized, &total)) {
       if (terminated) closed_ = true;
       continue;
     }
     std::string identity = frames.front().to_string();
+    if (oversized) {
+      const std::string why = "request of " + std::to_string(total) + " bytes in several frames " +
+                              "exceeds the limit of " + std::to_string(kMaxRequestBytes) +
+                              " bytes and " + std::to_string(kMaxRequestFrames) +
+                              " frames per message";
+      rejects_.Reject(identity, InvalidArgument(why));
+      SendFrames(identity, EncodeError(mtc::v1::ERROR_CODE_MALFORMED, why));
+      continue;
+    }
     if (frames.size() < 2) {
       rejects_.Reject(identity, DataLoss("message without an envelope frame"));
       continue;

@@ -40,10 +40,17 @@ inline constexpr int kDefaultHwm = 1000;
 // frames are artifact chunks (1 MiB) and policy weights (~0.3 MiB at
 // [256, 256]).
 inline constexpr int64_t kMaxFrameBytes = 64ll << 20;
+// Requests to a RouterServer (client API, cluster API, weights snapshot):
+// at most this many bytes in all frames of one message together, and at
+// most kMaxRequestFrames frames (routing id, delimiter, envelope). Larger
+// ones are discarded frame by frame as they are read (never buffered whole),
+// answered with an error naming the limit and counted.
+inline constexpr int64_t kMaxRequestBytes = 16ll << 20;
+inline constexpr size_t kMaxRequestFrames = 4;
 
 // Serializes `msg` into an Envelope frame of the current protocol version.
 std::string Encode(const google::protobuf::Message& msg, uint64_t request_id = 0,
-                   const std::string& sender_id = "");
+                   const std::string& sender_id = "", const std::string& session = "");
 // An Envelope frame carrying only an Error.
 std::string EncodeError(mtc::v1::ErrorCode code, const std::string& message,
                         uint64_t request_id = 0, const std::string& sender_id = "");
@@ -108,6 +115,8 @@ class RequestClient {
               Millis timeout);
   const std::string& endpoint() const { return endpoint_; }
   uint64_t rejected() const { return rejects_.count(); }
+  // Envelope.session of every later request (the cluster API's member token).
+  void set_session(std::string session) { session_ = std::move(session); }
 
  private:
   void Reset();
@@ -115,7 +124,7 @@ class RequestClient {
   // server refused the handshake for good (key not allowed, CURVE required).
   bool DrainMonitor();
   zmq::context_t& ctx_;
-  std::string endpoint_, sender_id_;
+  std::string endpoint_, sender_id_, session_;
   SocketSecurity security_;
   Status status_;
   std::optional<zmq::socket_t> socket_;

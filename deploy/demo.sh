@@ -47,9 +47,12 @@ else
   "$bin/mtc-scenarios" synth --out "$catalog" --demands 1000,3000
 fi
 
-# 2. server with local learner and workers
+# 2. server with local learner and workers; evaluations may name policy
+# files of the shipped policy's directory (--policy-dir), nothing else.
+shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v1.pb}"
 rm -f "$MTC_HOME/server.json"
 "$bin/mtc-server" --home "$MTC_HOME" --catalog "$catalog" --local-workers "$workers" \
+  --policy-dir "$(dirname "$shipped")" \
   --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
   > "$MTC_HOME/server.log" 2>&1 &
 server_pid=$!
@@ -65,7 +68,6 @@ train_id=$("$bin/mtc" submit train --name demo-train --split train --penetration
 "$bin/mtc" watch "$train_id"
 
 # 4. evaluate against the baselines, beside the shipped pretrained policy
-shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v1.pb}"
 methods="job:$train_id,notl,tl,full-throttle"
 if [ -f "$shipped" ]; then
   methods="job:$train_id,$shipped,notl,tl,full-throttle"

@@ -41,7 +41,10 @@ if [ ! -f "$catalog/catalog.json" ]; then
     --out "$catalog"
 fi
 rm -f "$MTC_HOME/server.json"
+# A policy file is read from its own directory only (mtc-server --policy-dir).
+policy_dir=$(dirname "$policy")
 "$bin/mtc-server" --home "$MTC_HOME" --catalog "$catalog" --local-workers "$workers" \
+  --policy-dir "$policy_dir" \
   --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
   > "$MTC_HOME/server.log" 2>&1 &
 server_pid=$!

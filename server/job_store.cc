@@ -1,5 +1,9 @@
 #include "server/job_store.h"
 
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
 #include <string>
 
 namespace mtc::server {
@@ -53,11 +57,86 @@ CREATE TABLE IF NOT EXISTS results(
 CREATE TABLE IF NOT EXISTS artifacts(
   job_id TEXT NOT NULL, name TEXT NOT NULL, path TEXT NOT NULL,
   PRIMARY KEY(job_id, name));
+CREATE TABLE IF NOT EXISTS meta(k TEXT PRIMARY KEY, v BLOB);
 )sql";
 
 }  // namespace
 
-StatusOr<std::unique_ptr<JobStore>> JobStore::Open(const std::string& path) {
+namespace {
+
+// Why the store at `path` is not an intact store of this schema (empty when
+// it is, or when there is no file yet).
+std::string Damage(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) return "";
+  if (!std::filesystem::is_regular_file(path, ec)) return "it is not a regular file";
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) return "its size cannot be read: " + ec.message();
+  if (size == 0) return "it is empty (0 bytes): the jobs it held are gone";
+  sqlite3* db = nullptr;
+  std::string why;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+    why = std::string("it cannot be opened: ") + (db ? sqlite3_errmsg(db) : "out of memory");
+    sqlite3_close(db);
+    return why;
+  }
+  sqlite3_busy_timeout(db, 5000);
+  sqlite3_stmt* q = nullptr;
+  // quick_check reads every page: a zeroed or overwritten page, a truncated
+  // file or a broken index is reported here.
+  if (sqlite3_prepare_v2(db, "PRAGMA quick_check", -1, &q, nullptr) != SQLITE_OK) {
+    why = std::string("it is not an SQLite database: ") + sqlite3_errmsg(db);
+  } else {
+    int rc = sqlite3_step(q);
+    if (rc == SQLITE_ROW) {
+      const char* text = reinterpret_cast<const char*>(sqlite3_column_text(q, 0));
+      std::string first = text ? text : "";
+      if (first != "ok") why = "PRAGMA quick_check reports: " + first;
+    } else {
+      why = std::string("PRAGMA quick_check failed: ") + sqlite3_errmsg(db);
+    }
+  }
+  sqlite3_finalize(q);
+  if (why.empty()) {
+    q = nullptr;
+    if (sqlite3_prepare_v2(db, "SELECT 1 FROM sqlite_master WHERE type='table' AND name='jobs'",
+                           -1, &q, nullptr) != SQLITE_OK ||
+        sqlite3_step(q) != SQLITE_ROW) {
+      why = "it is an SQLite database without the jobs table (not an mtc store)";
+    }
+    sqlite3_finalize(q);
+  }
+  sqlite3_close(db);
+  return why;
+}
+
+}  // namespace
+
+StatusOr<std::unique_ptr<JobStore>> JobStore::Open(const std::string& path,
+                                                   bool replace_damaged) {
+  if (path != ":memory:") {
+    const std::string why = Damage(path);
+    if (!why.empty() && !replace_damaged) {
+      return DataLoss("job store " + path + " is damaged: " + why +
+                      ". Refusing to start on it (nothing was changed). Restore it from a "
+                      "backup, or start with --init to move it aside and create a new store");
+    }
+    if (!why.empty()) {
+      const std::string aside =
+          path + ".damaged-" +
+          std::to_string(std::chrono::duration_cast<std::chrono::seconds>(
+                             std::chrono::system_clock::now().time_since_epoch())
+                             .count());
+      std::error_code ec;
+      std::filesystem::rename(path, aside, ec);
+      if (ec) return Unavailable("cannot move the damaged store " + path + " aside: " + ec.message());
+      for (const char* ext : {"-wal", "-shm"}) {
+        if (std::filesystem::exists(path + ext, ec)) std::filesystem::rename(path + ext, aside + ext, ec);
+      }
+      spdlog::warn("job store {} was damaged ({}); moved to {}, starting a new store", path, why,
+                   aside);
+    }
+  }
   sqlite3* db = nullptr;
   if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr) !=
       SQLITE_OK) {
@@ -225,6 +304,13 @@ Status JobStore::PutArtifact(const std::string& job_id, const std::string& name,
   Stmt ins(db_, "INSERT OR REPLACE INTO artifacts(job_id, name, path) VALUES(?,?,?)");
   ins.BindText(1, job_id).BindText(2, name).BindText(3, path);
   if (ins.Step() != SQLITE_DONE) return Internal("cannot store artifact: " + ins.error());
+  return Status::Ok();
+}
+
+Status JobStore::CheckWritable(int64_t now_ms) {
+  Stmt ins(db_, "INSERT OR REPLACE INTO meta(k, v) VALUES('last_write_probe_ms', ?)");
+  ins.Bind(1, now_ms);
+  if (ins.Step() != SQLITE_DONE) return Unavailable("the job store cannot be written: " + ins.error());
   return Status::Ok();
 }
 

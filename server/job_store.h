@@ -22,9 +22,15 @@ namespace mtc::server {
 
 class JobStore {
  public:
-  // Opens or creates the database at `path` (":memory:" for tests).
-  // DataLoss when the file is not a database of this schema.
-  static StatusOr<std::unique_ptr<JobStore>> Open(const std::string& path);
+  // Opens or creates the database at `path` (":memory:" for tests). A
+  // missing file is created. An existing one must be an intact store: a
+  // 0-byte file, a file that is not SQLite, one whose pages fail
+  // `PRAGMA quick_check`, or one without the jobs table is refused with
+  // DataLoss naming the path and the reason, and left as it is. With
+  // `replace_damaged` (mtc-server --init) such a file is moved aside to
+  // `<path>.damaged-<unix s>` (with its -wal/-shm) and a new store created.
+  static StatusOr<std::unique_ptr<JobStore>> Open(const std::string& path,
+                                                  bool replace_damaged = false);
   ~JobStore();
   JobStore(const JobStore&) = delete;
   JobStore& operator=(const JobStore&) = delete;
@@ -53,6 +59,10 @@ class JobStore {
   // Named artifact files of a job ("policy", "checkpoint", "report").
   Status PutArtifact(const std::string& job_id, const std::string& name, const std::string& path);
   std::optional<std::string> GetArtifact(const std::string& job_id, const std::string& name) const;
+
+  // One small committed write (a probe row): OK when the store can be
+  // written again after a failure (disk full).
+  Status CheckWritable(int64_t now_ms);
 
  private:
   explicit JobStore(sqlite3* db) : db_(db) {}

@@ -3,6 +3,9 @@
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "common/flags.h"
 #include "common/security.h"
@@ -12,6 +15,16 @@
 namespace {
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
+
+// "a,b,,c" -> {a, b, c} (CLI11 replaces this with issue 15).
+std::vector<std::string> SplitList(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string item; std::getline(ss, item, ',');) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
+}
 
 std::string SelfDir() {
   std::error_code ec;
@@ -47,6 +60,12 @@ int main(int argc, char** argv) {
             "($MTC_CURVE_ALLOW_MEMBERS)");
   flags.AddBool("allow-plain-remote", false,
                 "accept binds beyond loopback without CURVE (unauthenticated plain text)");
+  flags.Add("policy-dir", "",
+            "comma-separated directories whose policy files evaluation jobs may name by path "
+            "(default: MTC_HOME/policies; job:<id> references always work)");
+  flags.AddBool("init", false,
+                "when MTC_HOME/jobs.sqlite is damaged (empty, corrupt), move it aside and start a "
+                "new store instead of refusing to start");
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::server::ServerOptions options;
@@ -81,9 +100,21 @@ int main(int argc, char** argv) {
     (std::string(which) == "curve-allow-clients" ? options.allowed_clients
                                                  : options.allowed_members) = *list;
   }
+  options.init_store = flags.GetBool("init");
+  for (const auto& d : SplitList(flags.Get("policy-dir"))) {
+    options.policy_dirs.push_back(std::filesystem::absolute(d).string());
+  }
   int64_t workers = flags.GetInt("local-workers");
   int64_t learners = flags.GetInt("local-learners");
   if (learners < 0) learners = workers > 0 ? 1 : 0;
+  std::string catalog = flags.Get("catalog");
+  if (!catalog.empty()) catalog = std::filesystem::absolute(catalog).string();
+  mtc::server::Server server(options, mtc::server::MakeCatalogResolver(catalog));
+  // One server per home, before anything is written into it.
+  if (auto st = server.LockHome(); !st.ok()) {
+    std::cerr << "mtc-server: " << st.ToString() << "\n";
+    return 1;
+  }
   // Local members of a CURVE server get a key pair of their own, made now
   // and allowed for this run only ($MTC_HOME/curve/local-member.key).
   std::vector<std::string> member_curve_args;
@@ -97,13 +128,10 @@ int main(int argc, char** argv) {
       std::cerr << "mtc-server: local member key: " << st.ToString() << "\n";
       return 1;
     }
-    options.allowed_members[keys->public_key] = "local-member";
+    server.AllowMember(keys->public_key, "local-member");
     member_curve_args = {"--curve-secret", base + ".key", "--curve-server-key",
                          options.curve.keys.public_key};
   }
-  std::string catalog = flags.Get("catalog");
-  if (!catalog.empty()) catalog = std::filesystem::absolute(catalog).string();
-  mtc::server::Server server(options, mtc::server::MakeCatalogResolver(catalog));
   if (auto st = server.Init(); !st.ok()) {
     std::cerr << "mtc-server: " << st.ToString() << "\n";
     return 1;

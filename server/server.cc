@@ -6,10 +6,15 @@
 #include <google/protobuf/util/json_util.h>
 
 #include <optional>
+#include <fcntl.h>
 #include <spdlog/spdlog.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
+#include <cstring>
+#include <tuple>
 #include <filesystem>
 #include <random>
 
@@ -25,31 +30,52 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// Random hex of `bytes` bytes from the OS (std::random_device reads
+// getrandom(2) on Linux): session tokens, incarnation and assignment ids.
+std::string RandomHex(size_t bytes) {
+  static std::random_device rd;
+  static const char* kHex = "0123456789abcdef";
+  std::string out;
+  while (out.size() < 2 * bytes) {
+    uint32_t v = rd();
+    for (int i = 0; i < 4 && out.size() < 2 * bytes; ++i, v >>= 8) {
+      out += kHex[(v >> 4) & 0xf];
+      out += kHex[v & 0xf];
+    }
+  }
+  return out;
+}
+
+// Member ids and other peer-given names as they may appear in a log line or
+// an event: printable ASCII, at most 128 bytes.
+std::string Printable(const std::string& s) {
+  std::string out;
+  for (unsigned char c : s.substr(0, 128)) out += (c >= 0x20 && c < 0x7f) ? char(c) : '?';
+  if (s.size() > 128) out += "...";
+  return out;
+}
+
+// A file of a job that the server reads or serves on a learner's behalf: a
+// regular file, not a symlink, in `dir` or below it with every directory on
+// the way resolved (a symlinked subdirectory leading out does not count). A
+// learner can create files there, so a symlink to a server file (policy.pb
+// -> /etc/passwd) must never be downloaded, copied or evaluated.
+bool RegularFileIn(const fs::path& dir, const fs::path& file) {
+  std::error_code ec;
+  if (!fs::is_regular_file(fs::symlink_status(file, ec))) return false;
+  const fs::path base = fs::canonical(dir, ec);
+  if (ec) return false;
+  const fs::path parent = fs::canonical(file.parent_path(), ec);
+  if (ec) return false;
+  const fs::path rel = parent.lexically_relative(base);
+  return !rel.empty() && *rel.begin() != "..";
+}
+
 int64_t NowMs() {
   return std::chrono::duration_cast<std::chrono::milliseconds>(
              std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
-
-bool IsBaseline(const std::string& m) {
-  return m == "notl" || m == "tl" || m == "random" || m == "full-throttle";
-}
-
-std::string PenetrationKey(double p) {
-  char buf[16];
-  std::snprintf(buf, sizeof(buf), "%.2f", p);
-  return buf;
-}
-
-constexpr char kPeriodicPrefix[] = "periodic|";
-
-bool IsPeriodicKey(const std::string& key) { return key.rfind(kPeriodicPrefix, 0) == 0; }
-
-// TL on the periodic evaluation set, once per train job: the collision
-// reference of safe model selection ("periodic-tl|<scenario>|<seed>").
-constexpr char kPeriodicTlPrefix[] = "periodic-tl|";
-bool IsPeriodicTlKey(const std::string& key) { return key.rfind(kPeriodicTlPrefix, 0) == 0; }
-constexpr char kPeriodicTlMethod[] = "tl@periodic";
 
 // The "all" row of TL's periodic episodes, if any.
 std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMetrics>& results) {
@@ -100,38 +126,44 @@ mtc::v1::PolicyWeights PolicyRecord(const std::string& path) {
   return record;
 }
 
-// "periodic|<updates>|..." -> updates.
-uint64_t PeriodicUpdates(const std::string& key) {
-  return std::strtoull(key.c_str() + sizeof(kPeriodicPrefix) - 1, nullptr, 10);
-}
-
-// policy-<updates>.pb -> updates (0 when the name has another form).
-uint64_t SnapshotUpdates(const std::string& path) {
-  const std::string name = fs::path(path).filename().string();
-  if (name.rfind("policy-", 0) != 0) return 0;
-  return std::strtoull(name.c_str() + 7, nullptr, 10);
-}
-
-// The scenarios of a periodic evaluation: the selector given, else the test
-// split; at most kMaxPeriodicScenarios of them, spread evenly over the
-// sorted list so that both categories stay represented.
-constexpr size_t kMaxPeriodicScenarios = 8;
-mtc::v1::ScenarioSelector PeriodicSelector(const mtc::v1::TrainSpec& spec) {
-  mtc::v1::ScenarioSelector sel = spec.eval_scenarios();
-  if (sel.ids_size() == 0 && sel.split().empty()) sel.set_split("test");
-  return sel;
-}
-std::vector<ResolvedScenario> Spread(std::vector<ResolvedScenario> all, size_t max) {
-  if (all.size() <= max) return all;
-  std::vector<ResolvedScenario> out;
-  for (size_t i = 0; i < max; ++i) out.push_back(all[i * all.size() / max]);
-  return out;
-}
-
 }  // namespace
 
 Server::Server(ServerOptions options, ScenarioResolver resolver)
-    : options_(std::move(options)), resolver_(std::move(resolver)) {}
+    : options_(std::move(options)), resolver_(std::move(resolver)), incarnation_(RandomHex(8)) {}
+
+Server::~Server() {
+  if (home_lock_fd_ >= 0) close(home_lock_fd_);
+}
+
+Status Server::LockHome() {
+  if (home_lock_fd_ >= 0) return Status::Ok();
+  std::error_code mk;
+  fs::create_directories(options_.home, mk);
+  if (mk) return Unavailable("cannot create MTC_HOME " + options_.home + ": " + mk.message());
+  const std::string path = (fs::path(options_.home) / "server.lock").string();
+  int fd = open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) return Unavailable("cannot open " + path + ": " + std::strerror(errno));
+  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    char buf[32] = {0};
+    const ssize_t n = pread(fd, buf, sizeof(buf) - 1, 0);
+    close(fd);
+    const std::string pid = n > 0 ? std::string(buf, static_cast<size_t>(n)) : "";
+    if (err == EWOULDBLOCK) {
+      return FailedPrecondition("MTC_HOME " + options_.home +
+                                " is in use by another mtc-server (pid " +
+                                (pid.empty() ? "unknown" : pid.substr(0, pid.find('\n'))) +
+                                ", holding " + path + "): one server per home");
+    }
+    return Unavailable("cannot lock " + path + ": " + std::strerror(err));
+  }
+  const std::string pid = std::to_string(getpid()) + "\n";
+  if (ftruncate(fd, 0) != 0 || pwrite(fd, pid.data(), pid.size(), 0) < 0) {
+    spdlog::warn("cannot write the pid into {}: {}", path, std::strerror(errno));
+  }
+  home_lock_fd_ = fd;
+  return Status::Ok();
+}
 
 std::string Server::ArtifactDir(const std::string& job_id) const {
   return (fs::path(options_.home) / "artifacts" / job_id).string();
@@ -141,7 +173,9 @@ std::optional<std::string> Server::ArtifactPath(const std::string& job_id,
                                                 const std::string& name) const {
   auto path = store_->GetArtifact(job_id, name);
   std::error_code ec;
-  if (name != "checkpoint" || (path && fs::exists(*path, ec))) return path;
+  const fs::path own = ArtifactDir(job_id);
+  if (path && RegularFileIn(own, *path)) return path;
+  if (name != "checkpoint") return std::nullopt;
   // The learner keeps its newest few checkpoints and deletes older ones, so
   // the one it last reported may be gone: the newest one on disk replaces it
   // (names sort by update count).
@@ -151,27 +185,34 @@ std::optional<std::string> Server::ArtifactPath(const std::string& job_id,
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     const std::string f = e.path().filename().string();
     if (f.rfind("ckpt-", 0) == 0 && e.path().extension() == ".pb" &&
-        f.find(".tmp.") == std::string::npos && e.path().string() > newest) {
+        f.find(".tmp.") == std::string::npos && e.path().string() > newest &&
+        RegularFileIn(own, e.path())) {
       newest = e.path().string();
     }
   }
-  if (newest.empty()) return path;
+  if (newest.empty()) return std::nullopt;
   return newest;
 }
 
 std::string Server::NewAssignmentId() {
-  static std::mt19937_64 rng(std::random_device{}());
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "a%llu-%04x", static_cast<unsigned long long>(++assignment_seq_),
-                static_cast<unsigned>(rng() & 0xffff));
-  return buf;
+  // a<seq>-<incarnation>-<random>: unique across server restarts, and not
+  // guessable by a peer that was not given it.
+  std::string id = "a";
+  id += std::to_string(++assignment_seq_);
+  id += '-';
+  id += incarnation_;
+  id += '-';
+  id += RandomHex(8);
+  return id;
 }
 
 Status Server::Init() {
   std::error_code ec;
   fs::create_directories(options_.home, ec);
   if (ec) return Unavailable("cannot create MTC_HOME " + options_.home + ": " + ec.message());
-  auto store = JobStore::Open((fs::path(options_.home) / "jobs.sqlite").string());
+  MTC_RETURN_IF_ERROR(LockHome());
+  auto store = JobStore::Open((fs::path(options_.home) / "jobs.sqlite").string(),
+                              options_.init_store);
   if (!store.ok()) return store.status();
   store_ = std::move(store).value();
   // CURVE (common/security.h): both APIs check their own allow-list.
@@ -194,7 +235,8 @@ Status Server::Init() {
   client_endpoint_ = client_->endpoint();
   cluster_endpoint_ = cluster_->endpoint();
   std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" + cluster_endpoint_ +
-                     "\",\"pid\":" + std::to_string(getpid()) + ",\"curve_server_key\":\"" +
+                     "\",\"pid\":" + std::to_string(getpid()) + ",\"incarnation\":\"" +
+                     incarnation_ + "\",\"curve_server_key\":\"" +
                      options_.curve.keys.public_key + "\"}\n";
   MTC_RETURN_IF_ERROR(WriteFileAtomic((fs::path(options_.home) / "server.json").string(), json));
   // Jobs that were running when the server stopped are queued again at the
@@ -203,7 +245,7 @@ Status Server::Init() {
   for (auto& job : store_->ActiveJobs()) {
     if (job.state() == mtc::v1::JOB_STATE_RUNNING) {
       job.set_state(mtc::v1::JOB_STATE_QUEUED);
-      (void)store_->UpdateJob(job);
+      if (auto st = store_->UpdateJob(job); !st.ok()) StoreFailed("the state of " + job.job_id(), st);
       Event(job.job_id(), "server restarted: job will resume");
     }
   }
@@ -283,16 +325,107 @@ bool Server::LeaseVisible(const Member& m) const {
 
 bool Server::RefuseStale(const transport::Request& req, const Member& m, const std::string& kind,
                          const std::string& job_id, const std::string& assignment_id) {
-  if (assignment_id.empty()) return false;  // a member that predates leases
-  if (m.assignment && m.assignment->assignment_id() == assignment_id) return false;
+  if (assignment_id.empty()) {
+    Refuse(req, m.id,
+           InvalidArgument(kind + " from " + Printable(m.id) +
+                           " names no assignment_id: reports are accepted only for the "
+                           "sender's current assignment"));
+    return true;
+  }
+  if (m.assignment && m.assignment->assignment_id() == assignment_id) {
+    if (m.assignment->job_id() == job_id) return false;
+    Refuse(req, m.id,
+           InvalidArgument(kind + " from " + Printable(m.id) + ": job_id '" + Printable(job_id) +
+                           "' is not the job of assignment " + assignment_id + " (" +
+                           m.assignment->job_id() + ")"));
+    return true;
+  }
   ++stale_reports_;
-  std::string msg = "refused stale " + kind + " from " + m.id + " (assignment " + assignment_id +
-                    ", current " + (m.assignment ? m.assignment->assignment_id() : "none") + "; " +
+  std::string msg = "refused stale " + kind + " from " + Printable(m.id) + " (assignment " +
+                    Printable(assignment_id) + ", current " +
+                    (m.assignment ? m.assignment->assignment_id() : "none") + "; " +
                     std::to_string(stale_reports_) + " stale reports so far)";
   spdlog::warn("{}", msg);
-  if (run_ && run_->job_id == job_id) Event(job_id, msg);
+  // Only the member's own job hears of it (a foreign job id is not believed).
+  // Bounded: the first 20 per job, then every 100th, so that a member cannot
+  // grow the job's event log without limit.
+  if (run_ && m.assignment && run_->job_id == m.assignment->job_id() && run_->job_id == job_id) {
+    const uint64_t n = ++run_->stale_events;
+    if (n <= 20 || n % 100 == 0) Event(job_id, msg);
+  }
   cluster_->ReplyError(req, mtc::v1::ERROR_CODE_INVALID_ARGUMENT, msg);
   return true;
+}
+
+void Server::Refuse(const transport::Request& req, const std::string& member_id, const Status& st,
+                    mtc::v1::ErrorCode code) {
+  ++refused_total_;
+  // Bounded: a peer inventing ids cannot grow the map without limit.
+  if (refused_by_member_.size() < 4096 || refused_by_member_.count(member_id)) {
+    ++refused_by_member_[member_id];
+  }
+  // Logged at first, then every 100th: a flood does not flood the log.
+  if (refused_total_ <= 20 || refused_total_ % 100 == 0) {
+    spdlog::warn("cluster API: {} ({} refused so far)", st.message(), refused_total_);
+  }
+  cluster_->ReplyError(
+      req, code == mtc::v1::ERROR_CODE_UNSPECIFIED ? transport::ErrorCodeFromStatus(st) : code,
+      st.message());
+}
+
+Server::Member* Server::Authenticate(const transport::Request& req, const std::string& kind,
+                                     const std::string& member_id) {
+  auto it = members_.find(member_id);
+  if (it == members_.end()) {
+    // A member declared dead, of an earlier server incarnation, or never
+    // registered: nothing it reports counts.
+    ++stale_reports_;
+    Refuse(req, member_id,
+           NotFound("refused " + kind + " from unknown member '" + Printable(member_id) +
+                    "' (not registered with this server incarnation " + incarnation_ + ")"));
+    return nullptr;
+  }
+  if (req.envelope.session().empty() || req.envelope.session() != it->second.session) {
+    Refuse(req, member_id,
+           InvalidArgument("refused " + kind + ": it names member '" + Printable(member_id) +
+                           "' but " +
+                           (req.envelope.session().empty() ? "carries no session token"
+                                                           : "carries a wrong session token") +
+                           " (Envelope.session must be the one its RegisterReply gave)"),
+           mtc::v1::ERROR_CODE_UNAUTHENTICATED);
+    return nullptr;
+  }
+  return &it->second;
+}
+
+StatusOr<std::string> Server::LearnerArtifact(const std::string& job_id, const std::string& field,
+                                              const std::string& reported) const {
+  const fs::path dir = ArtifactDir(job_id);
+  const fs::path name = fs::path(reported).filename();
+  const std::string f = name.string();
+  auto numbered = [&](const char* prefix) {
+    const size_t n = std::strlen(prefix);
+    if (f.size() <= n + 3 || f.compare(0, n, prefix) != 0 || f.compare(f.size() - 3, 3, ".pb") != 0)
+      return false;
+    for (size_t i = n; i + 3 < f.size(); ++i) {
+      if (!std::isdigit(static_cast<unsigned char>(f[i]))) return false;
+    }
+    return true;
+  };
+  fs::path want;
+  if (field == "checkpoint_path" && numbered("ckpt-")) want = dir / "checkpoints" / name;
+  if (field == "snapshot_path" && numbered("policy-")) want = dir / "snapshots" / name;
+  if (field == "policy_path" && f == "policy.pb") want = dir / "policy.pb";
+  if (want.empty() || fs::path(reported).lexically_normal() != want.lexically_normal()) {
+    return InvalidArgument("LearnerProgress." + field + " '" + Printable(reported) +
+                           "' is not where the server keeps that artifact of " + job_id + " (" +
+                           (want.empty() ? (dir / "...").string() : want.string()) + ")");
+  }
+  if (!RegularFileIn(dir, want)) {
+    return InvalidArgument("LearnerProgress." + field + ": " + want.string() +
+                           " is not a regular file in the job's artifact directory");
+  }
+  return want.string();
 }
 
 void Server::Event(const std::string& job_id, const std::string& message,
@@ -308,9 +441,73 @@ void Server::Event(const std::string& job_id, const std::string& message,
       if (e.progress() == 0) e.set_progress(job->progress());
     }
   }
-  auto st = store_->AppendEvent(e);
-  if (!st.ok()) spdlog::error("cannot store event for {}: {}", job_id, st.status().ToString());
   spdlog::info("[{}] {}", job_id, message);
+  // Events keep their order: behind ones not yet stored, they wait too.
+  if (pending_events_.empty()) {
+    auto st = store_->AppendEvent(e);
+    if (st.ok()) return;
+    StoreFailed("event of " + job_id, st.status());
+  }
+  constexpr size_t kMaxPendingEvents = 100000;
+  if (pending_events_.size() >= kMaxPendingEvents) {
+    spdlog::error("{} events wait for the store: dropping the oldest ({})", kMaxPendingEvents,
+                  pending_events_.front().message());
+    pending_events_.pop_front();
+  }
+  pending_events_.push_back(std::move(e));
+}
+
+void Server::StoreFailed(const std::string& what, const Status& st) {
+  const bool first = store_error_.empty();
+  store_error_ = "cannot write " + what + " into " +
+                 (fs::path(options_.home) / "jobs.sqlite").string() + ": " + st.message();
+  if (first) {
+    spdlog::error("job store: {}; scheduling stops and submissions are refused until writes "
+                  "succeed again (retried every second)",
+                  store_error_);
+  }
+  next_store_retry_ = Clock::now() + 1s;
+}
+
+bool Server::RetryStore() {
+  if (store_error_.empty()) return true;
+  if (Clock::now() < next_store_retry_) return false;
+  next_store_retry_ = Clock::now() + 1s;
+  auto probe = store_->CheckWritable(NowMs());
+  if (!probe.ok()) {
+    spdlog::warn("job store still not writable: {}", probe.message());
+    return false;
+  }
+  size_t events = 0, finals = 0;
+  while (!pending_events_.empty()) {
+    auto st = store_->AppendEvent(pending_events_.front());
+    if (!st.ok()) {
+      StoreFailed("event of " + pending_events_.front().job_id(), st.status());
+      return false;
+    }
+    pending_events_.pop_front();
+    ++events;
+  }
+  for (auto it = pending_final_.begin(); it != pending_final_.end();) {
+    auto st = store_->UpdateJob(it->second);
+    if (!st.ok()) {
+      StoreFailed("the final state of " + it->first, st);
+      return false;
+    }
+    it = pending_final_.erase(it);
+    ++finals;
+  }
+  spdlog::warn("job store writable again: {} events and {} final job states written; "
+               "scheduling resumes",
+               events, finals);
+  store_error_.clear();
+  return true;
+}
+
+StatusOr<mtc::v1::JobStatus> Server::JobOf(const std::string& job_id) const {
+  auto it = pending_final_.find(job_id);
+  if (it != pending_final_.end()) return it->second;
+  return store_->GetJob(job_id);
 }
 
 // ------------------------------------------------------------------ client API
@@ -352,6 +549,48 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
                                " is outside [1, 4096]");
       }
     }
+    // The learner's memory, estimated before anything is started: actor
+    // (weights + 2 Adam moments), two critics and their targets (+ Adam), the
+    // replay (two observations, action, reward, done per transition), and
+    // the batch. Refused above kMaxLearnerBytes, naming the estimate.
+    {
+      const double obs = t.sac().obs_dim() ? t.sac().obs_dim()
+                                           : std::max(1, ObservationDimOf(t.env().observation()));
+      const double act = t.sac().act_dim() ? t.sac().act_dim() : 1;
+      std::vector<double> hidden(t.sac().hidden().begin(), t.sac().hidden().end());
+      if (hidden.empty()) hidden = {256, 256};
+      auto params = [&](double in, double out) {
+        double p = 0, prev = in;
+        for (double h : hidden) {
+          p += (prev + 1) * h;
+          prev = h;
+        }
+        return p + (prev + 1) * out;
+      };
+      const double replay = t.sac().replay_capacity() ? double(t.sac().replay_capacity()) : 1e6;
+      const double batch = t.sac().batch_size() ? t.sac().batch_size() : 256;
+      const double widest = *std::max_element(hidden.begin(), hidden.end());
+      const double bytes = 4.0 * (3 * params(obs, 2 * act) + 2 * 5 * params(obs + act, 1) +
+                                  replay * (2 * obs + act + 3) + 8 * batch * std::max(widest, obs));
+      constexpr double kMaxLearnerBytes = 8.0 * (1ull << 30);
+      if (bytes > kMaxLearnerBytes) {
+        char msg[256];
+        std::snprintf(msg, sizeof(msg),
+                      "sac: the learner would need about %.1f GiB (networks %s, replay_capacity "
+                      "%.0f, batch_size %.0f), more than the %.0f GiB a job may use",
+                      bytes / (1ull << 30), "of sac.hidden", replay, batch,
+                      kMaxLearnerBytes / (1ull << 30));
+        return InvalidArgument(msg);
+      }
+      if (t.sac().batch_size() > 65536) return InvalidArgument("sac.batch_size: at most 65536");
+      if (t.sac().obs_dim() > 4096) return InvalidArgument("sac.obs_dim: at most 4096");
+      if (t.sac().act_dim() > 16) return InvalidArgument("sac.act_dim: at most 16");
+    }
+    if (t.workers() > 1024) return InvalidArgument("workers: at most 1024");
+    if (t.episode_steps() > 1000000) return InvalidArgument("episode_steps: at most 1000000");
+    if (t.max_wall_s() > 30 * 86400.0) {
+      return InvalidArgument("max_wall_s: at most 30 days (2592000 s)");
+    }
     if (t.max_updates() > (1ull << 40) || t.max_env_steps() > (1ull << 40)) {
       return InvalidArgument("max_updates and max_env_steps must be at most 2^40");
     }
@@ -389,6 +628,7 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
     }
     MTC_RETURN_IF_ERROR(check_pen(e.penetrations()));
     if (e.repeats() > 100) return InvalidArgument("repeats must be at most 100");
+    if (e.workers() > 1024) return InvalidArgument("workers: at most 1024");
     if (e.horizon_steps() > 1000000) return InvalidArgument("horizon_steps too large");
     MTC_RETURN_IF_ERROR(ValidateEnvNames(e.env()));
     for (int i = 0; i < e.methods_size(); ++i) {
@@ -432,10 +672,17 @@ void Server::HandleClient(const transport::Request& req) {
   if (type == "mtc.v1.SubmitJob") {
     mtc::v1::SubmitJob submit;
     auto st = transport::Unpack(req.envelope, &submit);
+    if (st.ok() && !store_error_.empty()) {
+      st = Unavailable("the server takes no jobs now: " + store_error_ +
+                       " (reads are served; retry when space is freed)");
+    }
     if (st.ok()) st = ValidateSubmit(submit);
     if (!st.ok()) return reply_status(st);
     auto job = store_->CreateJob(submit, NowMs());
-    if (!job.ok()) return reply_status(job.status());
+    if (!job.ok()) {
+      StoreFailed("a new job", job.status());
+      return reply_status(Unavailable("the job was not stored: " + store_error_));
+    }
     Event(job->job_id(), "submitted " + job->kind() + " job" +
                              (job->name().empty() ? "" : " '" + job->name() + "'"));
     mtc::v1::SubmitJobReply reply;
@@ -452,7 +699,7 @@ void Server::HandleClient(const transport::Request& req) {
   if (type == "mtc.v1.GetJob") {
     mtc::v1::GetJob q;
     if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = store_->GetJob(q.job_id());
+    auto job = JobOf(q.job_id());
     if (!job.ok()) return reply_status(job.status());
     return client_->Reply(req, *job);
   }
@@ -468,17 +715,20 @@ void Server::HandleClient(const transport::Request& req) {
         job->set_state(mtc::v1::JOB_STATE_CANCELLED);
         job->set_reason("cancelled by the client");
         job->set_finished_unix_ms(NowMs());
-        (void)store_->UpdateJob(*job);
+        if (auto st = store_->UpdateJob(*job); !st.ok()) {
+          pending_final_[job->job_id()] = *job;
+          StoreFailed("the final state of " + job->job_id(), st);
+        }
         Event(job->job_id(), "cancelled by the client");
       }
-      job = store_->GetJob(q.job_id());
+      job = JobOf(q.job_id());
     }
     return client_->Reply(req, *job);
   }
   if (type == "mtc.v1.WatchJob") {
     mtc::v1::WatchJob q;
     if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = store_->GetJob(q.job_id());
+    auto job = JobOf(q.job_id());
     if (!job.ok()) return reply_status(job.status());
     mtc::v1::WatchJobReply reply;
     *reply.mutable_status() = *job;
@@ -544,20 +794,45 @@ void Server::HandleCluster(const transport::Request& req) {
     mtc::v1::Register r;
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
     if (r.member_id().empty() || r.role() == mtc::v1::MEMBER_ROLE_UNSPECIFIED) {
-      return bad(InvalidArgument("Register needs member_id and role"));
+      return Refuse(req, r.member_id(), InvalidArgument("Register needs member_id and role"));
+    }
+    if (r.member_id().size() > 256) {
+      return Refuse(req, "", InvalidArgument("Register: member_id is longer than 256 bytes"));
+    }
+    for (unsigned char c : r.member_id()) {
+      if (c < 0x20 || c >= 0x7f) {
+        return Refuse(req, "", InvalidArgument("Register: member_id must be printable ASCII"));
+      }
     }
     auto it = members_.find(r.member_id());
-    if (it != members_.end()) MemberLost(it->second, "re-registered");
+    if (it != members_.end()) {
+      // A live member keeps its id: a second registration under it (a peer
+      // taking over another's work) is refused until the holder is declared
+      // dead (missed heartbeats) or its process exits.
+      const auto deadline = options_.heartbeat_interval * options_.liveness;
+      return Refuse(req, r.member_id(),
+                    InvalidArgument("Register: member id '" + r.member_id() +
+                                    "' is held by a live member (last heard " +
+                                    std::to_string(std::chrono::duration_cast<std::chrono::milliseconds>(
+                                                       now - it->second.last_seen)
+                                                       .count()) +
+                                    " ms ago); it can be registered again once that member "
+                                    "misses its heartbeats for " +
+                                    std::to_string(deadline.count()) + " ms"));
+    }
     Member& m = members_[r.member_id()];
     m = Member{};
     m.id = r.member_id();
     m.role = r.role();
     m.last_seen = now;
+    m.session = RandomHex(16);
     spdlog::info("member {} registered ({}, host {}, pid {})", m.id,
-                 mtc::v1::MemberRole_Name(m.role), r.host(), r.pid());
+                 mtc::v1::MemberRole_Name(m.role), Printable(r.host()), r.pid());
     mtc::v1::RegisterReply reply;
     reply.set_heartbeat_interval_ms(static_cast<uint32_t>(options_.heartbeat_interval.count()));
     reply.set_liveness(options_.liveness);
+    reply.set_session(m.session);
+    reply.set_incarnation(incarnation_);
     return cluster_->Reply(req, reply);
   }
   if (type == "mtc.v1.Heartbeat") {
@@ -569,40 +844,41 @@ void Server::HandleCluster(const transport::Request& req) {
       reply.set_unknown_member(true);
       return cluster_->Reply(req, reply);
     }
+    if (!Authenticate(req, type, hb.member_id())) return;
     it->second.last_seen = it->second.last_heartbeat = now;
     if (it->second.assignment && LeaseVisible(it->second)) {
       *reply.mutable_assignment() = *it->second.assignment;
     }
     return cluster_->Reply(req, reply);
   }
-  // Reports: only from known members; reports for another job are stale.
+  // Reports: only from known members carrying their session token, only for
+  // their current assignment (checked per type below).
   auto member_of = [&](const std::string& id) -> Member* {
-    auto it = members_.find(id);
-    if (it == members_.end()) {
-      // A member declared dead (or never registered): nothing it reports counts.
-      ++stale_reports_;
-      spdlog::warn("refused {} from unknown member '{}' ({} stale reports so far)", type, id,
-                   stale_reports_);
-      return nullptr;
-    }
-    it->second.last_seen = now;
-    return &it->second;
+    Member* m = Authenticate(req, type, id);
+    if (m) m->last_seen = now;
+    return m;
   };
   auto current = [&](const std::string& job_id) { return run_ && run_->job_id == job_id; };
   if (type == "mtc.v1.LearnerReady") {
     mtc::v1::LearnerReady r;
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
     Member* m = member_of(r.member_id());
-    if (!m) return bad(NotFound("unknown member " + r.member_id()));
+    if (!m) return;
+    if (RefuseStale(req, *m, "LearnerReady", r.job_id(), r.assignment_id())) return;
+    if (!m->assignment->has_learn()) {
+      return Refuse(req, m->id,
+                    InvalidArgument("LearnerReady from " + m->id + ": assignment " +
+                                    r.assignment_id() + " is not a learner's"));
+    }
     if (current(r.job_id()) && run_->is_train && run_->learner == r.member_id()) {
       run_->endpoints = r.endpoints();
       run_->learner_ready = true;
       Event(r.job_id(),
-            "learner " + r.member_id() + " ready at " + r.endpoints().transitions() +
+            "learner " + r.member_id() + " ready at " + Printable(r.endpoints().transitions()) +
                 (r.resumed_from().empty()
                      ? std::string(" (fresh)")
                      : " (resumed at update " + std::to_string(r.resumed_from_updates()) +
-                           " from " + r.resumed_from() + ")"));
+                           " from " + Printable(r.resumed_from()) + ")"));
       // Workers of an earlier learner incarnation follow the new endpoints
       // under a new assignment (lease); their step counts so far are kept.
       for (auto& [id, w] : members_) {
@@ -621,50 +897,65 @@ void Server::HandleCluster(const transport::Request& req) {
   if (type == "mtc.v1.LearnerProgress") {
     mtc::v1::LearnerProgress p;
     if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
-    if (!member_of(p.member_id())) return bad(NotFound("unknown member " + p.member_id()));
-    if (current(p.job_id()) && run_->is_train && run_->learner != p.member_id()) {
+    Member* m = member_of(p.member_id());
+    if (!m) return;
+    // The final report of a learner whose assignment was withdrawn because
+    // the budget was met still counts (it names the final policy).
+    const bool finishing_report = run_ && run_->finishing && run_->job_id == p.job_id() &&
+                                  !run_->finishing_assignment.empty() &&
+                                  p.assignment_id() == run_->finishing_assignment &&
+                                  p.member_id() == run_->finishing_learner;
+    if (!finishing_report) {
+      if (RefuseStale(req, *m, "LearnerProgress", p.job_id(), p.assignment_id())) return;
+      if (!m->assignment->has_learn()) {
+        return Refuse(req, m->id,
+                      InvalidArgument("LearnerProgress from " + m->id + ": assignment " +
+                                      p.assignment_id() + " is not a learner's"));
+      }
+    }
+    if (current(p.job_id()) && run_->is_train && run_->learner != p.member_id() &&
+        !finishing_report) {
       ++stale_reports_;
       spdlog::warn("refused LearnerProgress from {}: the learner of {} is '{}'", p.member_id(),
                    p.job_id(), run_->learner);
       return bad(InvalidArgument("stale LearnerProgress: " + p.member_id() +
                                  " is not the learner of " + p.job_id()));
     }
+    // Paths are the server's: each reported one must be the server's own
+    // name of that artifact, else nothing of the report is taken.
+    std::string checkpoint, policy_file, snapshot;
+    for (auto [field, value, out] :
+         {std::tuple{"checkpoint_path", &p.checkpoint_path(), &checkpoint},
+          std::tuple{"policy_path", &p.policy_path(), &policy_file},
+          std::tuple{"snapshot_path", &p.snapshot_path(), &snapshot}}) {
+      if (value->empty()) continue;
+      auto path = LearnerArtifact(p.job_id(), field, *value);
+      if (!path.ok()) return Refuse(req, m->id, path.status());
+      *out = *path;
+    }
     if (current(p.job_id()) && run_->is_train) {
-      if (!p.checkpoint_path().empty()) {
-        (void)store_->PutArtifact(p.job_id(), "checkpoint", p.checkpoint_path());
+      for (auto [name, path] : {std::pair{"checkpoint", &checkpoint}, std::pair{"policy", &policy_file}}) {
+        if (path->empty()) continue;
+        if (auto st = store_->PutArtifact(p.job_id(), name, *path); !st.ok()) {
+          StoreFailed(std::string("the ") + name + " artifact of " + p.job_id(), st);
+        }
       }
-      if (!p.policy_path().empty())
-        (void)store_->PutArtifact(p.job_id(), "policy", p.policy_path());
-      if (!p.snapshot_path().empty() && p.snapshot_path() != run_->newest_snapshot &&
+      if (!snapshot.empty() && snapshot != run_->newest_snapshot &&
           !run_->eval_scenarios.empty()) {
-        run_->newest_snapshot = p.snapshot_path();
-        run_->newest_snapshot_updates = SnapshotUpdates(p.snapshot_path());
+        run_->newest_snapshot = snapshot;
+        run_->newest_snapshot_updates = SnapshotUpdates(snapshot);
         MaybeStartPeriodic();
       }
       run_->updates = p.metrics().updates();
       run_->updates_per_s = p.metrics().updates_per_s();
       auto job = store_->GetJob(p.job_id());
       if (job.ok()) {
-        const auto& spec = job->train();
-        double progress = 0;
-        double eta = 0;
-        if (spec.max_updates() > 0) {
-          progress = std::max(progress, double(run_->updates) / spec.max_updates());
-          if (run_->updates_per_s > 0) {
-            eta = (double(spec.max_updates()) - run_->updates) / run_->updates_per_s;
-          }
-        }
-        if (spec.max_env_steps() > 0) {
-          progress = std::max(progress, double(JobEnvSteps()) / spec.max_env_steps());
-        }
-        double elapsed = std::chrono::duration<double>(now - run_->started).count();
-        if (spec.max_wall_s() > 0) {
-          progress = std::max(progress, elapsed / spec.max_wall_s());
-          eta = eta > 0 ? std::min(eta, spec.max_wall_s() - elapsed) : spec.max_wall_s() - elapsed;
-        }
-        progress = std::min(progress, 1.0);
+        const double elapsed = std::chrono::duration<double>(now - run_->started).count();
+        const auto tp = TrainProgressOf(job->train(), run_->updates, JobEnvSteps(), elapsed,
+                                        run_->updates_per_s);
+        const double progress = tp.progress, eta = tp.eta_s;
         job->set_progress(progress);
-        (void)store_->UpdateJob(*job);
+        if (auto st = store_->UpdateJob(*job); !st.ok()) StoreFailed("progress of " + p.job_id(), st);
         mtc::v1::JobEvent e;
         e.set_updates(run_->updates);
         e.set_env_steps(JobEnvSteps());
@@ -691,7 +982,7 @@ void Server::HandleCluster(const transport::Request& req) {
     mtc::v1::WorkerProgress p;
     if (auto st = transport::Unpack(req.envelope, &p); !st.ok()) return bad(st);
     Member* m = member_of(p.member_id());
-    if (!m) return bad(NotFound("unknown member " + p.member_id()));
+    if (!m) return;
     if (RefuseStale(req, *m, "WorkerProgress", p.job_id(), p.assignment_id())) return;
     // A worker borrowed for a periodic evaluation may still send the last
     // progress of its training assignment: only a training member counts.
@@ -718,10 +1009,30 @@ void Server::HandleCluster(const transport::Request& req) {
     mtc::v1::EvalResult r;
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
     Member* m = member_of(r.member_id());
-    if (!m) return bad(NotFound("unknown member " + r.member_id()));
-    if (r.task_key().empty()) return bad(InvalidArgument("EvalResult without task_key"));
+    if (!m) return;
+    if (r.task_key().empty()) {
+      return Refuse(req, m->id, InvalidArgument("EvalResult without task_key"));
+    }
     if (RefuseStale(req, *m, "EvalResult", r.job_id(), r.assignment_id())) return;
+    // Only a task of the member's own (evaluation) assignment is answered.
+    const mtc::v1::EvalTask* task = nullptr;
+    if (m->assignment->has_eval()) {
+      for (const auto& t : m->assignment->eval().tasks()) {
+        if (t.task_key() == r.task_key()) task = &t;
+      }
+    }
+    if (!task) {
+      return Refuse(req, m->id,
+                    InvalidArgument("EvalResult from " + m->id + ": task_key '" +
+                                    Printable(r.task_key()) + "' is not a task of assignment " +
+                                    r.assignment_id()));
+    }
     mtc::v1::EpisodeMetrics metrics = r.metrics();
+    // What was run is the task's, not the report's.
+    metrics.set_scenario_id(task->scenario_id());
+    metrics.set_penetration(task->penetration());
+    metrics.set_seed(task->seed());
+    metrics.set_method(task->method());
     if (IsPeriodicKey(r.task_key())) {
       metrics.set_method("policy@" + std::to_string(PeriodicUpdates(r.task_key())));
     } else if (IsPeriodicTlKey(r.task_key())) {
@@ -733,7 +1044,11 @@ void Server::HandleCluster(const transport::Request& req) {
     }
     // Stored even when the job moved on: results are keyed and idempotent.
     auto st = store_->PutResult(r.job_id(), r.task_key(), metrics);
-    if (!st.ok()) return bad(st);
+    if (!st.ok()) {
+      // Not acknowledged: the worker reports it again (or the task is rerun).
+      StoreFailed("a result of " + r.job_id(), st);
+      return bad(Unavailable("result not stored: " + store_error_));
+    }
     if (current(r.job_id()) && run_->is_train &&
         (IsPeriodicKey(r.task_key()) || IsPeriodicTlKey(r.task_key()))) {
       bool all_done = !run_->periodic.empty();
@@ -754,17 +1069,16 @@ void Server::HandleCluster(const transport::Request& req) {
       auto job = store_->GetJob(r.job_id());
       if (job.ok()) {
         job->set_progress(double(done) / run_->tasks.size());
-        (void)store_->UpdateJob(*job);
+        if (auto w = store_->UpdateJob(*job); !w.ok()) StoreFailed("progress of " + r.job_id(), w);
       }
       mtc::v1::JobEvent e;
       e.set_progress(double(done) / run_->tasks.size());
-      e.set_collisions(r.metrics().collisions());
+      e.set_collisions(metrics.collisions());
       char msg[300];
       std::snprintf(msg, sizeof(msg), "%zu/%zu episodes: %s %s rv=%.0f%% seed %llu: %s", done,
-                    run_->tasks.size(), r.metrics().scenario_id().c_str(),
-                    r.metrics().method().c_str(), r.metrics().penetration() * 100,
-                    static_cast<unsigned long long>(r.metrics().seed()),
-                    r.metrics().failed() ? ("failed: " + r.metrics().error()).c_str() : "ok");
+                    run_->tasks.size(), metrics.scenario_id().c_str(), metrics.method().c_str(),
+                    metrics.penetration() * 100, static_cast<unsigned long long>(metrics.seed()),
+                    metrics.failed() ? ("failed: " + Printable(metrics.error())).c_str() : "ok");
       Event(r.job_id(), msg, e);
     }
     return cluster_->Reply(req, ack);
@@ -773,10 +1087,10 @@ void Server::HandleCluster(const transport::Request& req) {
     mtc::v1::Release r;
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
     Member* m = member_of(r.member_id());
-    if (!m) return bad(NotFound("unknown member " + r.member_id()));
+    if (!m) return;
     cluster_->Reply(req, ack);
     if (current(r.job_id()) && run_->finishing && !run_->finishing_assignment.empty() &&
-        r.assignment_id() == run_->finishing_assignment) {
+        r.assignment_id() == run_->finishing_assignment && r.member_id() == run_->finishing_learner) {
       // The learner wrapped up after the server's budget was reached.
       if (r.failed()) return FinishJob(mtc::v1::JOB_STATE_FAILED, "learner failed: " + r.reason());
       return TrainingDone();
@@ -861,7 +1175,7 @@ void Server::MemberLost(Member& m, const std::string& why) {
     run_->learner.clear();
     run_->learner_ready = false;
     if (run_->finishing) {
-      bool has_policy = store_->GetArtifact(a.job_id(), "policy").has_value();
+      bool has_policy = ArtifactPath(a.job_id(), "policy").has_value();
       FinishJob(has_policy ? mtc::v1::JOB_STATE_SUCCEEDED : mtc::v1::JOB_STATE_FAILED,
                 has_policy ? "learner lost while finishing; last policy kept"
                            : "learner lost while finishing, no policy written");
@@ -921,7 +1235,12 @@ void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
   job->set_reason(reason);
   job->set_finished_unix_ms(NowMs());
   if (state == mtc::v1::JOB_STATE_SUCCEEDED) job->set_progress(1.0);
-  (void)store_->UpdateJob(*job);
+  if (auto st = store_->UpdateJob(*job); !st.ok()) {
+    // Kept until the store takes writes: the job is not resumed meanwhile
+    // (nothing is scheduled) and GetJob/WatchJob already show this state.
+    pending_final_[job_id] = *job;
+    StoreFailed("the final state of " + job_id, st);
+  }
   Event(job_id, std::string("job ") + mtc::v1::JobState_Name(state) +
                     (reason.empty() ? "" : ": " + reason));
 }
@@ -940,7 +1259,7 @@ StatusOr<std::string> Server::ResolvePolicy(const std::string& method) const {
     auto job = store_->GetJob(job_id);
     if (!job.ok()) return NotFound("policy " + method + ": no job '" + job_id + "'");
     const std::string artifact = which.empty() ? "policy" : "best";
-    auto path = store_->GetArtifact(job_id, artifact);
+    auto path = ArtifactPath(job_id, artifact);
     if (!path || !fs::exists(*path)) {
       return NotFound("policy " + method + ": job " + job_id +
                       (which.empty() ? " has no policy yet"
@@ -949,18 +1268,50 @@ StatusOr<std::string> Server::ResolvePolicy(const std::string& method) const {
     }
     return *path;
   }
-  if (!fs::exists(method)) {
-    return NotFound("policy '" + method +
-                    "' is neither a baseline (notl, tl, random, full-throttle), a job "
-                    "reference (job:<id>) nor an existing policy file on the server");
+  // A file: only inside an allowed policy directory (symlinks resolved), a
+  // regular file of a policy's size. Nothing else on the server's disk is
+  // opened, and a refusal does not tell whether such a file exists.
+  std::vector<std::string> dirs = options_.policy_dirs;
+  if (dirs.empty()) dirs.push_back((fs::path(options_.home) / "policies").string());
+  std::error_code ec;
+  const fs::path file = fs::weakly_canonical(fs::absolute(method, ec), ec);
+  bool inside = false;
+  for (const auto& d : dirs) {
+    std::error_code dec;
+    const fs::path dir = fs::canonical(d, dec);
+    if (dec) continue;
+    auto rel = file.lexically_relative(dir);
+    if (!rel.empty() && *rel.begin() != ".." && rel != ".") inside = true;
   }
-  return method;
+  std::string allowed;
+  for (const auto& d : dirs) allowed += (allowed.empty() ? "" : ", ") + d;
+  if (!inside) {
+    return InvalidArgument("policy '" + Printable(method) +
+                           "' is neither a baseline (notl, tl, random, full-throttle), a job "
+                           "reference (job:<id>) nor a file in an allowed policy directory (" +
+                           allowed + "; mtc-server --policy-dir)");
+  }
+  if (!fs::is_regular_file(file, ec)) {
+    return NotFound("policy '" + Printable(method) + "': no such regular file in " + allowed);
+  }
+  const auto size = fs::file_size(file, ec);
+  if (ec || size > kMaxPolicyFileBytes) {
+    return InvalidArgument("policy '" + Printable(method) + "' is " + std::to_string(size) +
+                           " bytes, more than the " + std::to_string(kMaxPolicyFileBytes) +
+                           " a policy file may have");
+  }
+  return file.string();
 }
 
 Status Server::StartJob(mtc::v1::JobStatus& job) {
   RunState run;
   run.job_id = job.job_id();
   run.started = Clock::now();
+  // A resumed job keeps its wall-clock budget: time counts from its first
+  // start (server downtime included), so restarts cannot stretch it.
+  if (job.started_unix_ms() > 0 && job.started_unix_ms() <= NowMs()) {
+    run.started -= std::chrono::milliseconds(NowMs() - job.started_unix_ms());
+  }
   std::error_code ec;
   fs::create_directories(ArtifactDir(job.job_id()), ec);
   if (ec) return Unavailable("cannot create artifact dir: " + ec.message());
@@ -1064,6 +1415,7 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
 }
 
 void Server::Schedule() {
+  if (!RetryStore()) return;  // nothing is scheduled while the store cannot be written
   if (!run_) {
     for (auto& job : store_->ActiveJobs()) {
       if (job.state() != mtc::v1::JOB_STATE_QUEUED && job.state() != mtc::v1::JOB_STATE_RUNNING) {
@@ -1086,7 +1438,10 @@ void Server::Schedule() {
         job.set_reason(st.message());
         job.set_finished_unix_ms(NowMs());
       }
-      (void)store_->UpdateJob(job);
+      if (auto w = store_->UpdateJob(job); !w.ok()) {
+        if (!st.ok()) pending_final_[job.job_id()] = job;
+        StoreFailed("the state of " + job.job_id(), w);
+      }
       if (!st.ok()) {
         Event(job.job_id(), "job failed: " + st.message());
         continue;
@@ -1118,7 +1473,10 @@ void Server::ScheduleTrain() {
     // checkpoint and policy and release; the release completes the job.
     for (auto& [id, m] : members_) {
       if (m.assignment && m.assignment->job_id() == run_->job_id) {
-        if (m.assignment->has_learn()) run_->finishing_assignment = m.assignment->assignment_id();
+        if (m.assignment->has_learn()) {
+          run_->finishing_assignment = m.assignment->assignment_id();
+          run_->finishing_learner = id;
+        }
         m.assignment.reset();
       }
     }
@@ -1131,6 +1489,7 @@ void Server::ScheduleTrain() {
       mtc::v1::Assignment a;
       a.set_job_id(run_->job_id);
       a.set_assignment_id(NewAssignmentId());
+      a.set_incarnation(incarnation_);
       auto* learn = a.mutable_learn();
       *learn->mutable_spec() = spec;
       learn->set_leases_enforced(true);
@@ -1167,6 +1526,7 @@ void Server::ScheduleTrain() {
     mtc::v1::Assignment a;
     a.set_job_id(run_->job_id);
     a.set_assignment_id(NewAssignmentId());
+    a.set_incarnation(incarnation_);
     auto* tw = a.mutable_train();
     *tw->mutable_spec() = spec;
     for (const auto& s : run_->scenarios) tw->add_scenario_dirs(s.dir);
@@ -1208,6 +1568,7 @@ void Server::ScheduleEval() {
     mtc::v1::Assignment a;
     a.set_job_id(run_->job_id);
     a.set_assignment_id(NewAssignmentId());
+    a.set_incarnation(incarnation_);
     auto* ew = a.mutable_eval();
     *ew->mutable_spec() = job->eval();
     *ew->add_tasks() = next->task;
@@ -1225,45 +1586,29 @@ void Server::MaybeStartPeriodic() {
   auto job = store_->GetJob(run_->job_id);
   if (!job.ok()) return;
   const auto& spec = job->train();
-  std::vector<double> pens(spec.penetrations().begin(), spec.penetrations().end());
-  if (pens.empty()) pens = {1.0};
   run_->periodic_updates = run_->newest_snapshot_updates;
   run_->periodic_policy = run_->newest_snapshot;
   const std::string u = std::to_string(run_->periodic_updates);
-  for (const auto& s : run_->eval_scenarios) {
-    run_->scenario_by_id[s.id] = s;
-    for (double p : pens) {
-      EvalTaskState t;
-      t.task.set_scenario_id(s.id);
-      t.task.set_scenario_dir(s.dir);
-      t.task.set_method("policy");
-      t.task.set_penetration(p);
-      t.task.set_seed(spec.seed());
-      t.task.set_horizon_steps(spec.episode_steps() ? spec.episode_steps() : 1000);
-      t.task.set_policy_path(run_->periodic_policy);
-      *t.task.mutable_env() = spec.env();
-      t.task.set_task_key(std::string(kPeriodicPrefix) + u + "|" + s.id + "|" + PenetrationKey(p) +
-                          "|" + std::to_string(spec.seed()));
-      run_->periodic.push_back(std::move(t));
-    }
+  for (const auto& s : run_->eval_scenarios) run_->scenario_by_id[s.id] = s;
+  for (auto& planned : PeriodicTasks(spec, run_->eval_scenarios, run_->periodic_updates,
+                                     run_->periodic_policy)) {
+    EvalTaskState t;
+    t.task = std::move(planned.task);
+    t.label = std::move(planned.label);
+    run_->periodic.push_back(std::move(t));
   }
   if (!run_->tl_reference_started) {
     // TL once, unless a resumed job has its results already.
     bool stored = false;
     for (const auto& m : store_->Results(run_->job_id)) stored |= m.method() == kPeriodicTlMethod;
     run_->tl_reference_started = true;
-    for (const auto& s : run_->eval_scenarios) {
-      if (stored) break;
-      EvalTaskState t;
-      t.task.set_scenario_id(s.id);
-      t.task.set_scenario_dir(s.dir);
-      t.task.set_method("tl");
-      t.task.set_penetration(0);
-      t.task.set_seed(spec.seed());
-      t.task.set_horizon_steps(spec.episode_steps() ? spec.episode_steps() : 1000);
-      *t.task.mutable_env() = spec.env();
-      t.task.set_task_key(std::string(kPeriodicTlPrefix) + s.id + "|" + std::to_string(spec.seed()));
-      run_->periodic.push_back(std::move(t));
+    if (!stored) {
+      for (auto& planned : PeriodicTlTasks(spec, run_->eval_scenarios)) {
+        EvalTaskState t;
+        t.task = std::move(planned.task);
+        t.label = std::move(planned.label);
+        run_->periodic.push_back(std::move(t));
+      }
     }
   }
   Event(run_->job_id, "periodic evaluation of the policy at " + u +
@@ -1305,6 +1650,7 @@ void Server::SchedulePeriodic() {
   mtc::v1::Assignment a;
   a.set_job_id(run_->job_id);
   a.set_assignment_id(NewAssignmentId());
+  a.set_incarnation(incarnation_);
   auto* ew = a.mutable_eval();
   ew->mutable_spec()->set_horizon_steps(next->task.horizon_steps());
   *ew->mutable_spec()->mutable_env() = job->train().env();
@@ -1365,13 +1711,18 @@ void Server::CompletePeriodic() {
     // The best snapshot is copied (snapshots are the learner's files) and
     // becomes the "best" artifact, resolvable as job:<id>:best.
     const std::string best = (fs::path(ArtifactDir(run_->job_id)) / "best_policy.pb").string();
-    auto data = ReadFile(policy);
+    auto data = RegularFileIn(ArtifactDir(run_->job_id), policy)
+                    ? ReadFile(policy)
+                    : StatusOr<std::string>(InvalidArgument(
+                          policy + " is not a regular file in the job's artifact directory"));
     Status st = data.ok() ? WriteFileAtomic(best, *data) : data.status();
     if (!st.ok()) {
       return FinishJob(mtc::v1::JOB_STATE_FAILED,
                        "cannot write the best policy " + best + ": " + st.message());
     }
-    (void)store_->PutArtifact(run_->job_id, "best", best);
+    if (auto w = store_->PutArtifact(run_->job_id, "best", best); !w.ok()) {
+      StoreFailed("the best artifact of " + run_->job_id, w);
+    }
     run_->has_best = true;
     run_->best_tier = tier;
     run_->best_collisions = all->collisions_per_1000();
@@ -1389,8 +1740,12 @@ void Server::NextPeriodic() {
 
 void Server::TrainingDone() {
   const std::string policy = (fs::path(ArtifactDir(run_->job_id)) / "policy.pb").string();
-  const bool has_policy = fs::exists(policy);
-  if (has_policy) (void)store_->PutArtifact(run_->job_id, "policy", policy);
+  const bool has_policy = RegularFileIn(ArtifactDir(run_->job_id), policy);
+  if (has_policy) {
+    if (auto w = store_->PutArtifact(run_->job_id, "policy", policy); !w.ok()) {
+      StoreFailed("the policy artifact of " + run_->job_id, w);
+    }
+  }
   run_->learner.clear();
   run_->learner_ready = false;
   if (!has_policy || run_->eval_scenarios.empty()) {
@@ -1425,9 +1780,22 @@ void Server::CompleteEval() {
   auto st = WriteFileAtomic(pb, report.SerializeAsString());
   if (st.ok()) st = WriteFileAtomic(md, FormatMarkdown(report, true));
   if (!st.ok()) return FinishJob(mtc::v1::JOB_STATE_FAILED, "cannot write report: " + st.message());
-  (void)store_->PutArtifact(run_->job_id, "report", md);
+  if (auto w = store_->PutArtifact(run_->job_id, "report", md); !w.ok()) {
+    StoreFailed("the report artifact of " + run_->job_id, w);
+  }
   size_t failed = 0;
-  for (const auto& e : report.episodes()) failed += e.failed();
+  std::string first_error;
+  for (const auto& e : report.episodes()) {
+    if (e.failed() && first_error.empty()) first_error = e.scenario_id() + ": " + e.error();
+    failed += e.failed();
+  }
+  // An evaluation is a result only when most of its episodes ran: more than
+  // half failed (all, when a worker cannot read its scenarios) is a failure.
+  if (failed > 0 && 2 * failed > static_cast<size_t>(report.episodes_size())) {
+    return FinishJob(mtc::v1::JOB_STATE_FAILED,
+                     std::to_string(failed) + " of " + std::to_string(report.episodes_size()) +
+                         " episodes failed (more than half); first: " + Printable(first_error));
+  }
   FinishJob(mtc::v1::JOB_STATE_SUCCEEDED,
             failed ? std::to_string(failed) + " episodes failed (left out of the means)" : "");
 }

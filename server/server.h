@@ -9,6 +9,7 @@
 #pragma once
 
 #include <atomic>
+#include <deque>
 #include <chrono>
 #include <functional>
 #include <map>
@@ -23,17 +24,12 @@
 #include "mtc/v1/cluster.pb.h"
 #include "mtc/v1/jobs.pb.h"
 #include "mtc/v1/scenario.pb.h"
+#include "server/eval_plan.h"
 #include "server/job_store.h"
 #include "server/supervisor.h"
 
 namespace mtc::server {
 
-// A catalog scenario as the scheduler needs it.
-struct ResolvedScenario {
-  std::string id;
-  std::string dir;  // directory holding scenario.json (server-local path)
-  mtc::v1::TopologyCategory category = mtc::v1::TOPOLOGY_CATEGORY_UNSPECIFIED;
-};
 // Resolves a selector against the scenario catalog. NotFound names a
 // scenario id that is not in the catalog; an empty result is an error too.
 using ScenarioResolver =
@@ -53,16 +49,37 @@ struct ServerOptions {
   // Without keys, a bind beyond loopback needs curve.allow_plain_remote.
   transport::SocketSecurity curve;
   transport::AllowList allowed_clients, allowed_members;
+  // Directories whose policy files an evaluation may name by path (besides
+  // job:<id> references to the jobs' own artifacts). Empty: only
+  // MTC_HOME/policies. A named file must resolve (symlinks followed) into
+  // one of them and be a regular file of at most kMaxPolicyFileBytes.
+  std::vector<std::string> policy_dirs;
+  // Move a damaged job store aside and start a new one (mtc-server --init)
+  // instead of refusing to start.
+  bool init_store = false;
 };
+
+// Policy files larger than this are refused (a [256, 256] policy is 0.36 MB).
+inline constexpr uint64_t kMaxPolicyFileBytes = 64ull << 20;
 
 class Server {
  public:
   Server(ServerOptions options, ScenarioResolver resolver);
-  // Opens the store (MTC_HOME/jobs.sqlite), binds both sockets, writes
+  ~Server();
+  // Takes MTC_HOME/server.lock (one server per home: FailedPrecondition
+  // naming the holder's pid when another server has it), opens the store
+  // (MTC_HOME/jobs.sqlite; DataLoss when it is damaged), binds both sockets, writes
   // MTC_HOME/server.json with the bound endpoints (and the CURVE public key),
   // and restores active jobs. FailedPrecondition when the security policy
   // refuses a bind.
   Status Init();
+  // The one-server-per-home lock alone (Init takes it too; idempotent): for
+  // a caller that writes into MTC_HOME before Init.
+  Status LockHome();
+  // Adds a member key to the cluster allow-list; before Init.
+  void AllowMember(const std::string& public_key, const std::string& name) {
+    options_.allowed_members[public_key] = name;
+  }
   // Serves until *stop is true.
   void Run(const std::atomic<bool>* stop);
   // One iteration: waits up to `timeout` for requests, handles them, then
@@ -85,10 +102,38 @@ class Server {
   // Member reports refused as stale: from a member declared dead (unknown),
   // or for an assignment that is no longer the member's current one.
   uint64_t stale_reports() const { return stale_reports_; }
+  // Cluster messages refused because the sender is not who it says it is
+  // (no or a wrong session token, a live member id registered again) or
+  // names work that is not its own; per member id named, and in all.
+  uint64_t refused_messages() const { return refused_total_; }
+  uint64_t refused_messages(const std::string& member_id) const {
+    auto it = refused_by_member_.find(member_id);
+    return it == refused_by_member_.end() ? 0 : it->second;
+  }
+  const std::string& incarnation() const { return incarnation_; }
+  // For tests and fuzz targets (what only the member itself is told): the
+  // session token of a registered member and its current assignment id;
+  // empty when none.
+  std::string SessionOf(const std::string& member_id) const {
+    auto it = members_.find(member_id);
+    return it == members_.end() ? "" : it->second.session;
+  }
+  std::string AssignmentOf(const std::string& member_id) const {
+    auto it = members_.find(member_id);
+    return it == members_.end() || !it->second.assignment ? ""
+                                                          : it->second.assignment->assignment_id();
+  }
+  // Why the job store cannot be written (disk full, I/O error), empty when
+  // it can. While set the server schedules nothing, refuses submissions
+  // (naming the reason), keeps serving reads and keeps the events and final
+  // job states it could not store in memory; it retries every second and
+  // writes them, in order, once the store takes writes again.
+  const std::string& store_error() const { return store_error_; }
 
  private:
   struct Member {
     std::string id;
+    std::string session;  // the token RegisterReply gave it
     mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_UNSPECIFIED;
     std::chrono::steady_clock::time_point last_seen;
     std::optional<mtc::v1::Assignment> assignment;
@@ -114,6 +159,7 @@ class Server {
     bool learner_ready = false;
     bool finishing = false;            // budget met: learner asked to wrap up
     std::string finishing_assignment;  // the learner assignment that was withdrawn
+    std::string finishing_learner;     // the member that held it
     mtc::v1::LearnerEndpoints endpoints;
     uint32_t learner_restarts = 0;
     uint32_t worker_failures = 0;
@@ -140,6 +186,7 @@ class Server {
     int best_tier = -1;
     double best_collisions = 0;
     bool tl_reference_started = false;
+    uint64_t stale_events = 0;  // "refused stale" events of this job (bounded)
     // eval
     std::vector<EvalTaskState> tasks;
     std::map<std::string, ResolvedScenario> scenario_by_id;
@@ -189,6 +236,26 @@ class Server {
   // report names an assignment that is not `m`'s current one.
   bool RefuseStale(const transport::Request& req, const Member& m, const std::string& kind,
                    const std::string& job_id, const std::string& assignment_id);
+  // The member a cluster message names, when the envelope carries its
+  // session token; else nullptr, the message answered with an error, counted.
+  Member* Authenticate(const transport::Request& req, const std::string& kind,
+                       const std::string& member_id);
+  // Answers `req` with `st`, counts it against `member_id`, logs it.
+  void Refuse(const transport::Request& req, const std::string& member_id, const Status& st,
+              mtc::v1::ErrorCode code = mtc::v1::ERROR_CODE_UNSPECIFIED);
+  // The server's own path of an artifact a learner reports it wrote (field
+  // `field` of LearnerProgress): `reported` must be exactly that path under
+  // the job's artifact directory and a regular file.
+  StatusOr<std::string> LearnerArtifact(const std::string& job_id, const std::string& field,
+                                        const std::string& reported) const;
+
+  // A store write failed: enter (or stay in) the degraded mode above.
+  void StoreFailed(const std::string& what, const Status& st);
+  // Writes what is pending; true (and the degraded mode left) when the
+  // store takes writes again.
+  bool RetryStore();
+  // The job as stored, or as it will be stored once writes succeed again.
+  StatusOr<mtc::v1::JobStatus> JobOf(const std::string& job_id) const;
 
   ServerOptions options_;
   ScenarioResolver resolver_;
@@ -203,6 +270,14 @@ class Server {
   std::optional<RunState> run_;
   uint64_t assignment_seq_ = 0;
   uint64_t stale_reports_ = 0;
+  uint64_t refused_total_ = 0;
+  std::map<std::string, uint64_t> refused_by_member_;  // bounded (see Refuse)
+  std::string incarnation_;  // random per Server object, in every assignment
+  int home_lock_fd_ = -1;    // flock on MTC_HOME/server.lock, held for life
+  std::string store_error_;
+  std::deque<mtc::v1::JobEvent> pending_events_;              // not yet stored, in order
+  std::map<std::string, mtc::v1::JobStatus> pending_final_;  // final states not yet stored
+  std::chrono::steady_clock::time_point next_store_retry_{};
 };
 
 }  // namespace mtc::server

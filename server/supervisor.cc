@@ -36,11 +36,13 @@ void Supervisor::Start(Child& child) {
   }
   if (pid == 0) {
     setpgid(0, 0);
-    // A server that dies (even by SIGKILL) takes its local pool with it: the
-    // children get SIGTERM (a learner then writes its final checkpoint), so
-    // a restarted server starts a fresh pool instead of finding orphans that
-    // heartbeat to the old endpoint forever.
-    prctl(PR_SET_PDEATHSIG, SIGTERM);
+    // A server that dies (kill -9, crash) takes its local pool with it at
+    // once (SIGKILL): no orphaned learner goes on writing into the job's
+    // artifact directory or reporting into the next server on this home
+    // (with SIGTERM it wrote a final checkpoint meanwhile). The next server
+    // resumes from the last periodic checkpoint. A server that stops
+    // normally stops its children with SIGTERM first (StopAll).
+    prctl(PR_SET_PDEATHSIG, SIGKILL);
     if (getppid() != parent) _exit(0);  // the server died before prctl
     execv(args[0], args.data());
     std::fprintf(stderr, "supervisor: cannot exec %s: %s\n", args[0], std::strerror(errno));

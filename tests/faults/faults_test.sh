@@ -20,6 +20,12 @@
 #                 jobs fail naming the path and the error, and everything
 #                 stored before is intact (exit 77 = skipped when tmpfs cannot
 #                 be mounted here)
+#   store_full    all of MTC_HOME on a small tmpfs, filled mid-training so
+#                 that the job store cannot be written: the server says why,
+#                 refuses submissions, keeps serving reads, schedules
+#                 nothing; once space is freed it writes what it held back
+#                 and the job ends in a stored state, its events numbered
+#                 without a gap or a duplicate, within its wall budget
 #
 # Usage: faults_test.sh BIN_DIR CASE. Prints FAULT-FIGURE lines with the
 # measured figures.
@@ -201,7 +207,8 @@ server_kill)
   kill -KILL "$server_pid"
   wait "$server_pid" 2>/dev/null || true
   server_pid=""
-  # Its pool goes with it (SIGTERM on parent death): no orphan keeps running.
+  # Its pool goes with it (SIGKILL on parent death): no orphan keeps running,
+  # writes into the artifacts or reports into the next server.
   for c in $children; do
     wait_for 10 not_running "$c" || fail "child $c outlived the server"
   done
@@ -305,6 +312,51 @@ disk_full)
   echo "FAULT-FIGURE disk_full: $train -> $(echo "$reason2" | cut -c1-400)"
   echo "FAULT-FIGURE disk_full: $ev3 -> $(echo "$reason3" | cut -c1-400)"
   echo "FAULT-FIGURE disk_full: $ev1 report and ${ckpts}intact, no temp files, store ok"
+  ;;
+
+store_full)
+  if ! mount -t tmpfs -o size=24m tmpfs "$MTC_HOME" 2>/dev/null; then
+    echo "store_full: cannot mount a tmpfs here (not root or no CAP_SYS_ADMIN): skipped"
+    exit 77
+  fi
+  mounted="$MTC_HOME"
+  start_server 1
+  budget=40
+  train=$(submit_train "$budget" 1 --checkpoint-every 100000)
+  wait_for 90 updates_at_least "$train" 50 || fail "the learner did not start"
+  t_fill=$(now_ms)
+  dd if=/dev/zero of="$MTC_HOME/filler" bs=16k 2> /dev/null || true  # until ENOSPC
+  # Progress reports write every ~2 s: the store fails soon.
+  wait_for 60 log_has "job store: cannot write" || fail "the server did not notice the full store"
+  t_noticed=$(now_ms)
+  if mtc submit eval --split test --methods notl --repeats 1 --horizon 20 > "$tmp/sub.out" 2>&1; then
+    fail "a job was accepted while the store could not be written"
+  fi
+  grep -q "takes no jobs now" "$tmp/sub.out" || fail "submit refusal does not say why: $(cat "$tmp/sub.out")"
+  mtc list > "$tmp/list.out" || fail "reads are not served while the store is full"
+  grep -q "$train" "$tmp/list.out" || fail "list lost $train"
+  sleep 3
+  rm -f "$MTC_HOME/filler"
+  t_freed=$(now_ms)
+  wait_for 30 log_has "job store writable again" || fail "the server did not resume writing"
+  watch_ok "$train" 180 || true
+  st=$(state_of "$train")
+  case "$st" in succeeded|failed) ;; *) fail "$train ended in state '$st'" ;; esac
+  # Stored: the store itself says so (state column), after the server stops.
+  kill "$server_pid"; wait "$server_pid" 2>/dev/null || true; server_pid=""
+  stored=$(sqlite3 "$MTC_HOME/jobs.sqlite" "SELECT state FROM jobs WHERE id = '$train'")
+  [ "$stored" -ge 4 ] || fail "final state of $train not stored (state $stored)"
+  start_server 0
+  seqs=$(events "$train" | awk -F, 'NR > 1 {print $1}')
+  n=$(echo "$seqs" | wc -l)
+  [ "$(echo "$seqs" | sort -n | uniq | wc -l)" -eq "$n" ] || fail "duplicated events"
+  [ "$(echo "$seqs" | tail -1)" -eq "$n" ] || fail "events have a gap: $n events, last seq $(echo "$seqs" | tail -1)"
+  # Wall time from the submission event to the last one (the final state).
+  wall=$(events "$train" | awk -F, 'NR == 2 {a = $2} {b = $2} END {print int((b - a) / 1000)}')
+  [ "$wall" -le $((budget * 11 / 10 + 15)) ] || fail "ran $wall s on a $budget s budget"
+  echo "FAULT-FIGURE store_full: store failure noticed $((t_noticed - t_fill)) ms after the disk" \
+    "filled; submissions refused, reads served; freed after $((t_freed - t_noticed)) ms;" \
+    "$train ended $st (stored), $n events without gap or duplicate, $wall s on a $budget s budget"
   ;;
 
 *)

@@ -391,7 +391,8 @@ TEST_F(ServerTest, InvalidSpecsAreRefusedAtSubmit) {
   w.set_obs_dim(88);
   w.set_rules("mtc");
   w.set_observation("conflict");
-  const std::string policy = (root_ / "conflict.pb").string();
+  // (in MTC_HOME/policies: policy files by path come from there only)
+  const std::string policy = (root_ / "home" / "policies" / "conflict.pb").string();
   ASSERT_TRUE(mtc::WriteFileAtomic(policy, w.SerializeAsString()).ok());
   bad.push_back({EvalJob(1, {policy, "notl"}), "'conflict'"});
   bad.back().first.mutable_eval()->mutable_env()->set_observation("paper");
@@ -532,7 +533,9 @@ TEST_F(ServerTest, PeriodicEvaluationKeepsTheBestSnapshot) {
     if (best_method.empty() || v > thr[best_method]) best_method = m;
   }
   ASSERT_FALSE(best_method.empty()) << "no snapshot as safe as TL: the fake's versions >= 75 are";
-  if (coll[fastest] > tl_coll) EXPECT_NE(best_method, fastest) << "it collides more than TL";
+  if (coll[fastest] > tl_coll) {
+    EXPECT_NE(best_method, fastest) << "it collides more than TL";
+  }
   mtc::v1::DownloadArtifact d;
   d.set_job_id(id);
   d.set_name("best");
