@@ -345,7 +345,7 @@ store_full)
   # Stored: the store itself says so (state column), after the server stops.
   kill "$server_pid"; wait "$server_pid" 2>/dev/null || true; server_pid=""
   stored=$(sqlite3 "$MTC_HOME/jobs.sqlite" "SELECT state FROM jobs WHERE id = '$train'")
-  [ "$stored" -ge 4 ] || fail "final state of $train not stored (state $stored)"
+  [ "$stored" -ge 3 ] || fail "final state of $train not stored (state $stored)"  # SUCCEEDED 3, FAILED 4
   start_server 0
   seqs=$(events "$train" | awk -F, 'NR > 1 {print $1}')
   n=$(echo "$seqs" | wc -l)
