@@ -665,120 +665,22 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
 }
 
 void Server::HandleClient(const transport::Request& req) {
+  // One handler per request type (server/client_api.cc), through a typed
+  // route table: each unpacks its own message and returns its reply or a
+  // Status that names what was wrong.
+  static const ClientRoutes routes = MakeClientRoutes();
   const auto& type = req.envelope.payload_type();
-  auto reply_status = [&](const Status& st) {
-    client_->ReplyError(req, transport::ErrorCodeFromStatus(st), st.message());
-  };
-  if (type == "mtc.v1.SubmitJob") {
-    mtc::v1::SubmitJob submit;
-    auto st = transport::Unpack(req.envelope, &submit);
-    if (st.ok() && !store_error_.empty()) {
-      st = Unavailable("the server takes no jobs now: " + store_error_ +
-                       " (reads are served; retry when space is freed)");
-    }
-    if (st.ok()) st = ValidateSubmit(submit);
-    if (!st.ok()) return reply_status(st);
-    auto job = store_->CreateJob(submit, NowMs());
-    if (!job.ok()) {
-      StoreFailed("a new job", job.status());
-      return reply_status(Unavailable("the job was not stored: " + store_error_));
-    }
-    Event(job->job_id(), "submitted " + job->kind() + " job" +
-                             (job->name().empty() ? "" : " '" + job->name() + "'"));
-    mtc::v1::SubmitJobReply reply;
-    reply.set_job_id(job->job_id());
-    return client_->Reply(req, reply);
+  auto it = routes.find(type);
+  if (it == routes.end()) {
+    return client_->ReplyError(req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
+                               "the client API does not serve '" + type + "'");
   }
-  if (type == "mtc.v1.ListJobs") {
-    mtc::v1::ListJobs q;
-    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    mtc::v1::ListJobsReply reply;
-    for (auto& j : store_->ListJobs(q.limit())) *reply.add_jobs() = std::move(j);
-    return client_->Reply(req, reply);
+  auto reply = it->second(*this, req.envelope);
+  if (!reply.ok()) {
+    return client_->ReplyError(req, transport::ErrorCodeFromStatus(reply.status()),
+                               reply.status().message());
   }
-  if (type == "mtc.v1.GetJob") {
-    mtc::v1::GetJob q;
-    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = JobOf(q.job_id());
-    if (!job.ok()) return reply_status(job.status());
-    return client_->Reply(req, *job);
-  }
-  if (type == "mtc.v1.CancelJob") {
-    mtc::v1::CancelJob q;
-    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = store_->GetJob(q.job_id());
-    if (!job.ok()) return reply_status(job.status());
-    if (job->state() == mtc::v1::JOB_STATE_QUEUED || job->state() == mtc::v1::JOB_STATE_RUNNING) {
-      if (run_ && run_->job_id == q.job_id()) {
-        FinishJob(mtc::v1::JOB_STATE_CANCELLED, "cancelled by the client");
-      } else {
-        job->set_state(mtc::v1::JOB_STATE_CANCELLED);
-        job->set_reason("cancelled by the client");
-        job->set_finished_unix_ms(NowMs());
-        if (auto st = store_->UpdateJob(*job); !st.ok()) {
-          pending_final_[job->job_id()] = *job;
-          StoreFailed("the final state of " + job->job_id(), st);
-        }
-        Event(job->job_id(), "cancelled by the client");
-      }
-      job = JobOf(q.job_id());
-    }
-    return client_->Reply(req, *job);
-  }
-  if (type == "mtc.v1.WatchJob") {
-    mtc::v1::WatchJob q;
-    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = JobOf(q.job_id());
-    if (!job.ok()) return reply_status(job.status());
-    mtc::v1::WatchJobReply reply;
-    *reply.mutable_status() = *job;
-    for (auto& e : store_->Events(q.job_id(), q.after_seq(), 200))
-      *reply.add_events() = std::move(e);
-    return client_->Reply(req, reply);
-  }
-  if (type == "mtc.v1.GetResults") {
-    mtc::v1::GetResults q;
-    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = store_->GetJob(q.job_id());
-    if (!job.ok()) return reply_status(job.status());
-    if (job->kind() == "train" && job->train().eval_every_updates() == 0) {
-      return reply_status(
-          InvalidArgument(q.job_id() +
-                          " is a train job without periodic evaluation (eval_every_updates 0); "
-                          "results belong to eval jobs"));
-    }
-    // A train job's results are its periodic evaluations, one method row
-    // "policy@<updates>" per snapshot evaluated.
-    mtc::v1::GetResultsReply reply;
-    auto* report = reply.mutable_report();
-    report->set_job_id(q.job_id());
-    for (auto& m : store_->Results(q.job_id())) *report->add_episodes() = std::move(m);
-    FillRows(report);
-    return client_->Reply(req, reply);
-  }
-  if (type == "mtc.v1.DownloadArtifact") {
-    mtc::v1::DownloadArtifact q;
-    if (auto st = transport::Unpack(req.envelope, &q); !st.ok()) return reply_status(st);
-    auto job = store_->GetJob(q.job_id());
-    if (!job.ok()) return reply_status(job.status());
-    auto path = ArtifactPath(q.job_id(), q.name());
-    if (!path) {
-      return reply_status(NotFound("job " + q.job_id() + " has no artifact '" + q.name() +
-                                   "' (known: policy, checkpoint, report)"));
-    }
-    auto data = ReadFile(*path);
-    if (!data.ok()) return reply_status(data.status());
-    constexpr size_t kChunk = 1 << 20;
-    mtc::v1::DownloadArtifactReply reply;
-    size_t off = std::min<size_t>(q.offset(), data->size());
-    size_t n = std::min(kChunk, data->size() - off);
-    reply.set_data(data->substr(off, n));
-    reply.set_total_size(data->size());
-    reply.set_last(off + n >= data->size());
-    return client_->Reply(req, reply);
-  }
-  client_->ReplyError(req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
-                      "the client API does not serve '" + type + "'");
+  client_->Reply(req, **reply);
 }
 
 // ----------------------------------------------------------------- cluster API

@@ -193,6 +193,22 @@ class Server {
   };
 
   void HandleClient(const transport::Request& req);
+  // Client API (server/client_api.cc): one handler per request type.
+ public:
+  using ClientRoute =
+      std::function<StatusOr<std::unique_ptr<google::protobuf::Message>>(Server&,
+                                                                         const mtc::v1::Envelope&)>;
+  using ClientRoutes = std::map<std::string, ClientRoute>;
+
+ private:
+  static ClientRoutes MakeClientRoutes();
+  StatusOr<mtc::v1::SubmitJobReply> OnSubmitJob(const mtc::v1::SubmitJob& submit);
+  StatusOr<mtc::v1::ListJobsReply> OnListJobs(const mtc::v1::ListJobs& q);
+  StatusOr<mtc::v1::JobStatus> OnGetJob(const mtc::v1::GetJob& q);
+  StatusOr<mtc::v1::JobStatus> OnCancelJob(const mtc::v1::CancelJob& q);
+  StatusOr<mtc::v1::WatchJobReply> OnWatchJob(const mtc::v1::WatchJob& q);
+  StatusOr<mtc::v1::GetResultsReply> OnGetResults(const mtc::v1::GetResults& q);
+  StatusOr<mtc::v1::DownloadArtifactReply> OnDownloadArtifact(const mtc::v1::DownloadArtifact& q);
   void HandleCluster(const transport::Request& req);
   void ExpireMembers();
   void Schedule();

@@ -1,0 +1,151 @@
+// The client API of mtc-server (issue 14, "the server split along its
+// seams"): one handler per request type over the store and the scheduler
+// state, registered in a typed route table. Handlers see decoded messages
+// and return the reply or a Status naming what was wrong; sockets stay in
+// Server::HandleClient. Same thread rules as the rest of Server.
+#include <algorithm>
+
+#include "common/eval_report.h"
+#include "common/file_util.h"
+#include "server/server.h"
+
+namespace mtc::server {
+
+namespace {
+
+using Reply = std::unique_ptr<google::protobuf::Message>;
+
+// Adapts `StatusOr<Rep> Server::fn(const Req&)` to a route: unpacks Req
+// (a wrong payload is refused naming both types), calls, boxes the reply.
+template <typename Req, typename Rep>
+Server::ClientRoute Typed(StatusOr<Rep> (Server::*fn)(const Req&)) {
+  return [fn](Server& server, const mtc::v1::Envelope& env) -> StatusOr<Reply> {
+    Req request;
+    if (auto st = transport::Unpack(env, &request); !st.ok()) return st;
+    auto reply = (server.*fn)(request);
+    if (!reply.ok()) return reply.status();
+    return Reply(new Rep(std::move(reply).value()));
+  };
+}
+
+int64_t NowMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+}  // namespace
+
+Server::ClientRoutes Server::MakeClientRoutes() {
+  ClientRoutes routes;
+  routes[mtc::v1::SubmitJob().GetTypeName()] = Typed(&Server::OnSubmitJob);
+  routes[mtc::v1::ListJobs().GetTypeName()] = Typed(&Server::OnListJobs);
+  routes[mtc::v1::GetJob().GetTypeName()] = Typed(&Server::OnGetJob);
+  routes[mtc::v1::CancelJob().GetTypeName()] = Typed(&Server::OnCancelJob);
+  routes[mtc::v1::WatchJob().GetTypeName()] = Typed(&Server::OnWatchJob);
+  routes[mtc::v1::GetResults().GetTypeName()] = Typed(&Server::OnGetResults);
+  routes[mtc::v1::DownloadArtifact().GetTypeName()] = Typed(&Server::OnDownloadArtifact);
+  return routes;
+}
+
+StatusOr<mtc::v1::SubmitJobReply> Server::OnSubmitJob(const mtc::v1::SubmitJob& submit) {
+  if (!store_error_.empty()) {
+    return Unavailable("the server takes no jobs now: " + store_error_ +
+                       " (reads are served; retry when space is freed)");
+  }
+  MTC_RETURN_IF_ERROR(ValidateSubmit(submit));
+  auto job = store_->CreateJob(submit, NowMs());
+  if (!job.ok()) {
+    StoreFailed("a new job", job.status());
+    return Unavailable("the job was not stored: " + store_error_);
+  }
+  Event(job->job_id(), "submitted " + job->kind() + " job" +
+                           (job->name().empty() ? "" : " '" + job->name() + "'"));
+  mtc::v1::SubmitJobReply reply;
+  reply.set_job_id(job->job_id());
+  return reply;
+}
+
+StatusOr<mtc::v1::ListJobsReply> Server::OnListJobs(const mtc::v1::ListJobs& q) {
+  mtc::v1::ListJobsReply reply;
+  for (auto& j : store_->ListJobs(q.limit())) {
+    // A final state not yet stored (degraded store) is shown as it will be.
+    auto pending = pending_final_.find(j.job_id());
+    *reply.add_jobs() = pending == pending_final_.end() ? std::move(j) : pending->second;
+  }
+  return reply;
+}
+
+StatusOr<mtc::v1::JobStatus> Server::OnGetJob(const mtc::v1::GetJob& q) {
+  return JobOf(q.job_id());
+}
+
+StatusOr<mtc::v1::JobStatus> Server::OnCancelJob(const mtc::v1::CancelJob& q) {
+  auto job = store_->GetJob(q.job_id());
+  if (!job.ok()) return job.status();
+  if (job->state() == mtc::v1::JOB_STATE_QUEUED || job->state() == mtc::v1::JOB_STATE_RUNNING) {
+    if (run_ && run_->job_id == q.job_id()) {
+      FinishJob(mtc::v1::JOB_STATE_CANCELLED, "cancelled by the client");
+    } else {
+      job->set_state(mtc::v1::JOB_STATE_CANCELLED);
+      job->set_reason("cancelled by the client");
+      job->set_finished_unix_ms(NowMs());
+      if (auto st = store_->UpdateJob(*job); !st.ok()) {
+        pending_final_[job->job_id()] = *job;
+        StoreFailed("the final state of " + job->job_id(), st);
+      }
+      Event(job->job_id(), "cancelled by the client");
+    }
+  }
+  return JobOf(q.job_id());
+}
+
+StatusOr<mtc::v1::WatchJobReply> Server::OnWatchJob(const mtc::v1::WatchJob& q) {
+  auto job = JobOf(q.job_id());
+  if (!job.ok()) return job.status();
+  mtc::v1::WatchJobReply reply;
+  *reply.mutable_status() = *job;
+  for (auto& e : store_->Events(q.job_id(), q.after_seq(), 200)) *reply.add_events() = std::move(e);
+  return reply;
+}
+
+StatusOr<mtc::v1::GetResultsReply> Server::OnGetResults(const mtc::v1::GetResults& q) {
+  auto job = store_->GetJob(q.job_id());
+  if (!job.ok()) return job.status();
+  if (job->kind() == "train" && job->train().eval_every_updates() == 0) {
+    return InvalidArgument(q.job_id() +
+                           " is a train job without periodic evaluation (eval_every_updates 0); "
+                           "results belong to eval jobs");
+  }
+  // A train job's results are its periodic evaluations, one method row
+  // "policy@<updates>" per snapshot evaluated.
+  mtc::v1::GetResultsReply reply;
+  auto* report = reply.mutable_report();
+  report->set_job_id(q.job_id());
+  for (auto& m : store_->Results(q.job_id())) *report->add_episodes() = std::move(m);
+  FillRows(report);
+  return reply;
+}
+
+StatusOr<mtc::v1::DownloadArtifactReply> Server::OnDownloadArtifact(
+    const mtc::v1::DownloadArtifact& q) {
+  auto job = store_->GetJob(q.job_id());
+  if (!job.ok()) return job.status();
+  auto path = ArtifactPath(q.job_id(), q.name());
+  if (!path) {
+    return NotFound("job " + q.job_id() + " has no artifact '" + q.name() +
+                    "' (known: policy, best, checkpoint, report)");
+  }
+  auto data = ReadFile(*path);
+  if (!data.ok()) return data.status();
+  constexpr size_t kChunk = 1 << 20;
+  mtc::v1::DownloadArtifactReply reply;
+  size_t off = std::min<size_t>(q.offset(), data->size());
+  size_t n = std::min(kChunk, data->size() - off);
+  reply.set_data(data->substr(off, n));
+  reply.set_total_size(data->size());
+  reply.set_last(off + n >= data->size());
+  return reply;
+}
+
+}  // namespace mtc::server
