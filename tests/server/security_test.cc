@@ -1621,4 +1621,50 @@ TEST_F(SecurityTest, EvalJobWithMostEpisodesFailedFails) {
   members_.clear();  // before `mode` goes
 }
 
+// 14. A member of an earlier server incarnation: the server stops and a
+// new one starts on the same home (the job resumes from the store). The old
+// member's token and assignment mean nothing to the new server: its result
+// is refused under the old token (unknown member) and, after it registers
+// again, under the new token with the old assignment id (stale); the new
+// assignment for the same task has another id, with the new incarnation.
+TEST_F(SecurityTest, EarlierIncarnationIsRefusedAfterRestart) {
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  Peer* old_peer = AddPeer("hw");
+  ASSERT_TRUE(old_peer->Register(mtc::v1::MEMBER_ROLE_WORKER).ok());
+  old_peer->StartHeartbeats();
+  const std::string job = Submit(EvalJob({"notl"}));
+  auto a1 = old_peer->WaitFor([](const mtc::v1::Assignment& x) { return x.has_eval(); });
+  ASSERT_TRUE(a1.has_value());
+  const std::string old_session = old_peer->session;
+  const std::string old_incarnation = server_->incarnation();
+  old_peer->StopHeartbeats();
+  mtc::v1::EvalResult r;
+  r.set_member_id("hw");
+  r.set_job_id(job);
+  r.set_task_key(a1->eval().tasks(0).task_key());
+  r.set_assignment_id(a1->assignment_id());
+  r.mutable_metrics()->set_throughput_rate(0.5);
+  StopServer();
+  ASSERT_NO_FATAL_FAILURE(StartServer());  // same home, new incarnation
+  ASSERT_NE(server_->incarnation(), old_incarnation);
+  // The old member, old token, old assignment: unknown to this server.
+  Peer* again = AddPeer("hw");
+  again->rc.set_session(old_session);
+  EXPECT_TRUE(Refused(again->Send(r), mtc::v1::ERROR_CODE_NOT_FOUND));
+  // Registered anew: the old assignment id is not its assignment.
+  ASSERT_TRUE(again->Register(mtc::v1::MEMBER_ROLE_WORKER).ok());
+  EXPECT_NE(again->session, old_session);
+  EXPECT_EQ(again->incarnation, server_->incarnation());
+  again->StartHeartbeats();
+  auto a2 = again->WaitFor([](const mtc::v1::Assignment& x) { return x.has_eval(); });
+  ASSERT_TRUE(a2.has_value()) << "the resumed job's episode";
+  EXPECT_NE(a2->assignment_id(), a1->assignment_id());
+  EXPECT_EQ(a2->incarnation(), server_->incarnation());
+  EXPECT_EQ(a2->assignment_id().find(old_incarnation), std::string::npos);
+  EXPECT_TRUE(Refused(again->Send(r), mtc::v1::ERROR_CODE_INVALID_ARGUMENT));
+  // Nothing of the old member's was stored.
+  EXPECT_EQ(Results(job).report().episodes_size(), 0);
+  again->StopHeartbeats();
+}
+
 }  // namespace
