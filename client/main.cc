@@ -80,15 +80,7 @@ void AddClientCurveFlags(mtc::Flags& f) {
   }
 }
 
-std::vector<std::string> SplitList(const std::string& s) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    if (!item.empty()) out.push_back(item);
-  }
-  return out;
-}
+using mtc::SplitList;
 
 // Parses a comma list of numbers; exits 2 naming the flag on bad text.
 std::vector<double> NumberList(const std::string& flag, const std::string& s) {

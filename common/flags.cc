@@ -12,6 +12,15 @@
 
 namespace mtc {
 
+std::vector<std::string> SplitList(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string item; std::getline(ss, item, ',');) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
+}
+
 Flags::Flags(std::string program, std::string usage, std::string summary)
     : program_(std::move(program)), usage_(std::move(usage)), summary_(std::move(summary)) {
   Add("log", "", "log level: trace|debug|info|warn|error|off (default: $MTC_LOG or info)");

@@ -11,6 +11,9 @@
 
 namespace mtc {
 
+// "a,b,,c" -> {a, b, c}: the comma lists of list-valued flags.
+std::vector<std::string> SplitList(const std::string& s);
+
 class Flags {
  public:
   // `program` is the executable name, `usage` one line such as

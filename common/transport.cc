@@ -12,13 +12,13 @@
 #include "common/version.h"
 
 namespace mtc::transport {
-namespace {
-
 int64_t NowUnixMs() {
   return std::chrono::duration_cast<std::chrono::milliseconds>(
              std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
+
+namespace {
 
 // Polls one socket for input; true when readable. Cancelled context or a
 // closed socket make zmq::poll throw ETERM/ENOTSOCK: reported as false with

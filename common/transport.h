@@ -48,6 +48,9 @@ inline constexpr int64_t kMaxFrameBytes = 64ll << 20;
 inline constexpr int64_t kMaxRequestBytes = 16ll << 20;
 inline constexpr size_t kMaxRequestFrames = 4;
 
+// Wall-clock time, ms since the Unix epoch (Envelope.sent_unix_ms, job times).
+int64_t NowUnixMs();
+
 // Serializes `msg` into an Envelope frame of the current protocol version.
 std::string Encode(const google::protobuf::Message& msg, uint64_t request_id = 0,
                    const std::string& sender_id = "", const std::string& session = "");

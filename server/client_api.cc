@@ -28,12 +28,6 @@ Server::ClientRoute Typed(StatusOr<Rep> (Server::*fn)(const Req&)) {
   };
 }
 
-int64_t NowMs() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-
 }  // namespace
 
 Server::ClientRoutes Server::MakeClientRoutes() {
@@ -54,7 +48,7 @@ StatusOr<mtc::v1::SubmitJobReply> Server::OnSubmitJob(const mtc::v1::SubmitJob& 
                        " (reads are served; retry when space is freed)");
   }
   MTC_RETURN_IF_ERROR(ValidateSubmit(submit));
-  auto job = store_->CreateJob(submit, NowMs());
+  auto job = store_->CreateJob(submit, transport::NowUnixMs());
   if (!job.ok()) {
     StoreFailed("a new job", job.status());
     return Unavailable("the job was not stored: " + store_error_);
@@ -89,7 +83,7 @@ StatusOr<mtc::v1::JobStatus> Server::OnCancelJob(const mtc::v1::CancelJob& q) {
     } else {
       job->set_state(mtc::v1::JOB_STATE_CANCELLED);
       job->set_reason("cancelled by the client");
-      job->set_finished_unix_ms(NowMs());
+      job->set_finished_unix_ms(transport::NowUnixMs());
       if (auto st = store_->UpdateJob(*job); !st.ok()) {
         pending_final_[job->job_id()] = *job;
         StoreFailed("the final state of " + job->job_id(), st);

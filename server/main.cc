@@ -16,16 +16,6 @@ namespace {
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
-// "a,b,,c" -> {a, b, c} (CLI11 replaces this with issue 15).
-std::vector<std::string> SplitList(const std::string& s) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  for (std::string item; std::getline(ss, item, ',');) {
-    if (!item.empty()) out.push_back(item);
-  }
-  return out;
-}
-
 std::string SelfDir() {
   std::error_code ec;
   auto p = std::filesystem::read_symlink("/proc/self/exe", ec);
@@ -101,7 +91,7 @@ int main(int argc, char** argv) {
                                                  : options.allowed_members) = *list;
   }
   options.init_store = flags.GetBool("init");
-  for (const auto& d : SplitList(flags.Get("policy-dir"))) {
+  for (const auto& d : mtc::SplitList(flags.Get("policy-dir"))) {
     options.policy_dirs.push_back(std::filesystem::absolute(d).string());
   }
   int64_t workers = flags.GetInt("local-workers");

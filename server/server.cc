@@ -71,12 +71,6 @@ bool RegularFileIn(const fs::path& dir, const fs::path& file) {
   return !rel.empty() && *rel.begin() != "..";
 }
 
-int64_t NowMs() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
-
 // The "all" row of TL's periodic episodes, if any.
 std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMetrics>& results) {
   std::vector<mtc::v1::EpisodeMetrics> tl;
@@ -432,7 +426,7 @@ void Server::Event(const std::string& job_id, const std::string& message,
                    std::optional<mtc::v1::JobEvent> base) {
   mtc::v1::JobEvent e = base.value_or(mtc::v1::JobEvent());
   e.set_job_id(job_id);
-  e.set_unix_ms(NowMs());
+  e.set_unix_ms(transport::NowUnixMs());
   e.set_message(message);
   if (e.state() == mtc::v1::JOB_STATE_UNSPECIFIED) {
     auto job = store_->GetJob(job_id);
@@ -473,7 +467,7 @@ bool Server::RetryStore() {
   if (store_error_.empty()) return true;
   if (Clock::now() < next_store_retry_) return false;
   next_store_retry_ = Clock::now() + 1s;
-  auto probe = store_->CheckWritable(NowMs());
+  auto probe = store_->CheckWritable(transport::NowUnixMs());
   if (!probe.ok()) {
     spdlog::warn("job store still not writable: {}", probe.message());
     return false;
@@ -1135,7 +1129,7 @@ void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
   if (!job.ok()) return;
   job->set_state(state);
   job->set_reason(reason);
-  job->set_finished_unix_ms(NowMs());
+  job->set_finished_unix_ms(transport::NowUnixMs());
   if (state == mtc::v1::JOB_STATE_SUCCEEDED) job->set_progress(1.0);
   if (auto st = store_->UpdateJob(*job); !st.ok()) {
     // Kept until the store takes writes: the job is not resumed meanwhile
@@ -1211,8 +1205,8 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
   run.started = Clock::now();
   // A resumed job keeps its wall-clock budget: time counts from its first
   // start (server downtime included), so restarts cannot stretch it.
-  if (job.started_unix_ms() > 0 && job.started_unix_ms() <= NowMs()) {
-    run.started -= std::chrono::milliseconds(NowMs() - job.started_unix_ms());
+  if (job.started_unix_ms() > 0 && job.started_unix_ms() <= transport::NowUnixMs()) {
+    run.started -= std::chrono::milliseconds(transport::NowUnixMs() - job.started_unix_ms());
   }
   std::error_code ec;
   fs::create_directories(ArtifactDir(job.job_id()), ec);
@@ -1335,10 +1329,10 @@ void Server::Schedule() {
       auto st = StartJob(job);
       bool resumed = job.started_unix_ms() != 0;
       job.set_state(st.ok() ? mtc::v1::JOB_STATE_RUNNING : mtc::v1::JOB_STATE_FAILED);
-      if (!resumed) job.set_started_unix_ms(NowMs());
+      if (!resumed) job.set_started_unix_ms(transport::NowUnixMs());
       if (!st.ok()) {
         job.set_reason(st.message());
-        job.set_finished_unix_ms(NowMs());
+        job.set_finished_unix_ms(transport::NowUnixMs());
       }
       if (auto w = store_->UpdateJob(job); !w.ok()) {
         if (!st.ok()) pending_final_[job.job_id()] = job;

@@ -151,14 +151,7 @@ int Rollout(int argc, char** argv) {
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
-std::vector<std::string> SplitList(const std::string& s) {
-  std::vector<std::string> out;
-  std::stringstream ss(s);
-  for (std::string item; std::getline(ss, item, ',');) {
-    if (!item.empty()) out.push_back(item);
-  }
-  return out;
-}
+using mtc::SplitList;
 
 // Every value of a repeatable flag (--name V, --name=V; comma lists too).
 std::vector<std::string> AllValues(int argc, char** argv, const std::string& name) {

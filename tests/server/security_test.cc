@@ -45,6 +45,7 @@
 #include "server/catalog_resolver.h"
 #include "server/job_store.h"
 #include "server/server.h"
+#include "tests/server/catalog_fixture.h"
 
 namespace {
 
@@ -54,38 +55,7 @@ using mtc::v1::ErrorCode;
 
 // ------------------------------------------------------------------ helpers
 
-// Writes a catalog of three scenarios: two test (one intersection, one
-// roundabout) and one train (as tests/server/server_test.cc).
-void WriteCatalog(const fs::path& dir) {
-  mtc::v1::ScenarioCatalog catalog;
-  struct S {
-    const char* id;
-    mtc::v1::Split split;
-    mtc::v1::TopologyCategory cat;
-  } list[] = {{"i1-1000", mtc::v1::SPLIT_TEST, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION},
-              {"r1-1000", mtc::v1::SPLIT_TEST, mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT},
-              {"t1-1000", mtc::v1::SPLIT_TRAIN, mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION}};
-  for (const auto& s : list) {
-    auto* sc = catalog.add_scenarios();
-    sc->set_id(s.id);
-    sc->set_split(s.split);
-    sc->mutable_stats()->set_category(s.cat);
-    sc->set_demand_veh_h(1000);
-    sc->set_dir(std::string("scenarios/") + s.id);
-    sc->set_topology_id(std::string(s.id).substr(0, 2));
-    sc->set_net_path("net.net.xml");
-    sc->set_route_path("routes.rou.xml");
-    ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "net.net.xml").string(), "<net/>").ok());
-    ASSERT_TRUE(
-        mtc::WriteFileAtomic((dir / sc->dir() / "routes.rou.xml").string(), "<routes/>").ok());
-    std::string json;
-    ASSERT_TRUE(google::protobuf::util::MessageToJsonString(*sc, &json).ok());
-    ASSERT_TRUE(mtc::WriteFileAtomic((dir / sc->dir() / "scenario.json").string(), json).ok());
-  }
-  std::string json;
-  ASSERT_TRUE(google::protobuf::util::MessageToJsonString(catalog, &json).ok());
-  ASSERT_TRUE(mtc::WriteFileAtomic((dir / "catalog.json").string(), json).ok());
-}
+using mtc::server::test_support::WriteCatalog;
 
 std::string PolicyBytes(uint64_t version) {
   mtc::v1::PolicyWeights w;
