@@ -26,7 +26,7 @@ enable_testing()
 add_subdirectory(proto)
 add_subdirectory(common)
 # Modules are added when present so that each can land on its own.
-foreach(module nn learner worker scenarios server client)
+foreach(module cluster report nn learner worker scenarios server client)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

@@ -14,7 +14,7 @@
 #include <sstream>
 #include <thread>
 
-#include "common/eval_report.h"
+#include "report/eval_report.h"
 #include "common/file_util.h"
 #include "common/flags.h"
 #include "common/security.h"
@@ -242,6 +242,9 @@ int Submit(int argc, char** argv) {
     f.Add("eval-split", "test", "periodic evaluation: scenario split");
     f.Add("eval-ids", "", "periodic evaluation: comma list of scenario ids (overrides split)");
     f.Add("eval-demands", "", "periodic evaluation: comma list of demand levels, veh/h");
+    f.Add("init-from", "",
+          "fine-tune: start from the newest checkpoint of an earlier train job, job:<id> "
+          "(its networks and SAC settings; same observation)");
   } else {
     f.Add("methods", "notl,tl",
           "comma list: notl, tl, full-throttle, random, job:<id>[:best], or a policy file");
@@ -305,6 +308,7 @@ int Submit(int argc, char** argv) {
     set_u64("max-updates", [&](uint64_t v) { t->set_max_updates(v); });
     set_u64("max-env-steps", [&](uint64_t v) { t->set_max_env_steps(v); });
     if (f.IsSet("max-wall-s") || spec_json.empty()) t->set_max_wall_s(f.GetDouble("max-wall-s"));
+    if (f.IsSet("init-from")) t->set_init_from(f.Get("init-from"));
     set_u64("workers", [&](uint64_t v) { t->set_workers(static_cast<uint32_t>(v)); });
     set_u64("seed", [&](uint64_t v) { t->set_seed(v); });
     set_u64("checkpoint-every",

@@ -7,7 +7,7 @@ target_link_libraries(mtc_learner PUBLIC mtc_nn mtc_proto mtc_common Eigen3::Eig
   PRIVATE mtc_warnings)
 
 add_executable(mtc-learner main.cc serve.cc)
-target_link_libraries(mtc-learner PRIVATE mtc_learner mtc_warnings)
+target_link_libraries(mtc-learner PRIVATE mtc_learner mtc_cluster mtc_warnings)
 
 if(MTC_BUILD_BENCHMARKS AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)

@@ -11,7 +11,7 @@
 #include <thread>
 
 #include "common/flags.h"
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
 #include "learner/learner_service.h"
 
 namespace mtc::learner {

@@ -1,7 +1,8 @@
 # mtc_server: job store (SQLite), scheduler, supervisor; mtc-server.
-add_library(mtc_server STATIC job_store.cc supervisor.cc server.cc client_api.cc eval_plan.cc catalog_resolver.cc)
+add_library(mtc_server STATIC job_store.cc supervisor.cc members.cc artifacts.cc server.cc
+  client_api.cc eval_plan.cc catalog_resolver.cc)
 target_link_libraries(mtc_server
-  PUBLIC mtc_common mtc_scenarios SQLite::SQLite3
+  PUBLIC mtc_common mtc_report mtc_scenarios SQLite::SQLite3
   PRIVATE mtc_warnings)
 
 add_executable(mtc-server main.cc)

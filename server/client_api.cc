@@ -5,7 +5,7 @@
 // Server::HandleClient. Same thread rules as the rest of Server.
 #include <algorithm>
 
-#include "common/eval_report.h"
+#include "report/eval_report.h"
 #include "common/file_util.h"
 #include "server/server.h"
 
@@ -78,7 +78,7 @@ StatusOr<mtc::v1::JobStatus> Server::OnCancelJob(const mtc::v1::CancelJob& q) {
   auto job = store_->GetJob(q.job_id());
   if (!job.ok()) return job.status();
   if (job->state() == mtc::v1::JOB_STATE_QUEUED || job->state() == mtc::v1::JOB_STATE_RUNNING) {
-    if (run_ && run_->job_id == q.job_id()) {
+    if (Running(q.job_id())) {
       FinishJob(mtc::v1::JOB_STATE_CANCELLED, "cancelled by the client");
     } else {
       job->set_state(mtc::v1::JOB_STATE_CANCELLED);
@@ -125,7 +125,7 @@ StatusOr<mtc::v1::DownloadArtifactReply> Server::OnDownloadArtifact(
     const mtc::v1::DownloadArtifact& q) {
   auto job = store_->GetJob(q.job_id());
   if (!job.ok()) return job.status();
-  auto path = ArtifactPath(q.job_id(), q.name());
+  auto path = artifacts_.Path(q.job_id(), q.name());
   if (!path) {
     return NotFound("job " + q.job_id() + " has no artifact '" + q.name() +
                     "' (known: policy, best, checkpoint, report)");

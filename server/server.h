@@ -4,6 +4,12 @@
 // them (one job at a time, oldest first), reassigns the work of members that
 // die and aggregates evaluation results into the paper's tables.
 //
+// The parts: `Server` keeps the sockets, the loop, dispatch and the two run
+// types (TrainRun, EvalRun); client_api.cc has one handler per client
+// request; Members (server/members.h) is the registry and its identity
+// rules; Artifacts (server/artifacts.h) names every file the server reads or
+// serves; eval_plan.h plans evaluation tasks; JobStore persists.
+//
 // Threading: everything runs on the thread that calls Run()/RunOnce(); the
 // sockets, store and scheduler state are owned by it.
 #pragma once
@@ -24,8 +30,10 @@
 #include "mtc/v1/cluster.pb.h"
 #include "mtc/v1/jobs.pb.h"
 #include "mtc/v1/scenario.pb.h"
+#include "server/artifacts.h"
 #include "server/eval_plan.h"
 #include "server/job_store.h"
+#include "server/members.h"
 #include "server/supervisor.h"
 
 namespace mtc::server {
@@ -58,9 +66,6 @@ struct ServerOptions {
   // instead of refusing to start.
   bool init_store = false;
 };
-
-// Policy files larger than this are refused (a [256, 256] policy is 0.36 MB).
-inline constexpr uint64_t kMaxPolicyFileBytes = 64ull << 20;
 
 class Server {
  public:
@@ -101,27 +106,25 @@ class Server {
   size_t live_members() const { return members_.size(); }
   // Member reports refused as stale: from a member declared dead (unknown),
   // or for an assignment that is no longer the member's current one.
-  uint64_t stale_reports() const { return stale_reports_; }
+  uint64_t stale_reports() const { return members_.stale_reports(); }
   // Cluster messages refused because the sender is not who it says it is
   // (no or a wrong session token, a live member id registered again) or
   // names work that is not its own; per member id named, and in all.
-  uint64_t refused_messages() const { return refused_total_; }
+  uint64_t refused_messages() const { return members_.refused_total(); }
   uint64_t refused_messages(const std::string& member_id) const {
-    auto it = refused_by_member_.find(member_id);
-    return it == refused_by_member_.end() ? 0 : it->second;
+    return members_.refused(member_id);
   }
-  const std::string& incarnation() const { return incarnation_; }
+  const std::string& incarnation() const { return members_.incarnation(); }
   // For tests and fuzz targets (what only the member itself is told): the
   // session token of a registered member and its current assignment id;
   // empty when none.
   std::string SessionOf(const std::string& member_id) const {
-    auto it = members_.find(member_id);
-    return it == members_.end() ? "" : it->second.session;
+    const Member* m = members_.Find(member_id);
+    return m ? m->session : "";
   }
   std::string AssignmentOf(const std::string& member_id) const {
-    auto it = members_.find(member_id);
-    return it == members_.end() || !it->second.assignment ? ""
-                                                          : it->second.assignment->assignment_id();
+    const Member* m = members_.Find(member_id);
+    return m && m->assignment ? m->assignment->assignment_id() : "";
   }
   // Why the job store cannot be written (disk full, I/O error), empty when
   // it can. While set the server schedules nothing, refuses submissions
@@ -131,18 +134,6 @@ class Server {
   const std::string& store_error() const { return store_error_; }
 
  private:
-  struct Member {
-    std::string id;
-    std::string session;  // the token RegisterReply gave it
-    mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_UNSPECIFIED;
-    std::chrono::steady_clock::time_point last_seen;
-    std::optional<mtc::v1::Assignment> assignment;
-    uint64_t env_steps = 0;    // reported by a training worker for its assignment
-    uint64_t episodes = 0;     // episodes finished in that assignment
-    uint64_t transitions = 0;  // transitions the worker reported produced in it
-    std::chrono::steady_clock::time_point assigned_at;     // when assignment_id last changed
-    std::chrono::steady_clock::time_point last_heartbeat;  // last Heartbeat handled
-  };
   struct EvalTaskState {
     mtc::v1::EvalTask task;
     std::string member;  // running on, empty when pending
@@ -150,10 +141,13 @@ class Server {
     bool done = false;
     std::string label;  // the method as the results name it
   };
-  struct RunState {
+  // The running job, at most one: a train run or an eval run.
+  struct JobRun {
     std::string job_id;
-    bool is_train = false;
-    // train
+    std::chrono::steady_clock::time_point started;  // first start (resumes count from it)
+    uint64_t stale_events = 0;  // "refused stale" events of this job (bounded)
+  };
+  struct TrainRun : JobRun {
     std::vector<ResolvedScenario> scenarios;
     std::string learner;  // member id, empty when none
     bool learner_ready = false;
@@ -165,9 +159,8 @@ class Server {
     uint32_t worker_failures = 0;
     uint64_t updates = 0, env_steps_done = 0;  // env steps of finished assignments
     double updates_per_s = 0;
-    std::chrono::steady_clock::time_point started;
     uint64_t worker_seq = 0;
-    // periodic evaluation of a train job (TrainSpec.eval_every_updates)
+    // Periodic evaluation (TrainSpec.eval_every_updates).
     std::vector<ResolvedScenario> eval_scenarios;
     std::string newest_snapshot;  // newest policy snapshot the learner reported
     uint64_t newest_snapshot_updates = 0;
@@ -175,22 +168,26 @@ class Server {
     uint64_t periodic_updates = 0;        // the snapshot they evaluate
     std::string periodic_policy;
     uint64_t evaluated_updates = 0;  // newest snapshot evaluated
-    bool has_best = false;
-    bool final_eval = false;  // training over: evaluating the final policy
-    double best_throughput = 0, best_wait = 0;
-    // Safe model selection (SnapshotTier in server.cc): against TL on the
+    bool final_eval = false;         // training over: evaluating the final policy
+    // Safe model selection (server/model_selection.h): against TL on the
     // same evaluation set (TL runs once per job, with the first periodic
     // evaluation), tier 2 beats TL on collisions, wait and throughput, tier 1
     // is as safe as TL; the best is of the highest tier, then the highest
     // throughput; in tier 0 the fewest collisions.
+    bool has_best = false;
     int best_tier = -1;
-    double best_collisions = 0;
+    double best_throughput = 0, best_wait = 0, best_collisions = 0;
     bool tl_reference_started = false;
-    uint64_t stale_events = 0;  // "refused stale" events of this job (bounded)
-    // eval
-    std::vector<EvalTaskState> tasks;
-    std::map<std::string, ResolvedScenario> scenario_by_id;
   };
+  struct EvalRun : JobRun {
+    std::vector<EvalTaskState> tasks;
+  };
+  // The running job's common part, or nullptr.
+  JobRun* running() { return train_ ? static_cast<JobRun*>(&*train_) : eval_ ? &*eval_ : nullptr; }
+  const JobRun* running() const {
+    return train_ ? static_cast<const JobRun*>(&*train_) : eval_ ? &*eval_ : nullptr;
+  }
+  bool Running(const std::string& job_id) const { return running() && running()->job_id == job_id; }
 
   void HandleClient(const transport::Request& req);
   // Client API (server/client_api.cc): one handler per request type.
@@ -213,6 +210,8 @@ class Server {
   void ExpireMembers();
   void Schedule();
   Status StartJob(mtc::v1::JobStatus& job);
+  Status StartTrain(const mtc::v1::JobStatus& job, JobRun base);
+  Status StartEval(const mtc::v1::JobStatus& job, JobRun base);
   void ScheduleTrain();
   void ScheduleEval();
   void FinishJob(mtc::v1::JobState state, const std::string& reason);
@@ -221,13 +220,7 @@ class Server {
   void Event(const std::string& job_id, const std::string& message,
              std::optional<mtc::v1::JobEvent> base = std::nullopt);
   uint64_t JobEnvSteps() const;
-  std::string ArtifactDir(const std::string& job_id) const;
-  // The stored artifact path; for "checkpoint", the newest checkpoint on
-  // disk when the stored one was rotated away.
-  std::optional<std::string> ArtifactPath(const std::string& job_id, const std::string& name) const;
-  std::string NewAssignmentId();
   Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
-  StatusOr<std::string> ResolvePolicy(const std::string& method) const;
   void CompleteEval();
   // Periodic evaluation: starts one on the newest snapshot when none is in
   // flight, gives its tasks (one at a time, on one worker) and, when done,
@@ -259,11 +252,6 @@ class Server {
   // Answers `req` with `st`, counts it against `member_id`, logs it.
   void Refuse(const transport::Request& req, const std::string& member_id, const Status& st,
               mtc::v1::ErrorCode code = mtc::v1::ERROR_CODE_UNSPECIFIED);
-  // The server's own path of an artifact a learner reports it wrote (field
-  // `field` of LearnerProgress): `reported` must be exactly that path under
-  // the job's artifact directory and a regular file.
-  StatusOr<std::string> LearnerArtifact(const std::string& job_id, const std::string& field,
-                                        const std::string& reported) const;
 
   // A store write failed: enter (or stay in) the degraded mode above.
   void StoreFailed(const std::string& what, const Status& st);
@@ -282,13 +270,10 @@ class Server {
   std::string client_endpoint_, cluster_endpoint_;
   std::unique_ptr<JobStore> store_;
   Supervisor supervisor_;
-  std::map<std::string, Member> members_;
-  std::optional<RunState> run_;
-  uint64_t assignment_seq_ = 0;
-  uint64_t stale_reports_ = 0;
-  uint64_t refused_total_ = 0;
-  std::map<std::string, uint64_t> refused_by_member_;  // bounded (see Refuse)
-  std::string incarnation_;  // random per Server object, in every assignment
+  Members members_;      // identity, sessions, assignments, liveness
+  Artifacts artifacts_;  // artifacts/<job>/ and policy references
+  std::optional<TrainRun> train_;
+  std::optional<EvalRun> eval_;
   int home_lock_fd_ = -1;    // flock on MTC_HOME/server.lock, held for life
   std::string store_error_;
   std::deque<mtc::v1::JobEvent> pending_events_;              // not yet stored, in order

@@ -12,7 +12,7 @@
 #include <thread>
 
 #include "common/flags.h"
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
 #include "nn/policy.h"
 #include "worker/actions.h"
 #include "worker/rollout.h"

@@ -1,5 +1,5 @@
 // `mtc-worker serve`: a pool member of mtc-server. Registers on the cluster
-// API (common/member_agent.h), then runs each assignment it gets:
+// API (cluster/member_agent.h), then runs each assignment it gets:
 //  - TrainWork: the training loop (worker/train_loop.h) against the learner
 //    endpoints of the assignment, WorkerProgress reported every second and
 //    after every episode, until the server withdraws the assignment;

@@ -38,7 +38,7 @@
 
 #include "common/file_util.h"
 #include "common/flags.h"
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
 #include "common/transport.h"
 #include "mtc/v1/cluster.pb.h"
 #include "mtc/v1/jobs.pb.h"

@@ -2,6 +2,6 @@
 # and the real executables (mtc-server, mtc keygen, mtc) as processes.
 mtc_add_gtest(test_auth
   SOURCES auth_test.cc
-  LIBS mtc_server mtc_learner mtc_common
+  LIBS mtc_server mtc_learner mtc_cluster mtc_common
   TIMEOUT 120)
 add_dependencies(test_auth mtc mtc-server)

@@ -16,7 +16,7 @@
 #include <thread>
 
 #include "common/file_util.h"
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
 #include "common/security.h"
 #include "common/transport.h"
 #include "learner/learner_service.h"

@@ -39,7 +39,7 @@
 #include <vector>
 
 #include "common/file_util.h"
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
 #include "common/transport.h"
 #include "mtc/v1/policy.pb.h"
 #include "server/catalog_resolver.h"

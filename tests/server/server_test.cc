@@ -14,8 +14,10 @@
 #include <memory>
 #include <thread>
 
+#include "common/crc32.h"
 #include "common/file_util.h"
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
+#include "mtc/v1/learner.pb.h"
 #include "common/transport.h"
 #include "server/catalog_resolver.h"
 #include "tests/server/catalog_fixture.h"
@@ -606,3 +608,123 @@ TEST_F(ServerTest, UnknownRequestsGetErrors) {
 }
 
 }  // namespace
+
+// Fine-tuning (TrainSpec.init_from): the new job's learner resumes from a
+// copy of the earlier job's newest checkpoint in the new job's own
+// directory; the earlier job's files are left as they were.
+class FineTuneTest : public ServerTest {
+ protected:
+  // A checkpoint as the real learner writes it (CRC-32 with checksum 0).
+  static std::string Checkpoint(uint64_t updates, uint32_t obs_dim = 60) {
+    mtc::v1::Checkpoint cp;
+    cp.mutable_config()->set_obs_dim(obs_dim);
+    cp.mutable_config()->set_act_dim(1);
+    cp.mutable_config()->add_hidden(256);
+    cp.mutable_config()->add_hidden(256);
+    cp.mutable_config()->set_batch_size(256);
+    cp.set_updates(updates);
+    cp.add_actor(0.5f);
+    cp.set_checksum(0);
+    std::string bytes = cp.SerializeAsString();
+    cp.set_checksum(mtc::Crc32(bytes.data(), bytes.size()));
+    return cp.SerializeAsString();
+  }
+  // A finished train job of the fake learner, with `ckpt` as its checkpoint.
+  std::string FinishedTrainJob(const std::string& ckpt) {
+    mtc::v1::SubmitJob s;
+    s.mutable_train()->set_max_updates(10);
+    s.mutable_train()->add_penetrations(1.0);
+    std::string id = Submit(s);
+    EXPECT_EQ(WaitDone(id).state(), mtc::v1::JOB_STATE_SUCCEEDED);
+    const fs::path file = root_ / "home" / "artifacts" / id / "checkpoints" / "ckpt-000000000777.pb";
+    EXPECT_TRUE(mtc::WriteFileAtomic(file.string(), ckpt).ok());
+    return id;
+  }
+  static mtc::v1::SubmitJob FineTune(const std::string& from) {
+    mtc::v1::SubmitJob s;
+    s.mutable_train()->set_max_updates(10);
+    s.mutable_train()->add_penetrations(1.0);
+    s.mutable_train()->set_init_from(from);
+    return s;
+  }
+  std::string EventsText(const std::string& id) {
+    mtc::v1::WatchJob q;
+    q.set_job_id(id);
+    mtc::v1::WatchJobReply wr;
+    EXPECT_TRUE(client_->Call(q, &wr, 2000ms).ok());
+    std::string out;
+    for (const auto& e : wr.events()) out += e.message() + "\n";
+    return out;
+  }
+};
+
+TEST_F(FineTuneTest, StartsFromTheEarlierJobsNewestCheckpoint) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  const std::string ckpt = Checkpoint(777);
+  const std::string first = FinishedTrainJob(ckpt);
+  std::string id = Submit(FineTune("job:" + first));
+  ASSERT_FALSE(id.empty());
+  auto st = WaitDone(id);
+  ASSERT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+  const fs::path copy = root_ / "home" / "artifacts" / id / "checkpoints" / "ckpt-000000000777.pb";
+  auto data = mtc::ReadFile(copy.string());
+  ASSERT_TRUE(data.ok()) << data.status().ToString();
+  EXPECT_EQ(*data, ckpt);
+  const std::string events = EventsText(id);
+  EXPECT_NE(events.find("fine-tune: starts from job:" + first + " at update 777"), std::string::npos)
+      << events;
+  EXPECT_NE(events.find("(resuming from " + copy.string() + ")"), std::string::npos) << events;
+  // The earlier job's checkpoint is untouched.
+  auto original = mtc::ReadFile(
+      (root_ / "home" / "artifacts" / first / "checkpoints" / "ckpt-000000000777.pb").string());
+  ASSERT_TRUE(original.ok());
+  EXPECT_EQ(*original, ckpt);
+}
+
+TEST_F(FineTuneTest, IncompatibleOrMissingSourcesAreRefusedNamingTheFields) {
+  AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  const std::string first = FinishedTrainJob(Checkpoint(777));
+  auto eval = EvalJob(1);
+  const std::string eval_id = Submit(eval);
+  WaitDone(eval_id);
+  std::vector<std::pair<mtc::v1::SubmitJob, std::vector<std::string>>> bad;
+  bad.push_back({FineTune("job:nope"), {"init_from job:nope", "no job 'nope'"}});
+  bad.push_back({FineTune("/etc/passwd"), {"init_from '/etc/passwd'", "job:<id>"}});
+  bad.push_back({FineTune("job:" + eval_id), {"is an evaluation"}});
+  bad.push_back({FineTune("job:" + first), {"init_from job:" + first, "88", "env.observation 'conflict'"}});
+  bad.back().first.mutable_train()->mutable_env()->set_observation("conflict");
+  bad.push_back({FineTune("job:" + first), {"sac.batch_size 128", "256"}});
+  bad.back().first.mutable_train()->mutable_sac()->set_batch_size(128);
+  bad.push_back({FineTune("job:" + first), {"sac.hidden [64,64]", "[256,256]"}});
+  bad.back().first.mutable_train()->mutable_sac()->add_hidden(64);
+  bad.back().first.mutable_train()->mutable_sac()->add_hidden(64);
+  for (const auto& [spec, want] : bad) {
+    mtc::v1::SubmitJobReply reply;
+    auto st = client_->Call(spec, &reply, 2000ms);
+    EXPECT_FALSE(st.ok()) << spec.train().init_from();
+    for (const auto& w : want) EXPECT_NE(st.message().find(w), std::string::npos) << st.ToString();
+  }
+  // Equal settings are accepted.
+  auto same = FineTune("job:" + first);
+  same.mutable_train()->mutable_sac()->set_batch_size(256);
+  same.mutable_train()->mutable_sac()->add_hidden(256);
+  same.mutable_train()->mutable_sac()->add_hidden(256);
+  mtc::v1::SubmitJobReply reply;
+  auto ok = client_->Call(same, &reply, 2000ms);
+  EXPECT_TRUE(ok.ok()) << ok.ToString();
+  WaitDone(reply.job_id());
+  // A corrupt checkpoint is refused; the file is left as it is.
+  const fs::path file =
+      root_ / "home" / "artifacts" / first / "checkpoints" / "ckpt-000000000777.pb";
+  mtc::v1::Checkpoint altered;
+  ASSERT_TRUE(altered.ParseFromString(Checkpoint(777)));
+  altered.set_updates(778);  // content changed, checksum kept: a corrupt file
+  const std::string broken = altered.SerializeAsString();
+  ASSERT_TRUE(mtc::WriteFileAtomic(file.string(), broken).ok());
+  auto st = client_->Call(FineTune("job:" + first), &reply, 2000ms);
+  EXPECT_EQ(st.code(), mtc::StatusCode::kDataLoss) << st.ToString();
+  EXPECT_NE(st.message().find("checksum"), std::string::npos) << st.ToString();
+  EXPECT_EQ(*mtc::ReadFile(file.string()), broken);
+}

@@ -1,4 +1,4 @@
-#include "common/member_agent.h"
+#include "cluster/member_agent.h"
 
 #include <spdlog/spdlog.h>
 #include <unistd.h>

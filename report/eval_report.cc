@@ -1,4 +1,4 @@
-#include "common/eval_report.h"
+#include "report/eval_report.h"
 
 #include <algorithm>
 #include <cstdint>

@@ -1,0 +1,244 @@
+#include "server/artifacts.h"
+
+#include <cctype>
+#include <cstring>
+
+#include "common/crc32.h"
+#include "common/file_util.h"
+#include "server/eval_plan.h"
+#include "server/members.h"
+
+namespace mtc::server {
+
+namespace fs = std::filesystem;
+
+bool RegularFileIn(const fs::path& dir, const fs::path& file) {
+  std::error_code ec;
+  if (!fs::is_regular_file(fs::symlink_status(file, ec))) return false;
+  const fs::path base = fs::canonical(dir, ec);
+  if (ec) return false;
+  const fs::path parent = fs::canonical(file.parent_path(), ec);
+  if (ec) return false;
+  const fs::path rel = parent.lexically_relative(base);
+  return !rel.empty() && *rel.begin() != "..";
+}
+
+namespace {
+
+// What a policy file records of its training; empty fields for older files
+// or an unreadable one (the worker reports those). Only a regular file of a
+// policy's size is read.
+mtc::v1::PolicyWeights PolicyRecord(const std::string& path) {
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec) || fs::file_size(path, ec) > kMaxPolicyFileBytes || ec) {
+    return mtc::v1::PolicyWeights();
+  }
+  auto data = ReadFile(path);
+  mtc::v1::PolicyWeights w;
+  if (!data.ok() || !w.ParseFromString(*data)) return mtc::v1::PolicyWeights();
+  mtc::v1::PolicyWeights record;
+  record.set_rules(w.rules());
+  record.set_observation(w.observation());
+  record.set_obs_dim(w.obs_dim());
+  return record;
+}
+
+// ckpt-<digits>.pb, policy-<digits>.pb.
+bool Numbered(const std::string& f, const char* prefix) {
+  const size_t n = std::strlen(prefix);
+  if (f.size() <= n + 3 || f.compare(0, n, prefix) != 0 || f.compare(f.size() - 3, 3, ".pb") != 0)
+    return false;
+  for (size_t i = n; i + 3 < f.size(); ++i) {
+    if (!std::isdigit(static_cast<unsigned char>(f[i]))) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+Artifacts::Artifacts(std::string home, std::vector<std::string> policy_dirs)
+    : home_(std::move(home)), policy_dirs_(std::move(policy_dirs)) {
+  if (policy_dirs_.empty()) policy_dirs_.push_back((fs::path(home_) / "policies").string());
+}
+
+std::string Artifacts::Dir(const std::string& job_id) const {
+  return (fs::path(home_) / "artifacts" / job_id).string();
+}
+
+std::optional<std::string> Artifacts::Path(const std::string& job_id,
+                                           const std::string& name) const {
+  auto path = store_ ? store_->GetArtifact(job_id, name) : std::nullopt;
+  const fs::path own = Dir(job_id);
+  if (path && RegularFileIn(own, *path)) return path;
+  if (name != "checkpoint") return std::nullopt;
+  // The learner keeps its newest few checkpoints and deletes older ones, so
+  // the one it last reported may be gone: the newest one on disk replaces it
+  // (names sort by update count).
+  std::string newest;
+  std::error_code ec;
+  const fs::path dir = path ? fs::path(*path).parent_path() : own / "checkpoints";
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string f = e.path().filename().string();
+    if (Numbered(f, "ckpt-") && e.path().string() > newest && RegularFileIn(own, e.path())) {
+      newest = e.path().string();
+    }
+  }
+  if (newest.empty()) return std::nullopt;
+  return newest;
+}
+
+StatusOr<std::string> Artifacts::LearnerReported(const std::string& job_id,
+                                                 const std::string& field,
+                                                 const std::string& reported) const {
+  const fs::path dir = Dir(job_id);
+  const fs::path name = fs::path(reported).filename();
+  const std::string f = name.string();
+  fs::path want;
+  if (field == "checkpoint_path" && Numbered(f, "ckpt-")) want = dir / "checkpoints" / name;
+  if (field == "snapshot_path" && Numbered(f, "policy-")) want = dir / "snapshots" / name;
+  if (field == "policy_path" && f == "policy.pb") want = dir / "policy.pb";
+  if (want.empty() || fs::path(reported).lexically_normal() != want.lexically_normal()) {
+    return InvalidArgument("LearnerProgress." + field + " '" + Printable(reported) +
+                           "' is not where the server keeps that artifact of " + job_id + " (" +
+                           (want.empty() ? (dir / "...").string() : want.string()) + ")");
+  }
+  if (!RegularFileIn(dir, want)) {
+    return InvalidArgument("LearnerProgress." + field + ": " + want.string() +
+                           " is not a regular file in the job's artifact directory");
+  }
+  return want.string();
+}
+
+std::optional<std::string> Artifacts::FinalPolicy(const std::string& job_id) const {
+  const std::string policy = (fs::path(Dir(job_id)) / "policy.pb").string();
+  if (!RegularFileIn(Dir(job_id), policy)) return std::nullopt;
+  return policy;
+}
+
+StatusOr<std::string> Artifacts::KeepBest(const std::string& job_id,
+                                          const std::string& snapshot) const {
+  const std::string best = (fs::path(Dir(job_id)) / "best_policy.pb").string();
+  if (!RegularFileIn(Dir(job_id), snapshot)) {
+    return InvalidArgument("cannot write the best policy " + best + ": " + snapshot +
+                           " is not a regular file in the job's artifact directory");
+  }
+  auto data = ReadFile(snapshot);
+  Status st = data.ok() ? WriteFileAtomic(best, *data) : data.status();
+  if (!st.ok()) return Unavailable("cannot write the best policy " + best + ": " + st.message());
+  return best;
+}
+
+StatusOr<ResolvedPolicy> Artifacts::ResolvePolicy(const std::string& method) const {
+  if (IsBaseline(method)) return ResolvedPolicy{};
+  if (method.rfind("job:", 0) == 0) {
+    std::string ref = method.substr(4);
+    const auto colon = ref.find(':');
+    std::string job_id = ref.substr(0, colon);
+    std::string which = colon == std::string::npos ? "" : ref.substr(colon + 1);
+    if (!which.empty() && which != "best") {
+      return InvalidArgument("policy " + Printable(method) + ": unknown suffix '" +
+                             Printable(which) +
+                             "' (use job:<id> for the final policy or job:<id>:best)");
+    }
+    if (!store_ || !store_->GetJob(job_id).ok()) {
+      return NotFound("policy " + Printable(method) + ": no job '" + Printable(job_id) + "'");
+    }
+    auto path = Path(job_id, which.empty() ? "policy" : "best");
+    if (!path) {
+      return NotFound("policy " + Printable(method) + ": job " + job_id +
+                      (which.empty() ? " has no policy yet"
+                                     : " has no best policy (it needs eval_every_updates and a "
+                                       "finished periodic evaluation)"));
+    }
+    return ResolvedPolicy{*path, PolicyRecord(*path)};
+  }
+  // A file: only inside an allowed policy directory (symlinks resolved), a
+  // regular file of a policy's size. Nothing else on the server's disk is
+  // opened, and a refusal does not tell whether such a file exists.
+  std::error_code ec;
+  const fs::path file = fs::weakly_canonical(fs::absolute(method, ec), ec);
+  bool inside = false;
+  std::string allowed;
+  for (const auto& d : policy_dirs_) {
+    allowed += (allowed.empty() ? "" : ", ") + d;
+    std::error_code dec;
+    const fs::path dir = fs::canonical(d, dec);
+    if (dec) continue;
+    auto rel = file.lexically_relative(dir);
+    if (!rel.empty() && *rel.begin() != ".." && rel != ".") inside = true;
+  }
+  if (!inside) {
+    return InvalidArgument("policy '" + Printable(method) +
+                           "' is neither a baseline (notl, tl, random, full-throttle), a job "
+                           "reference (job:<id>) nor a file in an allowed policy directory (" +
+                           allowed + "; mtc-server --policy-dir)");
+  }
+  if (!fs::is_regular_file(file, ec)) {
+    return NotFound("policy '" + Printable(method) + "': no such regular file in " + allowed);
+  }
+  const auto size = fs::file_size(file, ec);
+  if (ec || size > kMaxPolicyFileBytes) {
+    return InvalidArgument("policy '" + Printable(method) + "' is " + std::to_string(size) +
+                           " bytes, more than the " + std::to_string(kMaxPolicyFileBytes) +
+                           " a policy file may have");
+  }
+  return ResolvedPolicy{file.string(), PolicyRecord(file.string())};
+}
+
+StatusOr<mtc::v1::Checkpoint> Artifacts::InitCheckpoint(const std::string& ref,
+                                                        std::string* path) const {
+  if (ref.rfind("job:", 0) != 0 || ref.size() == 4 || ref.find(':', 4) != std::string::npos) {
+    return InvalidArgument("init_from '" + Printable(ref) +
+                           "': a fine-tune starts from an earlier train job, named job:<id>");
+  }
+  const std::string job_id = ref.substr(4);
+  auto job = store_ ? store_->GetJob(job_id) : StatusOr<mtc::v1::JobStatus>(NotFound(""));
+  if (!job.ok()) return NotFound("init_from " + Printable(ref) + ": no job '" + Printable(job_id) + "'");
+  if (job->kind() != "train") {
+    return InvalidArgument("init_from " + Printable(ref) + ": job " + job_id +
+                           " is an evaluation, not a train job");
+  }
+  auto file = Path(job_id, "checkpoint");
+  if (!file) return NotFound("init_from " + Printable(ref) + ": job " + job_id + " has no checkpoint");
+  std::error_code ec;
+  const auto size = fs::file_size(*file, ec);
+  if (ec || size > kMaxCheckpointBytes) {
+    return InvalidArgument("init_from " + Printable(ref) + ": " + *file + " is " +
+                           std::to_string(size) + " bytes, more than a checkpoint may have (" +
+                           std::to_string(kMaxCheckpointBytes) + ")");
+  }
+  auto bytes = ReadFile(*file);
+  if (!bytes.ok()) return bytes.status();
+  mtc::v1::Checkpoint cp;
+  if (bytes->empty() || !cp.ParseFromString(*bytes)) {
+    return DataLoss("init_from " + Printable(ref) + ": " + *file +
+                    " is not a serialized mtc.v1.Checkpoint");
+  }
+  const uint32_t stored = cp.checksum();
+  cp.set_checksum(0);
+  std::string again;
+  cp.SerializeToString(&again);
+  if (Crc32(again.data(), again.size()) != stored) {
+    return DataLoss("init_from " + Printable(ref) + ": " + *file +
+                    " fails its checksum (truncated or corrupt)");
+  }
+  cp.set_checksum(stored);
+  if (path) *path = *file;
+  return cp;
+}
+
+StatusOr<std::string> Artifacts::SeedCheckpoint(const std::string& job_id,
+                                                const std::string& source) const {
+  if (auto own = Path(job_id, "checkpoint")) return *own;
+  const fs::path dir = fs::path(Dir(job_id)) / "checkpoints";
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) return Unavailable("cannot create " + dir.string() + ": " + ec.message());
+  auto data = ReadFile(source);
+  if (!data.ok()) return data.status();
+  const fs::path dest = dir / fs::path(source).filename();
+  MTC_RETURN_IF_ERROR(WriteFileAtomic(dest.string(), *data));
+  return dest.string();
+}
+
+}  // namespace mtc::server

@@ -1,0 +1,83 @@
+// A job's files under MTC_HOME/artifacts/<job>/, named by the server
+// (README "Security": paths never travel from members to the server), and
+// the policy and checkpoint references a client may name: job artifacts
+// (job:<id>, job:<id>:best) or policy files under an allowed directory.
+//
+// Every file read or served on a member's behalf is a regular file, not a
+// symlink, inside the job's own directory (RegularFileIn). One thread.
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+#include "mtc/v1/learner.pb.h"
+#include "mtc/v1/policy.pb.h"
+#include "server/job_store.h"
+
+namespace mtc::server {
+
+// Policy files larger than this are refused (a [256, 256] policy is 0.36 MB).
+inline constexpr uint64_t kMaxPolicyFileBytes = 64ull << 20;
+// Checkpoints larger than this are not read (a [256, 256] one is 4.3 MB).
+inline constexpr uint64_t kMaxCheckpointBytes = 256ull << 20;
+
+// A regular file (not a symlink) in `dir` or below it, every directory on
+// the way resolved: a learner can create files in its job's directory, so a
+// symlink to a server file (policy.pb -> /etc/passwd) never counts.
+bool RegularFileIn(const std::filesystem::path& dir, const std::filesystem::path& file);
+
+// A policy an evaluation names, resolved once: the file (empty for a
+// baseline) and what it records of its training (rules, observation,
+// obs_dim; empty fields for older files).
+struct ResolvedPolicy {
+  std::string path;
+  mtc::v1::PolicyWeights record;
+};
+
+class Artifacts {
+ public:
+  // `policy_dirs`: where policy files may be named by path (empty:
+  // MTC_HOME/policies). `store` (not owned) keeps the artifact names.
+  Artifacts(std::string home, std::vector<std::string> policy_dirs);
+  void set_store(JobStore* store) { store_ = store; }
+
+  std::string Dir(const std::string& job_id) const;
+  // The stored artifact `name` of a job when it is a regular file in the
+  // job's directory; for "checkpoint", the newest checkpoint on disk when
+  // the stored one was rotated away.
+  std::optional<std::string> Path(const std::string& job_id, const std::string& name) const;
+  // The server's own path of an artifact a learner reports it wrote (field
+  // `field` of LearnerProgress: checkpoint_path, snapshot_path, policy_path):
+  // `reported` must be exactly that path and a regular file, else
+  // InvalidArgument naming the field and where the server keeps it.
+  StatusOr<std::string> LearnerReported(const std::string& job_id, const std::string& field,
+                                        const std::string& reported) const;
+  // policy.pb of a job when the learner wrote it.
+  std::optional<std::string> FinalPolicy(const std::string& job_id) const;
+  // Copies a periodic snapshot of the job to best_policy.pb; its path.
+  StatusOr<std::string> KeepBest(const std::string& job_id, const std::string& snapshot) const;
+
+  // A method of an evaluation: a baseline (empty path), job:<id>[:best], or
+  // a file inside an allowed policy directory of at most kMaxPolicyFileBytes.
+  // Refusals do not tell whether a file outside those directories exists.
+  StatusOr<ResolvedPolicy> ResolvePolicy(const std::string& method) const;
+
+  // Fine-tuning (TrainSpec.init_from = "job:<id>"): the newest valid
+  // checkpoint of that job, read and checked (CRC-32). NotFound or DataLoss
+  // naming the job and the file.
+  StatusOr<mtc::v1::Checkpoint> InitCheckpoint(const std::string& ref, std::string* path) const;
+  // Copies `source` into the job's checkpoints/ unless the job has a
+  // checkpoint of its own already (a fine-tune resumed after a restart goes
+  // on from its own). The path the learner will resume from.
+  StatusOr<std::string> SeedCheckpoint(const std::string& job_id, const std::string& source) const;
+
+ private:
+  std::string home_;
+  std::vector<std::string> policy_dirs_;
+  JobStore* store_ = nullptr;
+};
+
+}  // namespace mtc::server
