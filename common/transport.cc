@@ -1,9 +1,12 @@
 #include "common/transport.h"
 
+#include <google/protobuf/io/coded_stream.h>
+#include <google/protobuf/wire_format_lite.h>
 #include <spdlog/spdlog.h>
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <cstring>
@@ -55,12 +58,31 @@ bool RecvMultipart(zmq::socket_t& socket, std::vector<zmq::message_t>* frames, b
 // RecvMultipart with bounds: frames past `max_frames` or `max_bytes` (all
 // frames together) are read and dropped at once; *oversized says so. The
 // first frame (a ROUTER's routing id) is always kept.
+// The request_id of an Envelope from the first bytes of its encoding
+// (version = 1, then request_id = 2: fields are written in order); 0 when
+// it cannot be read there. For answering a request too large to decode.
+uint64_t RequestIdFromPrefix(const std::string& prefix) {
+  google::protobuf::io::CodedInputStream in(reinterpret_cast<const uint8_t*>(prefix.data()),
+                                            static_cast<int>(prefix.size()));
+  while (true) {
+    const uint32_t tag = in.ReadTag();
+    if (tag == 0) return 0;
+    const int field = static_cast<int>(tag >> 3), wire = static_cast<int>(tag & 7);
+    if (field == 2 && wire == 0) {
+      uint64_t id = 0;
+      return in.ReadVarint64(&id) ? id : 0;
+    }
+    if (field != 1 || !google::protobuf::internal::WireFormatLite::SkipField(&in, tag)) return 0;
+  }
+}
+
 bool RecvMultipartBounded(zmq::socket_t& socket, std::vector<zmq::message_t>* frames,
                           bool* terminated, size_t max_frames, int64_t max_bytes,
-                          bool* oversized, int64_t* total_bytes) {
+                          bool* oversized, int64_t* total_bytes, std::string* last_prefix) {
   frames->clear();
   *oversized = false;
   *total_bytes = 0;
+  last_prefix->clear();
   size_t seen = 0;
   try {
     while (true) {
@@ -69,6 +91,7 @@ bool RecvMultipartBounded(zmq::socket_t& socket, std::vector<zmq::message_t>* fr
       if (!got) return seen > 0;
       ++seen;
       const bool more = msg.more();
+      last_prefix->assign(static_cast<const char*>(msg.data()), std::min<size_t>(msg.size(), 64));
       *total_bytes += static_cast<int64_t>(msg.size());
       if (seen > max_frames || *total_bytes > max_bytes) *oversized = true;
       if (!*oversized || frames->empty()) frames->push_back(std::move(msg));
@@ -421,8 +444,9 @@ std::optional<Request> RouterServer::Receive(Millis timeout) {
     }
     bool oversized = false;
     int64_t total = 0;
+    std::string last_prefix;
     if (!RecvMultipartBounded(socket_, &frames, &terminated, kMaxRequestFrames, kMaxRequestBytes,
-                              &oversized, &total)) {
+                              &oversized, &total, &last_prefix)) {
       if (terminated) closed_ = true;
       continue;
     }
@@ -433,7 +457,10 @@ std::optional<Request> RouterServer::Receive(Millis timeout) {
                               " bytes and " + std::to_string(kMaxRequestFrames) +
                               " frames per message";
       rejects_.Reject(identity, InvalidArgument(why));
-      SendFrames(identity, EncodeError(mtc::v1::ERROR_CODE_MALFORMED, why));
+      // The reply names the request when its last frame starts like an
+      // envelope, so that the sender can match it.
+      SendFrames(identity, EncodeError(mtc::v1::ERROR_CODE_MALFORMED, why,
+                                       RequestIdFromPrefix(last_prefix)));
       continue;
     }
     if (frames.size() < 2) {

@@ -50,15 +50,8 @@ fi
 # 2. server with local learner and workers; evaluations may name policy
 # files of the shipped policy's directory (--policy-dir), nothing else.
 shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v2.pb}"
-rm -f "$MTC_HOME/server.json"
-"$bin/mtc-server" --home "$MTC_HOME" --catalog "$catalog" --local-workers "$workers" \
-  --policy-dir "$(dirname "$shipped")" \
-  --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
-  > "$MTC_HOME/server.log" 2>&1 &
-server_pid=$!
-trap 'kill $server_pid 2>/dev/null; wait $server_pid 2>/dev/null || true' EXIT
-for _ in $(seq 1 100); do [ -f "$MTC_HOME/server.json" ] && break; sleep 0.1; done
-[ -f "$MTC_HOME/server.json" ] || { echo "demo: mtc-server did not start; see $MTC_HOME/server.log" >&2; exit 1; }
+. "$here/deploy/lib.sh"
+start_local_server demo "$bin" "$MTC_HOME" "$catalog" "$workers" "$(dirname "$shipped")"
 log "server up: $(cat "$MTC_HOME/server.json")"
 
 # 3. train

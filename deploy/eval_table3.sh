@@ -40,17 +40,9 @@ if [ ! -f "$catalog/catalog.json" ]; then
   "$bin/mtc-scenarios" build --manifest "$bench/MANIFEST.csv" --osm-dir "$bench/osm" \
     --out "$catalog"
 fi
-rm -f "$MTC_HOME/server.json"
 # A policy file is read from its own directory only (mtc-server --policy-dir).
-policy_dir=$(dirname "$policy")
-"$bin/mtc-server" --home "$MTC_HOME" --catalog "$catalog" --local-workers "$workers" \
-  --policy-dir "$policy_dir" \
-  --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
-  > "$MTC_HOME/server.log" 2>&1 &
-server_pid=$!
-trap 'kill $server_pid 2>/dev/null; wait $server_pid 2>/dev/null || true' EXIT
-for _ in $(seq 1 100); do [ -f "$MTC_HOME/server.json" ] && break; sleep 0.1; done
-[ -f "$MTC_HOME/server.json" ] || { echo "eval_table3: mtc-server did not start" >&2; exit 1; }
+. "$here/deploy/lib.sh"
+start_local_server eval_table3 "$bin" "$MTC_HOME" "$catalog" "$workers" "$(dirname "$policy")"
 
 t0=$(date +%s)
 log "job A: $name, notl, tl, full-throttle at 100 % RV, $repeats seeds, $horizon steps ($split split)"

@@ -46,14 +46,8 @@ for t in $topologies; do
 done
 ids="${ids#,}"
 methods="$(IFS=,; echo "${snapshots[*]}"),tl"
-rm -f "$MTC_HOME/server.json"
-"$bin/mtc-server" --home "$MTC_HOME" --catalog "$catalog" --local-workers "$workers" \
-  --policy-dir "$dir" --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
-  > "$MTC_HOME/server.log" 2>&1 &
-server_pid=$!
-trap 'kill $server_pid 2>/dev/null; wait $server_pid 2>/dev/null || true' EXIT
-for _ in $(seq 1 100); do [ -f "$MTC_HOME/server.json" ] && break; sleep 0.1; done
-[ -f "$MTC_HOME/server.json" ] || { echo "validate_snapshots: mtc-server did not start" >&2; exit 1; }
+. "$here/deploy/lib.sh"
+start_local_server validate_snapshots "$bin" "$MTC_HOME" "$catalog" "$workers" "$dir"
 job=$("$bin/mtc" submit eval --name select --ids "$ids" --methods "$methods" --penetrations 1.0 \
   --repeats 1 --horizon "$horizon" --seed "$seed" --workers "$workers")
 "$bin/mtc" watch "$job" > /dev/null 2>&1 || true

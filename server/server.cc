@@ -897,7 +897,10 @@ void Server::HandleCluster(const transport::Request& req) {
         for (const auto& at : a.eval().tasks()) {
           if (t.task.task_key() != at.task_key()) continue;
           t.member.clear();
-          if (r.failed() && !t.done && ++t.attempts >= options_.max_task_attempts) {
+          // A task whose result the server could not store (its own disk
+          // full) is run again without counting against the task.
+          const bool ours = !store_error_.empty();
+          if (r.failed() && !t.done && !ours && ++t.attempts >= options_.max_task_attempts) {
             FinishJob(mtc::v1::JOB_STATE_FAILED,
                       "evaluation task " + t.task.task_key() + " failed: " + r.reason());
             return;

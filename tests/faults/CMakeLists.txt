@@ -4,7 +4,8 @@
 # script, so a death is noticed within 2 s.
 if(TARGET mtc AND TARGET mtc-server AND TARGET mtc-worker AND TARGET mtc-learner
    AND TARGET mtc-scenarios)
-  foreach(fault worker_kill learner_kill server_kill worker_stop disk_full store_full)
+  foreach(fault worker_kill learner_kill server_kill server_restart_fast worker_stop disk_full
+          store_full store_full_eval)
     add_test(NAME faults.${fault}
              COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/faults_test.sh $<TARGET_FILE_DIR:mtc>
                      ${fault})

@@ -20,6 +20,16 @@
 #                 jobs fail naming the path and the error, and everything
 #                 stored before is intact (exit 77 = skipped when tmpfs cannot
 #                 be mounted here)
+#   server_restart_fast
+#                 the server gets SIGKILL and a new one starts on the same
+#                 MTC_HOME within 100 ms: the old pool is gone before the new
+#                 server is up, nothing of it registers or reports there, no
+#                 artifact is written between the kill and the restart, and
+#                 the job resumes from its checkpoint and finishes
+#   store_full_eval
+#                 as store_full, during an evaluation: results that cannot
+#                 be stored are not acknowledged and are run again; the job
+#                 ends succeeded with every result stored once
 #   store_full    all of MTC_HOME on a small tmpfs, filled mid-training so
 #                 that the job store cannot be written: the server says why,
 #                 refuses submissions, keeps serving reads, schedules
@@ -63,8 +73,9 @@ trap 'fail "command failed at line $LINENO: $BASH_COMMAND"' ERR
 now_ms() { date +%s%3N; }
 mtc() { "$bin/mtc" "$@"; }
 
-start_server() {  # start_server LOCAL_WORKERS
+start_server() {  # start_server LOCAL_WORKERS (sets server_spawn_ms)
   rm -f "$MTC_HOME/server.json"
+  server_spawn_ms=$(now_ms)
   "$bin/mtc-server" --home "$MTC_HOME" --catalog "$tmp/catalog" --local-workers "$1" \
     --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
     --heartbeat-ms "$hb_ms" --liveness "$liveness" >> "$tmp/server.log" 2>&1 &
@@ -312,6 +323,92 @@ disk_full)
   echo "FAULT-FIGURE disk_full: $train -> $(echo "$reason2" | cut -c1-400)"
   echo "FAULT-FIGURE disk_full: $ev3 -> $(echo "$reason3" | cut -c1-400)"
   echo "FAULT-FIGURE disk_full: $ev1 report and ${ckpts}intact, no temp files, store ok"
+  ;;
+
+server_restart_fast)
+  start_server 1
+  train=$(submit_train 25 1)
+  wait_for 90 updates_at_least "$train" 150 || fail "the learner did not reach 150 updates"
+  children=$(pgrep -P "$server_pid" | tr '\n' ' ')
+  [ -n "$children" ] || fail "the server has no pool processes"
+  old_inc=$(sed -n 's/.*"incarnation":"\([0-9a-f]*\)".*/\1/p' "$MTC_HOME/server.json")
+  log_lines=$(wc -l < "$tmp/server.log")
+  kill -KILL "$server_pid"
+  t_kill=$(now_ms)
+  server_pid=""
+  start_server 1
+  t_up=$(now_ms)
+  gap=$((server_spawn_ms - t_kill))
+  [ "$gap" -le 100 ] || fail "the new server started $gap ms after the kill (want <= 100)"
+  # The old pool dies with its server (SIGKILL on parent death): gone (or a
+  # zombie) before the new server has written server.json.
+  alive=""
+  for c in $children; do
+    if [ -e "/proc/$c" ] && ! grep -q ') Z ' "/proc/$c/stat" 2>/dev/null; then alive="$alive $c"; fi
+  done
+  [ -z "$alive" ] || fail "old pool processes$alive still ran when the new server was up"
+  new_inc=$(sed -n 's/.*"incarnation":"\([0-9a-f]*\)".*/\1/p' "$MTC_HOME/server.json")
+  [ -n "$new_inc" ] && [ "$new_inc" != "$old_inc" ] || fail "incarnation did not change ($old_inc)"
+  # No file of the job was written between the kill and the new server.
+  written=$(find "$MTC_HOME/artifacts/$train" -type f -printf '%T@ %p\n' |
+    awk -v a="$t_kill" -v b="$t_up" '{ms = $1 * 1000} ms > a + 1 && ms < b {print $2}')
+  [ -z "$written" ] || fail "written between the kill and the restart: $written"
+  watch_ok "$train" 120 || { cat "$tmp/$train.watch"; fail "train job did not finish"; }
+  [ "$(state_of "$train")" = succeeded ] || fail "train job $(state_of "$train")"
+  # Every member the new server registered is a new process.
+  tail -n +$((log_lines + 1)) "$tmp/server.log" > "$tmp/new.log"
+  regs=$(grep -o 'registered ([A-Z_]*, host [^,]*, pid [0-9]*)' "$tmp/new.log" | grep -o '[0-9]*)$' | tr -d ')')
+  [ -n "$regs" ] || fail "the new server registered no member"
+  for p in $regs; do
+    for c in $children; do [ "$p" != "$c" ] || fail "old pool process $c registered with the new server"; done
+  done
+  resumed=$(events "$train" | grep -o 'resumed at update [0-9]*' | tail -1 | awk '{print $4}')
+  [ -n "$resumed" ] && [ "$resumed" -gt 0 ] || fail "train job did not resume from a checkpoint"
+  refused=$(grep -c "from unknown member" "$tmp/new.log" || true)
+  echo "FAULT-FIGURE server_restart_fast: new server spawned $gap ms after SIGKILL, up after" \
+    "$((t_up - t_kill)) ms; the old pool ($(echo $children | wc -w) processes) was gone by then;" \
+    "$(echo $regs | wc -w) registrations, all new processes; $refused old-incarnation reports" \
+    "refused; no artifact written in between; resumed at update $resumed, job succeeded"
+  ;;
+
+store_full_eval)
+  if ! mount -t tmpfs -o size=24m tmpfs "$MTC_HOME" 2>/dev/null; then
+    echo "store_full_eval: cannot mount a tmpfs here (not root or no CAP_SYS_ADMIN): skipped"
+    exit 77
+  fi
+  mounted="$MTC_HOME"
+  start_server 1
+  ev=$(mtc submit eval --split test --methods notl,tl --repeats 4 --horizon 150 --workers 1)
+  wait_for 60 has_event "$ev" "episodes: " || fail "no episode finished"
+  [ "$(state_of "$ev")" = running ] || fail "$ev is not running when the disk fills"
+  t_fill=$(now_ms)
+  dd if=/dev/zero of="$MTC_HOME/filler" bs=16k 2> /dev/null || true  # until ENOSPC
+  wait_for 60 log_has "job store: cannot write" || fail "the server did not notice the full store"
+  t_noticed=$(now_ms)
+  mtc status "$ev" > /dev/null || fail "status is not served while the store is full"
+  sleep 3
+  rm -f "$MTC_HOME/filler"
+  t_freed=$(now_ms)
+  wait_for 30 log_has "job store writable again" || fail "the server did not resume writing"
+  watch_ok "$ev" 180 || true
+  st=$(state_of "$ev")
+  [ "$st" = succeeded ] || fail "$ev ended $st: $(mtc status "$ev")"
+  kill "$server_pid"; wait "$server_pid" 2>/dev/null || true; server_pid=""
+  stored=$(sqlite3 "$MTC_HOME/jobs.sqlite" "SELECT state FROM jobs WHERE id = '$ev'")
+  [ "$stored" -eq 3 ] || fail "final state of $ev not stored (state $stored)"
+  results=$(sqlite3 "$MTC_HOME/jobs.sqlite" "SELECT COUNT(*) FROM results WHERE job_id = '$ev'")
+  unacked=$(grep -c "result not stored" "$tmp/server.log" || true)
+  start_server 0
+  total=$(events "$ev" | grep -o '[0-9]*/[0-9]* episodes' | tail -1 | cut -d/ -f2 | awk '{print $1}')
+  [ "$results" -eq "$total" ] || fail "$results results stored for $total episodes"
+  seqs=$(events "$ev" | awk -F, 'NR > 1 {print $1}')
+  n=$(echo "$seqs" | wc -l)
+  [ "$(echo "$seqs" | sort -n | uniq | wc -l)" -eq "$n" ] || fail "duplicated events"
+  [ "$(echo "$seqs" | tail -1)" -eq "$n" ] || fail "events have a gap: $n events, last seq $(echo "$seqs" | tail -1)"
+  echo "FAULT-FIGURE store_full_eval: store failure noticed $((t_noticed - t_fill)) ms after the" \
+    "disk filled; freed after $((t_freed - t_noticed)) ms; $ev succeeded (stored) with" \
+    "$results/$total results, each once ($unacked not acknowledged while full, run again);" \
+    "$n events without gap or duplicate"
   ;;
 
 store_full)

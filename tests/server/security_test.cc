@@ -1268,6 +1268,8 @@ TEST_F(SecurityTest, OversizedMultipartIsRefusedAndServingGoesOn) {
             << reply->error().message();
         EXPECT_NE(reply->error().message().find("exceeds the limit"), std::string::npos)
             << reply->error().message();
+        // It names the request (read from the envelope's first bytes).
+        EXPECT_EQ(reply->request_id(), endpoint == server_->cluster_endpoint() ? 7u : 8u);
       } else if (c.want == kServed) {
         ASSERT_TRUE(reply.has_value()) << endpoint << ": no reply";
         EXPECT_EQ(reply->payload_type(), request.second) << reply->ShortDebugString();
