@@ -357,7 +357,11 @@ void Env::EmitTransitions(const Eigen::MatrixXf& actions, const Eigen::MatrixXf&
     if (local) {
       reward -= lc.step_cost;
       if (still) {
-        if (states_[rv_index_[it->second]].speed < 0.1) reward -= lc.halt_cost;
+        const VehicleState& v = states_[rv_index_[it->second]];
+        if (v.speed < 0.1) {
+          reward -= lc.halt_cost;
+          if (lc.zone_halt_cost > 0 && InZone(v.x, v.y)) reward -= lc.zone_halt_cost;
+        }
         if (!danger_.empty() && danger_[it->second] > 0) reward -= lc.conflict_cost;
       }
     }

@@ -70,6 +70,11 @@ struct LearningConfig {
   LearningReward reward = LearningReward::kLocal;
   double step_cost = 0.1;           // every step in the network (local)
   double halt_cost = 0.1;           // every step standing (< 0.1 m/s) (local)
+  // Every step standing inside the control zone (the junction box), on top
+  // of halt_cost (local): "do not block the box". A vehicle stopped inside a
+  // junction without signals holds its foes (speed mode 7 respects vehicles
+  // already inside), which at high demand locks the junction.
+  double zone_halt_cost = 0.0;
   double collision_penalty = 30.0;  // the RV's own collision (added to either signal)
   // A crossing vehicle reaches the same conflict point within 1.5 s while
   // both are less than 3 s from it (local; needs the conflict features,

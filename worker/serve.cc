@@ -196,6 +196,8 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
                            &c.learning.collision_penalty));
   MTC_RETURN_IF_ERROR(
       cost("conflict_cost", p.has_conflict_cost(), p.conflict_cost(), &c.learning.conflict_cost));
+  MTC_RETURN_IF_ERROR(cost("zone_halt_cost", p.has_zone_halt_cost(), p.zone_halt_cost(),
+                           &c.learning.zone_halt_cost));
   if (p.has_speed_mode()) {
     if (p.speed_mode() < 0 || p.speed_mode() > 127) {
       return InvalidArgument("env.speed_mode: a SUMO speed mode is 0..127, got " +

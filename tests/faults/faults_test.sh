@@ -73,9 +73,12 @@ trap 'fail "command failed at line $LINENO: $BASH_COMMAND"' ERR
 now_ms() { date +%s%3N; }
 mtc() { "$bin/mtc" "$@"; }
 
+# Milliseconds now without a fork (bash 5): for the restart-gap figure.
+epoch_ms() { local t=${EPOCHREALTIME/./}; REPLY=$((t / 1000)); }
 start_server() {  # start_server LOCAL_WORKERS (sets server_spawn_ms)
-  rm -f "$MTC_HOME/server.json"
-  server_spawn_ms=$(now_ms)
+  [ ! -e "$MTC_HOME/server.json" ] || rm -f "$MTC_HOME/server.json"
+  epoch_ms
+  server_spawn_ms=$REPLY
   "$bin/mtc-server" --home "$MTC_HOME" --catalog "$tmp/catalog" --local-workers "$1" \
     --client-bind 'tcp://127.0.0.1:*' --cluster-bind 'tcp://127.0.0.1:*' \
     --heartbeat-ms "$hb_ms" --liveness "$liveness" >> "$tmp/server.log" 2>&1 &
@@ -333,8 +336,11 @@ server_restart_fast)
   [ -n "$children" ] || fail "the server has no pool processes"
   old_inc=$(sed -n 's/.*"incarnation":"\([0-9a-f]*\)".*/\1/p' "$MTC_HOME/server.json")
   log_lines=$(wc -l < "$tmp/server.log")
+  rm -f "$MTC_HOME/server.json"  # (the new server writes its own)
+  # Nothing that forks between the kill and the new server's spawn.
   kill -KILL "$server_pid"
-  t_kill=$(now_ms)
+  epoch_ms
+  t_kill=$REPLY
   server_pid=""
   start_server 1
   t_up=$(now_ms)

@@ -1,6 +1,7 @@
 // The rule sets, the learning signal's terminal semantics, the conflict
 // features and the rules a policy file records (issue 13), through the
 // simulator seam (a scripted FakeSimulator) and real policy files.
+#include <map>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -363,6 +364,39 @@ TEST(RulesTest, PolicyFileRulesAreAdoptedAndMismatchesRefused) {
   Eigen::MatrixXf act;
   s->actions->Act(Eigen::MatrixXf::Zero(60, 3), &act);
   EXPECT_EQ(act, Eigen::MatrixXf::Constant(1, 3, 10.0f));
+}
+
+// "Do not block the box": standing inside the control zone costs
+// zone_halt_cost on top of halt_cost; standing outside it, or moving inside
+// it, does not.
+TEST(RulesTest, StandingInsideTheJunctionBoxCostsMore) {
+  FakeSimulator sim;
+  // in: stands at the zone's centre; out: stands 100 m away; mover: drives
+  // through the zone. The zone (Zone()) is the 30 m disc around (0, 0).
+  sim.frames.push_back({{{"in", "out", "mover"}, {}, {}, 0},
+                        {V("in", 0, 5, 0), V("out", 100, 0, 0), V("mover", 0, -10, 8)}});
+  sim.frames.push_back({{{}, {}, {}, 0}, {V("in", 0, 5, 0), V("out", 100, 0, 0), V("mover", 0, -2, 8)}});
+  sim.frames.push_back({{{}, {}, {}, 0}, {V("in", 0, 5, 0), V("out", 100, 0, 0), V("mover", 0, 6, 8)}});
+  EnvConfig config;  // mtc defaults
+  config.learning.step_cost = 0.1;
+  config.learning.halt_cost = 0.2;
+  config.learning.zone_halt_cost = 0.5;
+  config.learning.conflict_cost = 0;
+  Env env(&sim, config);
+  EpisodeSpec spec;
+  spec.penetration = 1;
+  spec.max_steps = 3;
+  ASSERT_TRUE(env.Reset(Zone(), spec).ok());
+  mtc::v1::TransitionBatch b;
+  ASSERT_TRUE(env.Step(Actions(0, 0), &b).ok());
+  ASSERT_EQ(env.rv_count(), 3);
+  std::map<std::string, int> col;
+  for (int j = 0; j < env.rv_count(); ++j) col[env.rv_ids()[j]] = j;
+  ASSERT_TRUE(env.Step(Actions(3, 0), &b).ok());
+  ASSERT_EQ(b.reward_size(), 3);
+  EXPECT_FLOAT_EQ(b.reward(col["in"]), -0.1f - 0.2f - 0.5f);
+  EXPECT_FLOAT_EQ(b.reward(col["out"]), -0.1f - 0.2f);
+  EXPECT_FLOAT_EQ(b.reward(col["mover"]), -0.1f);
 }
 
 }  // namespace
