@@ -4,7 +4,7 @@
 // Exit codes: 0 success; 1 the job failed or was cancelled (watch, submit
 // --wait); 2 usage error; 3 server unreachable; 4 request refused by the
 // server (invalid spec, unknown job, ...).
-#include <google/protobuf/util/json_util.h>
+#include "common/proto_json.h"
 #include <unistd.h>
 
 #include <cstdlib>
@@ -273,9 +273,9 @@ int Submit(int argc, char** argv) {
   }
   auto parse_spec = [&](google::protobuf::Message* m) -> bool {
     if (spec_json.empty()) return true;
-    auto st = google::protobuf::util::JsonStringToMessage(spec_json, m);
+    auto st = mtc::FromJson(spec_json, m, "--spec " + f.Get("spec"));
     if (!st.ok()) {
-      std::cerr << "mtc: " << f.Get("spec") << ": " << st.ToString() << "\n";
+      std::cerr << "mtc: " << st.message() << "\n";
       return false;
     }
     return true;
@@ -380,11 +380,7 @@ int Results(Client& client, const std::string& job_id, const std::string& format
   if (format == "csv") {
     std::cout << mtc::FormatCsv(reply.report());
   } else if (format == "json") {
-    std::string json;
-    google::protobuf::util::JsonPrintOptions opts;
-    opts.add_whitespace = true;
-    (void)google::protobuf::util::MessageToJsonString(reply.report(), &json, opts);
-    std::cout << json << "\n";
+    std::cout << mtc::ToJson(reply.report(), {.pretty = true, .proto_names = false}) << "\n";
   } else if (format == "md") {
     std::cout << mtc::FormatMarkdown(reply.report(), per_scenario);
   } else {

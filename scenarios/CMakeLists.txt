@@ -21,8 +21,9 @@ add_library(mtc_scenarios STATIC
   tools.cc
   topology.cc)
 target_include_directories(mtc_scenarios PUBLIC ${PROJECT_SOURCE_DIR})
+pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
 target_link_libraries(mtc_scenarios
-  PUBLIC mtc_common mtc_proto
+  PUBLIC mtc_common mtc_proto PkgConfig::SODIUM
   PRIVATE pugixml::pugixml Threads::Threads mtc_warnings)
 # Build-time defaults for the SUMO tools; every one can be overridden at run
 # time (SUMO_HOME, PATH, MTC_NETCONVERT, ...), see tools.h.

@@ -342,6 +342,13 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   const bool out_existed = fs::exists(options.out_dir, ec);
   fs::create_directories(options.out_dir, ec);
   if (ec) return Unavailable("cannot create " + options.out_dir + ": " + ec.message());
+  // One writer at a time; the catalog this run writes is the union of what
+  // is there and what it builds (a build, import or synth adds or replaces
+  // only its own topologies; --only and --limit restrict what is built).
+  auto lock = CatalogLock::Acquire(options.out_dir);
+  if (!lock.ok()) return lock.status();
+  auto existing = ExistingEntries(options.out_dir);
+  if (!existing.ok()) return existing.status();
   RemoveStaleTemporaries(options.out_dir);
 
   std::vector<std::optional<mtc::v1::TopologyBuild>> results(inputs.size());
@@ -406,6 +413,13 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
       *catalog.add_scenarios() = s;
     }
   }
+  std::set<std::string> built_topologies;
+  for (const auto& b : builds) built_topologies.insert(b.topology_id());
+  for (const auto& s : existing->scenarios()) {
+    if (built_topologies.count(s.topology_id())) continue;  // replaced by this run
+    *catalog.add_scenarios() = s;
+    ++summary.kept_from_catalog;
+  }
   std::sort(catalog.mutable_scenarios()->begin(), catalog.mutable_scenarios()->end(),
             [](const mtc::v1::Scenario& a, const mtc::v1::Scenario& b) { return a.id() < b.id(); });
   catalog.set_built_with(std::string("mtc ") + kVersion + ", SUMO " + ctx.sumo_version);
@@ -418,7 +432,9 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
     MTC_RETURN_IF_ERROR(WriteCatalog(options.out_dir, catalog));
     summary.catalog_path = catalog_path.string();
   } else if (!out_existed) {
-    fs::remove(options.out_dir, ec);  // nothing was built: leave nothing behind
+    // Nothing was built: leave nothing behind (the lock file included).
+    fs::remove(fs::path(options.out_dir) / ".catalog.lock", ec);
+    fs::remove(options.out_dir, ec);
   }
   summary.wall_s = Seconds(start);
   return summary;
@@ -500,10 +516,12 @@ std::string FormatSummary(const BuildSummary& s) {
   char buf[512];
   std::snprintf(buf, sizeof(buf),
                 "%zu topologies: %zu built, %zu unchanged, %zu rejected; %zu scenarios (%zu train, "
-                "%zu test) in %.1f s\ncatalog: %s\n",
-                s.topologies, s.built, s.reused, s.rejections.size(), s.scenarios,
-                s.train_scenarios, s.test_scenarios, s.wall_s,
-                s.catalog_path.empty() ? "(none written)" : s.catalog_path.c_str());
+                "%zu test) in %.1f s\ncatalog: %s (%zu scenarios, %zu of them of other "
+                "topologies already there)\n",
+                s.topologies, s.built, s.reused, s.rejections.size(),
+                s.scenarios - s.kept_from_catalog, s.train_scenarios, s.test_scenarios, s.wall_s,
+                s.catalog_path.empty() ? "(none written)" : s.catalog_path.c_str(), s.scenarios,
+                s.kept_from_catalog);
   std::string out = buf;
   for (const auto& r : s.rejections) {
     out += "rejected " + r.topology_id + ": " + r.reason +

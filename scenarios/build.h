@@ -8,6 +8,7 @@
 //   topologies/<topology_id>/topology.json  mtc.v1.TopologyBuild
 //   topologies/<topology_id>/build.log    tool commands, SUMO version, stderr
 //   scenarios/<topology_id>-<demand>/scenario.json, routes.rou.xml
+//   .catalog.lock                         flock of the one writer (CatalogLock)
 #pragma once
 
 #include <cstdint>
@@ -57,12 +58,16 @@ struct BuildSummary {
   size_t built = 0, reused = 0;
   std::vector<Rejection> rejections;
   size_t scenarios = 0, train_scenarios = 0, test_scenarios = 0;
+  // Scenarios of other topologies already in the catalog, kept (merge).
+  size_t kept_from_catalog = 0;
   double wall_s = 0;
   std::string catalog_path;  // empty when no catalog was written (nothing built)
 };
 
 // Builds `inputs` into options.out_dir and writes its catalog.json with the
-// scenarios of every input that succeeded (none when nothing was built and
+// scenarios of every input that succeeded, merged into the entries already
+// there (other topologies are kept; a topology built again replaces its
+// entries), holding the directory's CatalogLock throughout (none when nothing was built and
 // there was no catalog; an out_dir it created stays only if used). A failing
 // input is rejected (in the summary, nothing left behind; a complete earlier
 // build of it in out_dir stays, in the catalog too); a non-OK status only when

@@ -1,8 +1,13 @@
 #include "scenarios/catalog.h"
 
-#include <google/protobuf/util/json_util.h>
+#include <fcntl.h>
+#include <spdlog/spdlog.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <set>
 
@@ -13,34 +18,6 @@
 namespace mtc::scenarios {
 
 namespace fs = std::filesystem;
-
-std::string ToJson(const google::protobuf::Message& message) {
-  google::protobuf::util::JsonPrintOptions opts;
-  opts.add_whitespace = true;
-  opts.preserve_proto_field_names = true;
-  std::string out;
-  auto st = google::protobuf::util::MessageToJsonString(message, &out, opts);
-  MTC_CHECK(st.ok(), "MessageToJsonString failed: " + std::string(st.message()));
-  return out;
-}
-
-Status FromJson(const std::string& json, google::protobuf::Message* message,
-                const std::string& path) {
-  google::protobuf::util::JsonParseOptions opts;
-  opts.ignore_unknown_fields = false;
-  auto st = google::protobuf::util::JsonStringToMessage(json, message, opts);
-  if (!st.ok()) {
-    return DataLoss(path + ": not a valid " + message->GetDescriptor()->full_name() + ": " +
-                    std::string(st.message()));
-  }
-  return Status::Ok();
-}
-
-Status ReadJsonFile(const std::string& path, google::protobuf::Message* message) {
-  auto text = ReadFile(path);
-  if (!text.ok()) return text.status();
-  return FromJson(*text, message, path);
-}
 
 std::string ScenarioDir(const std::string& catalog_dir, const mtc::v1::Scenario& scenario) {
   return (fs::path(catalog_dir) / scenario.dir()).lexically_normal().string();
@@ -84,6 +61,115 @@ StatusOr<mtc::v1::ScenarioCatalog> LoadCatalog(const std::string& dir) {
 
 Status WriteCatalog(const std::string& dir, const mtc::v1::ScenarioCatalog& catalog) {
   return WriteFileAtomic((fs::path(dir) / kCatalogFile).string(), ToJson(catalog));
+}
+
+StatusOr<mtc::v1::ScenarioCatalog> ExistingEntries(const std::string& dir) {
+  const std::string path = (fs::path(dir) / kCatalogFile).string();
+  mtc::v1::ScenarioCatalog all, kept;
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return kept;
+  if (auto st = ReadJsonFile(path, &all); !st.ok()) {
+    return DataLoss(path + " exists but cannot be read (" + st.message() +
+                    "); it is left as it is: repair or remove it, then build again");
+  }
+  for (const auto& s : all.scenarios()) {
+    if (s.id().empty() || s.dir().empty() || s.net_path().empty() || s.route_path().empty())
+      continue;
+    const fs::path d = fs::path(ScenarioDir(dir, s));
+    if (fs::is_regular_file(d / "scenario.json", ec) && fs::is_regular_file(NetPath(dir, s), ec) &&
+        fs::is_regular_file(RoutePath(dir, s), ec)) {
+      *kept.add_scenarios() = s;
+    }
+  }
+  kept.set_built_with(all.built_with());
+  kept.set_built_unix_ms(all.built_unix_ms());
+  return kept;
+}
+
+StatusOr<CatalogLock> CatalogLock::Acquire(const std::string& dir) {
+  const std::string path = (fs::path(dir) / ".catalog.lock").string();
+  const int fd = open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) return Unavailable("cannot open " + path + ": " + std::strerror(errno));
+  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    if (errno != EWOULDBLOCK) {
+      const int err = errno;
+      close(fd);
+      return Unavailable("cannot lock " + path + ": " + std::strerror(err));
+    }
+    char buf[32] = {0};
+    const ssize_t n = pread(fd, buf, sizeof(buf) - 1, 0);
+    std::string pid = n > 0 ? std::string(buf, static_cast<size_t>(n)) : "unknown";
+    pid = pid.substr(0, pid.find('\n'));
+    spdlog::warn("{} is being written by another mtc-scenarios (pid {}): waiting for it, then "
+                 "merging into what it wrote",
+                 dir, pid);
+    while (flock(fd, LOCK_EX) != 0) {
+      if (errno != EINTR) {
+        const int err = errno;
+        close(fd);
+        return Unavailable("cannot lock " + path + ": " + std::strerror(err));
+      }
+    }
+  }
+  const std::string pid = std::to_string(getpid()) + "\n";
+  if (ftruncate(fd, 0) != 0 || pwrite(fd, pid.data(), pid.size(), 0) < 0) {
+    spdlog::debug("cannot write the pid into {}", path);
+  }
+  return CatalogLock(fd);
+}
+
+CatalogLock::~CatalogLock() {
+  if (fd_ >= 0) close(fd_);
+}
+
+StatusOr<std::vector<std::string>> RemoveTopologies(const std::string& dir,
+                                                    const std::vector<std::string>& ids) {
+  auto lock = CatalogLock::Acquire(dir);
+  if (!lock.ok()) return lock.status();
+  const std::string path = (fs::path(dir) / kCatalogFile).string();
+  mtc::v1::ScenarioCatalog catalog;
+  MTC_RETURN_IF_ERROR(ReadJsonFile(path, &catalog));
+  std::set<std::string> topologies;
+  std::vector<std::string> unknown;
+  for (const auto& id : ids) {
+    bool found = false;
+    for (const auto& s : catalog.scenarios()) {
+      if (s.topology_id() == id || s.id() == id) {
+        topologies.insert(s.topology_id());
+        found = true;
+      }
+    }
+    if (!found) unknown.push_back(id);
+  }
+  if (!unknown.empty()) {
+    std::string list;
+    for (const auto& u : unknown) list += (list.empty() ? "" : ", ") + u;
+    return NotFound(path + " has no topology or scenario " + list + " (nothing was removed)");
+  }
+  mtc::v1::ScenarioCatalog kept;
+  kept.set_built_with(catalog.built_with());
+  kept.set_built_unix_ms(catalog.built_unix_ms());
+  std::vector<std::string> removed;
+  std::vector<fs::path> dirs;
+  for (const auto& s : catalog.scenarios()) {
+    if (topologies.count(s.topology_id())) {
+      removed.push_back(s.id());
+      dirs.push_back(ScenarioDir(dir, s));
+    } else {
+      *kept.add_scenarios() = s;
+    }
+  }
+  // The catalog first: a crash between the two leaves unlisted directories
+  // (harmless), never listed ones without files.
+  MTC_RETURN_IF_ERROR(WriteCatalog(dir, kept));
+  std::error_code ec;
+  for (const auto& t : topologies) dirs.push_back(fs::path(dir) / "topologies" / t);
+  for (const auto& d : dirs) {
+    const fs::path rel = d.lexically_normal().lexically_relative(fs::path(dir).lexically_normal());
+    if (rel.empty() || *rel.begin() == "..") continue;  // never outside the catalog
+    fs::remove_all(d, ec);
+  }
+  return removed;
 }
 
 std::vector<mtc::v1::Scenario> Select(const mtc::v1::ScenarioCatalog& catalog,

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "common/proto_json.h"
 #include "common/status.h"
 #include "mtc/v1/jobs.pb.h"
 #include "mtc/v1/scenario.pb.h"
@@ -22,6 +23,36 @@ StatusOr<mtc::v1::ScenarioCatalog> LoadCatalog(const std::string& dir);
 
 // Writes `<dir>/catalog.json` atomically.
 Status WriteCatalog(const std::string& dir, const mtc::v1::ScenarioCatalog& catalog);
+
+// The entries of an existing `<dir>/catalog.json` whose scenario directory
+// is still complete (scenario.json, net and route file), for merging: an
+// empty catalog when there is none; DataLoss naming the file when it exists
+// but does not parse (it is then left as it is and nothing is written).
+StatusOr<mtc::v1::ScenarioCatalog> ExistingEntries(const std::string& dir);
+
+// One writer of a catalog directory at a time: an exclusive flock on
+// `<dir>/.catalog.lock`, held for the object's life. A second builder waits
+// (saying so once, naming the holder's pid) and then merges into what the
+// first one wrote, so no run loses another's entries.
+class CatalogLock {
+ public:
+  static StatusOr<CatalogLock> Acquire(const std::string& dir);
+  CatalogLock(CatalogLock&& other) noexcept : fd_(other.fd_) { other.fd_ = -1; }
+  CatalogLock& operator=(CatalogLock&&) = delete;
+  CatalogLock(const CatalogLock&) = delete;
+  ~CatalogLock();
+
+ private:
+  explicit CatalogLock(int fd) : fd_(fd) {}
+  int fd_ = -1;
+};
+
+// Removes topologies (by topology id, or by the id of one of its scenarios)
+// from the catalog in `dir` and deletes their directories, under the lock.
+// NotFound naming the ids the catalog does not know (nothing is removed
+// then). Returns the scenario ids removed.
+StatusOr<std::vector<std::string>> RemoveTopologies(const std::string& dir,
+                                                    const std::vector<std::string>& ids);
 
 // The scenarios matching the filters (empty = any; ANDed), sorted by id, at
 // most `limit` (0 = all). Non-empty `ids` override the other filters. Same
@@ -44,11 +75,10 @@ std::string ScenarioDir(const std::string& catalog_dir, const mtc::v1::Scenario&
 std::string NetPath(const std::string& catalog_dir, const mtc::v1::Scenario& scenario);
 std::string RoutePath(const std::string& catalog_dir, const mtc::v1::Scenario& scenario);
 
-// Protobuf JSON helpers (the format of every *.json file of a catalog).
-std::string ToJson(const google::protobuf::Message& message);
-Status FromJson(const std::string& json, google::protobuf::Message* message,
-                const std::string& path);
-// ReadFile + FromJson.
-Status ReadJsonFile(const std::string& path, google::protobuf::Message* message);
+// Protobuf JSON (the format of every *.json file of a catalog): the one
+// implementation in common/proto_json.h (pretty, proto field names, strict).
+using mtc::FromJson;
+using mtc::ReadJsonFile;
+using mtc::ToJson;
 
 }  // namespace mtc::scenarios

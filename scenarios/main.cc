@@ -302,6 +302,84 @@ int Check(int argc, char** argv) {
   return failed == 0 ? 0 : 3;
 }
 
+int Remove(int argc, char** argv) {
+  mtc::Flags flags(kProgram, "mtc-scenarios remove --catalog DIR ID...",
+                   "Removes topologies (by topology id, or the id of one of their scenarios) "
+                   "from the catalog and deletes their directories. Builds never remove "
+                   "anything: this is the only way entries leave a catalog.");
+  flags.Add("catalog", "", "catalog directory (required)");
+  if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
+  const std::string dir = flags.Get("catalog");
+  if (dir.empty() || flags.positional().empty()) {
+    std::cerr << kProgram << ": remove needs --catalog DIR and at least one id\n";
+    return 2;
+  }
+  auto removed = RemoveTopologies(dir, flags.positional());
+  if (!removed.ok()) return Fail(removed.status());
+  for (const auto& id : *removed) std::cout << "removed " << id << "\n";
+  return 0;
+}
+
+int List(int argc, char** argv) {
+  mtc::Flags flags(kProgram,
+                   "mtc-scenarios list --catalog DIR [--split S] [--category C] [--format F]",
+                   "Lists the scenarios of a catalog: id, topology, category, demand, split, "
+                   "legs, incoming lanes.");
+  flags.Add("catalog", "", "catalog directory (required)");
+  flags.Add("split", "", "train, test or empty (all)");
+  flags.Add("category", "", "intersection, roundabout or empty (all)");
+  flags.Add("format", "md", "md, csv or json");
+  if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
+  const std::string dir = flags.Get("catalog"), format = flags.Get("format");
+  if (dir.empty()) {
+    std::cerr << kProgram << ": --catalog is required\n";
+    return 2;
+  }
+  if (format != "md" && format != "csv" && format != "json") {
+    std::cerr << kProgram << ": --format must be md, csv or json (got '" << format << "')\n";
+    return 2;
+  }
+  auto catalog = LoadCatalog(dir);
+  if (!catalog.ok()) return Fail(catalog.status());
+  mtc::v1::ScenarioSelector sel;
+  sel.set_split(flags.Get("split"));
+  sel.set_category(flags.Get("category"));
+  if (auto st = ValidateSelector(*catalog, sel); !st.ok()) return Fail(st);
+  const auto selected = Select(*catalog, sel);
+  if (format == "json") {
+    mtc::v1::ScenarioCatalog out;
+    for (const auto& s : selected) *out.add_scenarios() = s;
+    std::cout << ToJson(out) << "\n";
+    return 0;
+  }
+  auto category = [](const mtc::v1::Scenario& s) {
+    switch (s.stats().category()) {
+      case mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION: return "intersection";
+      case mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT: return "roundabout";
+      default: return "other";
+    }
+  };
+  auto split = [](const mtc::v1::Scenario& s) {
+    return s.split() == mtc::v1::SPLIT_TEST ? "test" : s.split() == mtc::v1::SPLIT_TRAIN ? "train" : "-";
+  };
+  const char* sep = format == "csv" ? "," : " | ";
+  if (format == "csv") {
+    std::cout << "id,topology,category,demand_veh_h,split,legs,incoming_lanes\n";
+  } else {
+    std::cout << "| id | topology | category | demand (veh/h) | split | legs | incoming lanes |\n"
+              << "| --- | --- | --- | ---: | --- | ---: | ---: |\n";
+  }
+  for (const auto& s : selected) {
+    if (format == "md") std::cout << "| ";
+    std::cout << s.id() << sep << s.topology_id() << sep << category(s) << sep
+              << s.demand_veh_h() << sep << split(s) << sep << s.stats().legs() << sep
+              << s.stats().incoming_lanes();
+    std::cout << (format == "md" ? " |\n" : "\n");
+  }
+  if (format == "md") std::cout << "\n" << selected.size() << " scenarios\n";
+  return 0;
+}
+
 void PrintTopLevelHelp(std::ostream& os) {
   os << "usage: mtc-scenarios COMMAND [options]\n\n"
         "The mixed-traffic benchmark: real junctions from OpenStreetMap to a SUMO scenario "
@@ -312,7 +390,9 @@ void PrintTopLevelHelp(std::ostream& os) {
         "  synth     build synthetic k-leg intersections and roundabouts\n"
         "  stats     Table I row and Fig. 4 distribution of a catalog (Markdown + PNG)\n"
         "  download  fetch the benchmark maps from their public source, sha256-verified\n"
-        "  check     run scenarios in sumo for N steps (vehicles must enter and leave)\n\n"
+        "  check     run scenarios in sumo for N steps (vehicles must enter and leave)\n"
+        "  list      list a catalog's scenarios (md, csv, json)\n"
+        "  remove    remove topologies from a catalog (builds only add or replace)\n\n"
         "Run 'mtc-scenarios COMMAND --help' for a command's options.\n";
 }
 
@@ -326,6 +406,8 @@ int main(int argc, char** argv) {
   if (command == "stats") return Stats(argc, argv);
   if (command == "download") return Download(argc, argv);
   if (command == "check") return Check(argc, argv);
+  if (command == "list") return List(argc, argv);
+  if (command == "remove") return Remove(argc, argv);
   if (command.empty() || command.rfind("-", 0) == 0) {
     mtc::Flags flags(kProgram, "mtc-scenarios COMMAND [options]", "");
     if (command == "--help" || command == "-h") {

@@ -1,6 +1,9 @@
-// SHA-256 (FIPS 180-4), own implementation: content hashes for the catalog
-// and checksum verification of downloaded maps. Pure functions, thread-safe.
+// SHA-256 through libsodium (crypto_hash_sha256, already a dependency of
+// libzmq's CURVE): content hashes for the catalog and checksum verification
+// of downloaded maps. Thread-safe.
 #pragma once
+
+#include <sodium.h>
 
 #include <array>
 #include <cstddef>
@@ -22,11 +25,7 @@ class Sha256 {
   std::array<uint8_t, 32> Final();
 
  private:
-  void Compress(const uint8_t* block);
-  std::array<uint32_t, 8> h_;
-  std::array<uint8_t, 64> buffer_{};
-  size_t buffered_ = 0;
-  uint64_t total_bytes_ = 0;
+  crypto_hash_sha256_state state_;
 };
 
 // Lower-case hex digest of `bytes` (as `sha256sum` prints it).

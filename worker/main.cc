@@ -1,7 +1,7 @@
 // mtc-worker: rollout worker. Subcommands:
 //   rollout  one evaluation episode, metrics as JSON on stdout
 //   train    episodes with the learner's policy, transitions to the learner
-#include <google/protobuf/util/json_util.h>
+#include "common/proto_json.h"
 #include <unistd.h>
 
 #include <atomic>
@@ -135,12 +135,8 @@ int Rollout(int argc, char** argv) {
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
       mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
-  std::string json;
-  google::protobuf::util::JsonPrintOptions opts;
-  opts.always_print_primitive_fields = true;
-  opts.preserve_proto_field_names = true;
-  (void)google::protobuf::util::MessageToJsonString(m, &json, opts);
-  std::cout << json << std::endl;
+  std::cout << mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true})
+            << std::endl;
   if (m.failed()) {
     std::cerr << "mtc-worker rollout: episode failed: " << m.error() << "\n";
     return 1;

@@ -1,6 +1,6 @@
 #include "worker/scenario.h"
 
-#include <google/protobuf/util/json_util.h>
+#include "common/proto_json.h"
 
 #include <algorithm>
 #include <cmath>
@@ -90,14 +90,7 @@ StatusOr<ScenarioInfo> LoadScenarioDir(const std::string& dir) {
   info.dir = dir;
   const fs::path json_path = fs::path(dir) / "scenario.json";
   if (fs::exists(json_path, ec)) {
-    StatusOr<std::string> text = ReadFile(json_path.string());
-    if (!text.ok()) return text.status();
-    google::protobuf::util::JsonParseOptions opts;
-    opts.ignore_unknown_fields = true;
-    auto st = google::protobuf::util::JsonStringToMessage(*text, &info.scenario, opts);
-    if (!st.ok()) {
-      return DataLoss(json_path.string() + ": not a mtc.v1.Scenario: " + std::string(st.message()));
-    }
+    MTC_RETURN_IF_ERROR(ReadJsonFile(json_path.string(), &info.scenario, /*ignore_unknown=*/true));
     if (info.scenario.net_path().empty())
       return DataLoss(json_path.string() + ": net_path is empty");
     if (info.scenario.route_path().empty())

@@ -11,6 +11,7 @@ mtc_add_gtest(test_scenarios
     topology_test.cc
     build_test.cc
     catalog_test.cc
+    catalog_merge_test.cc
     download_test.cc
     report_test.cc
     roundabout_test.cc

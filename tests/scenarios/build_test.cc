@@ -166,8 +166,9 @@ TEST(Build, BadInputsAreRejectedAndLeaveNothingBehind) {
     EXPECT_NE(r.find("truncated?"), std::string::npos) << r;
     EXPECT_NE(r.find("line "), std::string::npos) << r;
   }
-  // Nothing half-built: no topology, no scenario, no temporary directory.
-  EXPECT_EQ(testing::ListDir(out.path()), "");
+  // Nothing half-built: no topology, no scenario, no temporary directory
+  // (only the catalog's lock file, which stays with the directory).
+  EXPECT_EQ(testing::ListDir(out.path()), ".catalog.lock");
   EXPECT_EQ(summary->catalog_path, "");
   // Into a directory that does not exist yet: it is not left behind either.
   auto fresh = BuildTopologies({inputs[0]}, Options(out / "new", {400}));
