@@ -1,18 +1,24 @@
 # mtc_scenarios: the benchmark pipeline (OSM -> SUMO network -> demands ->
-# catalog) as a library for the server, and the mtc-scenarios CLI. Runs the
+# catalog) on top of mtc_catalog, and the mtc-scenarios CLI. Runs the
 # SUMO tools (netconvert, duarouter, randomTrips.py, sumo) as subprocesses;
 # never links libsumo.
 find_package(pugixml REQUIRED)
 
+# mtc_catalog: what a reader of a catalog needs (the server, the worker):
+# catalog.json and scenario.json, selection, the manifest, the .net.xml
+# reader. No SUMO tools, no downloads, no demand generation.
+add_library(mtc_catalog STATIC catalog.cc manifest.cc net_reader.cc)
+target_include_directories(mtc_catalog PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(mtc_catalog
+  PUBLIC mtc_common mtc_proto
+  PRIVATE pugixml::pugixml mtc_warnings)
+
 add_library(mtc_scenarios STATIC
   build.cc
-  catalog.cc
   demand.cc
   download.cc
   geo.cc
   import.cc
-  manifest.cc
-  net_reader.cc
   report.cc
   sha256.cc
   subprocess.cc
@@ -23,7 +29,7 @@ add_library(mtc_scenarios STATIC
 target_include_directories(mtc_scenarios PUBLIC ${PROJECT_SOURCE_DIR})
 pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
 target_link_libraries(mtc_scenarios
-  PUBLIC mtc_common mtc_proto PkgConfig::SODIUM
+  PUBLIC mtc_catalog mtc_common mtc_proto PkgConfig::SODIUM
   PRIVATE pugixml::pugixml Threads::Threads mtc_warnings)
 # Build-time defaults for the SUMO tools; every one can be overridden at run
 # time (SUMO_HOME, PATH, MTC_NETCONVERT, ...), see tools.h.

@@ -12,12 +12,28 @@
 #include <set>
 
 #include "common/file_util.h"
-#include "scenarios/manifest.h"
-#include "scenarios/topology.h"
+#include "scenarios/manifest.h"  // SplitName, ParseSplit
 
 namespace mtc::scenarios {
 
 namespace fs = std::filesystem;
+
+std::string CategoryName(mtc::v1::TopologyCategory category) {
+  switch (category) {
+    case mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION:
+      return "intersection";
+    case mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT:
+      return "roundabout";
+    default:
+      return "unspecified";
+  }
+}
+
+mtc::v1::TopologyCategory ParseCategory(const std::string& name) {
+  if (name == "intersection") return mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION;
+  if (name == "roundabout") return mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT;
+  return mtc::v1::TOPOLOGY_CATEGORY_UNSPECIFIED;
+}
 
 std::string ScenarioDir(const std::string& catalog_dir, const mtc::v1::Scenario& scenario) {
   return (fs::path(catalog_dir) / scenario.dir()).lexically_normal().string();

@@ -16,6 +16,11 @@ namespace mtc::scenarios {
 
 inline constexpr const char* kCatalogFile = "catalog.json";
 
+// "intersection" / "roundabout" / "unspecified".
+std::string CategoryName(mtc::v1::TopologyCategory category);
+// Inverse of CategoryName; "" maps to UNSPECIFIED, unknown names too.
+mtc::v1::TopologyCategory ParseCategory(const std::string& name);
+
 // Reads and validates `<dir>/catalog.json`: every scenario has an id (unique),
 // a topology, a demand, a split and paths, and its net and route files exist.
 // Errors name the file and the scenario. Blocking; thread-safe.

@@ -347,23 +347,6 @@ struct Disjoint {
 
 }  // namespace
 
-std::string CategoryName(mtc::v1::TopologyCategory category) {
-  switch (category) {
-    case mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION:
-      return "intersection";
-    case mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT:
-      return "roundabout";
-    default:
-      return "unspecified";
-  }
-}
-
-mtc::v1::TopologyCategory ParseCategory(const std::string& name) {
-  if (name == "intersection") return mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION;
-  if (name == "roundabout") return mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT;
-  return mtc::v1::TOPOLOGY_CATEGORY_UNSPECIFIED;
-}
-
 StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHints& hints) {
   ZoneFinder finder(net);
   if (!finder.HasDrivableEdges()) {

@@ -8,6 +8,7 @@
 
 #include "common/status.h"
 #include "mtc/v1/scenario.pb.h"
+#include "scenarios/catalog.h"  // CategoryName, ParseCategory
 #include "scenarios/net_reader.h"
 
 namespace mtc::scenarios {
@@ -33,10 +34,5 @@ struct TopologyAnalysis {
 // the network has no drivable edges or no junction with at least 3 legs.
 // Pure; thread-safe.
 StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHints& hints);
-
-// "intersection" / "roundabout" / "unspecified".
-std::string CategoryName(mtc::v1::TopologyCategory category);
-// Inverse of CategoryName; "" maps to UNSPECIFIED, unknown names too.
-mtc::v1::TopologyCategory ParseCategory(const std::string& name);
 
 }  // namespace mtc::scenarios

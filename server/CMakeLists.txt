@@ -2,7 +2,7 @@
 add_library(mtc_server STATIC job_store.cc supervisor.cc members.cc artifacts.cc server.cc
   client_api.cc eval_plan.cc catalog_resolver.cc)
 target_link_libraries(mtc_server
-  PUBLIC mtc_common mtc_report mtc_scenarios SQLite::SQLite3
+  PUBLIC mtc_common mtc_report mtc_catalog SQLite::SQLite3
   PRIVATE mtc_warnings)
 
 add_executable(mtc-server main.cc)
