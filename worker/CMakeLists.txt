@@ -5,7 +5,7 @@ add_library(mtc_worker STATIC
   train_loop.cc)
 target_include_directories(mtc_worker PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mtc_worker
-  PUBLIC mtc_proto mtc_common mtc_cluster mtc_nn Eigen3::Eigen
+  PUBLIC mtc_proto mtc_common mtc_cluster mtc_catalog mtc_nn Eigen3::Eigen
   PRIVATE SUMO::libsumocpp mtc_warnings)
 
 add_executable(mtc-worker main.cc)
