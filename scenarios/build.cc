@@ -1,6 +1,7 @@
 #include "scenarios/build.h"
 
 #include <signal.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -310,6 +311,28 @@ std::map<std::string, mtc::v1::Split> AssignSplits(
   return split;
 }
 
+// Bytes a non-root writer can still write on the filesystem of `dir`, or -1
+// when unknown.
+int64_t FreeBytes(const std::string& dir) {
+  struct statvfs s {};
+  if (statvfs(dir.c_str(), &s) != 0) return -1;
+  return static_cast<int64_t>(s.f_bavail) * static_cast<int64_t>(s.f_frsize);
+}
+
+// A step that fails while the output filesystem is full fails because of
+// that, whatever the tool said (a truncated route file "XML error at byte
+// N", a randomTrips traceback): name the cause and the path first.
+std::string NameDiskFull(const std::string& out_dir, const std::string& id,
+                         const std::string& error) {
+  const int64_t free = FreeBytes(out_dir);
+  const bool full = error.find("No space left on device") != std::string::npos ||
+                    error.find("Disk quota exceeded") != std::string::npos ||
+                    (free >= 0 && free < (1 << 20));
+  if (!full) return error;
+  return "no space left on device while writing " + out_dir + " (building " + id + ", " +
+         std::to_string(std::max<int64_t>(free, 0)) + " bytes free): " + error;
+}
+
 }  // namespace
 
 uint64_t ScenarioSeed(const std::string& scenario_id) {
@@ -364,7 +387,7 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
         results[i] = std::move(*r);
         reused[i] = was_reused;
       } else {
-        errors[i] = r.status().ToString();
+        errors[i] = NameDiskFull(options.out_dir, inputs[i].id, r.status().ToString());
         // Bad input loses nothing already stored: a previous complete build
         // of this topology stays in the catalog.
         if (auto previous = PreviousBuild(ctx, inputs[i])) {
@@ -428,7 +451,21 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
                                 .count());
   summary.scenarios = static_cast<size_t>(catalog.scenarios_size());
   const fs::path catalog_path = fs::path(options.out_dir) / kCatalogFile;
-  if (catalog.scenarios_size() > 0 || fs::exists(catalog_path, ec)) {
+  // The same entries as the catalog already there (every input rejected, or
+  // reused unchanged): the file stays byte-identical.
+  auto same_entries = [&] {
+    if (!fs::exists(catalog_path, ec) || existing->scenarios_size() != catalog.scenarios_size())
+      return false;
+    std::vector<std::string> a, b;
+    for (const auto& x : existing->scenarios()) a.push_back(x.SerializeAsString());
+    for (const auto& x : catalog.scenarios()) b.push_back(x.SerializeAsString());
+    std::sort(a.begin(), a.end());
+    std::sort(b.begin(), b.end());
+    return a == b;
+  };
+  if (same_entries()) {
+    summary.catalog_path = catalog_path.string();
+  } else if (catalog.scenarios_size() > 0 || fs::exists(catalog_path, ec)) {
     MTC_RETURN_IF_ERROR(WriteCatalog(options.out_dir, catalog));
     summary.catalog_path = catalog_path.string();
   } else if (!out_existed) {

@@ -129,6 +129,18 @@ int Import(int argc, char** argv) {
     std::cerr << kProgram << ": --map is required\n";
     return 2;
   }
+  {
+    std::error_code ec;
+    const auto st = fs::status(map, ec);
+    if (fs::is_directory(st)) {
+      return Fail(mtc::InvalidArgument(map + ": is a directory, not a map file (--map names one "
+                                             ".osm or .net.xml file)"));
+    }
+    if (fs::exists(st) && !fs::is_regular_file(st)) {
+      return Fail(mtc::InvalidArgument(map + ": not a regular file"));
+    }
+    if (!fs::exists(st)) return Fail(mtc::NotFound(map + ": no such file"));
+  }
   BenchmarkOptions bo;
   bo.build = o;
   fs::path p(map);

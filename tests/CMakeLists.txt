@@ -50,3 +50,20 @@ if(TARGET mtc)
   add_test(NAME cli.mtc.links_no_sumo_or_sqlite
            COMMAND sh -c "ldd '$<TARGET_FILE:mtc>' | grep -E 'sumo|sqlite|eigen' && exit 1 || exit 0")
 endif()
+
+# The server reads catalogs only (mtc_catalog): nothing the pipeline alone
+# uses (pugixml, libcurl) is linked into it.
+if(TARGET mtc-server)
+  add_test(NAME cli.mtc-server.links_no_pipeline
+           COMMAND sh -c "ldd '$<TARGET_FILE:mtc-server>' | grep -E 'pugixml|curl' && exit 1 || exit 0")
+endif()
+
+# A directory named like a map file is named as a directory, not "no such file".
+if(TARGET mtc-scenarios)
+  file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/cli-fixtures/x.osm)
+  add_test(NAME cli.mtc-scenarios.directory_as_map
+           COMMAND mtc-scenarios import --map ${CMAKE_CURRENT_BINARY_DIR}/cli-fixtures/x.osm
+                   --out ${CMAKE_CURRENT_BINARY_DIR}/cli-fixtures/out)
+  set_tests_properties(cli.mtc-scenarios.directory_as_map PROPERTIES
+    PASS_REGULAR_EXPRESSION "x.osm: is a directory, not a map file")
+endif()

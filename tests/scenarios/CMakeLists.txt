@@ -17,3 +17,11 @@ mtc_add_gtest(test_scenarios
     roundabout_test.cc
   LIBS mtc_scenarios mtc_common pugixml::pugixml
   TIMEOUT 120)
+
+# A build on a full disk names the cause and the path; the catalog stays.
+if(TARGET mtc-scenarios)
+  add_test(NAME scenarios.disk_full
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/disk_full_test.sh $<TARGET_FILE_DIR:mtc-scenarios>)
+  set_tests_properties(scenarios.disk_full PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77
+    ENVIRONMENT "SUMO_HOME=/usr/share/sumo")
+endif()
