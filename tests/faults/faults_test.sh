@@ -111,6 +111,16 @@ worker_of() {  # the worker currently assigned to a train job (newest "assigned"
   events "$1" | grep -o 'worker local-worker-[0-9]* assigned' | tail -1 | awk '{print $2}'
 }
 episodes_done() { events "$1" | grep -c "worker $2: episode" || true; }
+# events_contiguous JOB: its events are numbered 1..n without a gap or a
+# duplicate; sets n.
+events_contiguous() {
+  local seqs
+  seqs=$(events "$1" | awk -F, 'NR > 1 {print $1}')
+  n=$(echo "$seqs" | wc -l)
+  [ "$(echo "$seqs" | sort -n | uniq | wc -l)" -eq "$n" ] || fail "duplicated events"
+  [ "$(echo "$seqs" | tail -1)" -eq "$n" ] ||
+    fail "events have a gap: $n events, last seq $(echo "$seqs" | tail -1)"
+}
 watch_ok() { timeout "$2" "$bin/mtc" watch "$1" > "$tmp/$1.watch" 2>&1; }
 # A small training job with a wall-clock budget (the learner runs 100 to 2000
 # updates/s here depending on the machine's load, so an update budget would
@@ -407,10 +417,7 @@ store_full_eval)
   start_server 0
   total=$(events "$ev" | grep -o '[0-9]*/[0-9]* episodes' | tail -1 | cut -d/ -f2 | awk '{print $1}')
   [ "$results" -eq "$total" ] || fail "$results results stored for $total episodes"
-  seqs=$(events "$ev" | awk -F, 'NR > 1 {print $1}')
-  n=$(echo "$seqs" | wc -l)
-  [ "$(echo "$seqs" | sort -n | uniq | wc -l)" -eq "$n" ] || fail "duplicated events"
-  [ "$(echo "$seqs" | tail -1)" -eq "$n" ] || fail "events have a gap: $n events, last seq $(echo "$seqs" | tail -1)"
+  events_contiguous "$ev"
   echo "FAULT-FIGURE store_full_eval: store failure noticed $((t_noticed - t_fill)) ms after the" \
     "disk filled; freed after $((t_freed - t_noticed)) ms; $ev succeeded (stored) with" \
     "$results/$total results, each once ($unacked not acknowledged while full, run again);" \
@@ -450,10 +457,7 @@ store_full)
   stored=$(sqlite3 "$MTC_HOME/jobs.sqlite" "SELECT state FROM jobs WHERE id = '$train'")
   [ "$stored" -ge 3 ] || fail "final state of $train not stored (state $stored)"  # SUCCEEDED 3, FAILED 4
   start_server 0
-  seqs=$(events "$train" | awk -F, 'NR > 1 {print $1}')
-  n=$(echo "$seqs" | wc -l)
-  [ "$(echo "$seqs" | sort -n | uniq | wc -l)" -eq "$n" ] || fail "duplicated events"
-  [ "$(echo "$seqs" | tail -1)" -eq "$n" ] || fail "events have a gap: $n events, last seq $(echo "$seqs" | tail -1)"
+  events_contiguous "$train"
   # Wall time from the submission event to the last one (the final state).
   wall=$(events "$train" | awk -F, 'NR == 2 {a = $2} {b = $2} END {print int((b - a) / 1000)}')
   [ "$wall" -le $((budget * 11 / 10 + 15)) ] || fail "ran $wall s on a $budget s budget"
