@@ -24,7 +24,7 @@ packages=(
   libprotobuf-dev protobuf-compiler
   libzmq3-dev cppzmq-dev libsodium-dev
   libeigen3-dev libspdlog-dev libfmt-dev libsqlite3-dev libgtest-dev libgmock-dev
-  libpugixml-dev
+  libpugixml-dev libcurl4-openssl-dev
   sumo sumo-tools python3 python3-yaml curl
   gnuplot-nox
 )

@@ -28,9 +28,10 @@ add_library(mtc_scenarios STATIC
   topology.cc)
 target_include_directories(mtc_scenarios PUBLIC ${PROJECT_SOURCE_DIR})
 pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
+find_package(CURL REQUIRED)
 target_link_libraries(mtc_scenarios
   PUBLIC mtc_catalog mtc_common mtc_proto PkgConfig::SODIUM
-  PRIVATE pugixml::pugixml Threads::Threads mtc_warnings)
+  PRIVATE CURL::libcurl pugixml::pugixml Threads::Threads mtc_warnings)
 # Build-time defaults for the SUMO tools; every one can be overridden at run
 # time (SUMO_HOME, PATH, MTC_NETCONVERT, ...), see tools.h.
 target_compile_definitions(mtc_scenarios PRIVATE

@@ -1,18 +1,13 @@
 #include "scenarios/download.h"
 
-#include <netdb.h>
-#include <poll.h>
-#include <sys/socket.h>
-#include <unistd.h>
+#include <curl/curl.h>
 
-#include <cctype>
-#include <chrono>
+#include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 
 #include "scenarios/sha256.h"
-#include "scenarios/subprocess.h"
 
 namespace mtc::scenarios {
 
@@ -20,90 +15,51 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// Plain-socket HTTP/1.0 GET of an http:// URL into `path` (no TLS; https
-// goes through curl). Fails on non-200 status and on a body shorter than its
-// Content-Length.
-Status HttpGet(const std::string& url, const std::string& path, double timeout_s) {
-  const std::string prefix = "http://";
-  if (url.rfind(prefix, 0) != 0) return InvalidArgument(url + ": not an http:// URL");
-  std::string rest = url.substr(prefix.size());
-  size_t slash = rest.find('/');
-  std::string authority = rest.substr(0, slash);
-  std::string target = slash == std::string::npos ? "/" : rest.substr(slash);
-  std::string host = authority, port = "80";
-  if (size_t colon = authority.rfind(':'); colon != std::string::npos) {
-    host = authority.substr(0, colon);
-    port = authority.substr(colon + 1);
+// One libcurl transfer of `url` into `path`, following redirects (at most
+// 5), within `timeout_s`, resuming a partial file that is already there
+// (HTTP range request; a server that ignores it sends the whole body and the
+// file is rewritten). Non-2xx is NotFound for 404/410, Unavailable else.
+Status CurlGet(const std::string& url, const std::string& path, double timeout_s,
+               bool progress) {
+  std::error_code ec;
+  const auto have = fs::exists(path, ec) ? fs::file_size(path, ec) : 0;
+  std::FILE* out = std::fopen(path.c_str(), have > 0 ? "ab" : "wb");
+  if (out == nullptr) return Unavailable("cannot write " + path + ": " + std::strerror(errno));
+  CURL* curl = curl_easy_init();
+  if (curl == nullptr) {
+    std::fclose(out);
+    return Internal("curl_easy_init failed");
   }
-  addrinfo hints{};
-  hints.ai_family = AF_UNSPEC;
-  hints.ai_socktype = SOCK_STREAM;
-  addrinfo* found = nullptr;
-  if (int rc = getaddrinfo(host.c_str(), port.c_str(), &hints, &found); rc != 0) {
-    return Unavailable(url + ": cannot resolve " + host + ": " + gai_strerror(rc));
+  char error[CURL_ERROR_SIZE] = {0};
+  curl_easy_setopt(curl, CURLOPT_URL, url.c_str());
+  curl_easy_setopt(curl, CURLOPT_FOLLOWLOCATION, 1L);
+  curl_easy_setopt(curl, CURLOPT_MAXREDIRS, 5L);
+  curl_easy_setopt(curl, CURLOPT_TIMEOUT_MS, static_cast<long>(timeout_s * 1000));
+  curl_easy_setopt(curl, CURLOPT_CONNECTTIMEOUT_MS, 30000L);
+  curl_easy_setopt(curl, CURLOPT_USERAGENT, "mtc-scenarios");
+  curl_easy_setopt(curl, CURLOPT_ERRORBUFFER, error);
+  curl_easy_setopt(curl, CURLOPT_WRITEDATA, out);
+  curl_easy_setopt(curl, CURLOPT_NOSIGNAL, 1L);
+  curl_easy_setopt(curl, CURLOPT_NOPROGRESS, progress ? 0L : 1L);
+  if (have > 0) curl_easy_setopt(curl, CURLOPT_RESUME_FROM_LARGE, static_cast<curl_off_t>(have));
+  const CURLcode rc = curl_easy_perform(curl);
+  long code = 0;
+  curl_easy_getinfo(curl, CURLINFO_RESPONSE_CODE, &code);
+  curl_easy_cleanup(curl);
+  const bool write_failed = std::fclose(out) != 0;
+  if (rc == CURLE_RANGE_ERROR || (have > 0 && code == 200)) {
+    // The server sent the whole file (or refused the range): start over.
+    fs::remove(path, ec);
+    return have > 0 ? CurlGet(url, path, timeout_s, progress) : Unavailable(url + ": " + error);
   }
-  int fd = -1;
-  for (addrinfo* a = found; a != nullptr && fd < 0; a = a->ai_next) {
-    fd = socket(a->ai_family, a->ai_socktype, a->ai_protocol);
-    if (fd >= 0 && connect(fd, a->ai_addr, a->ai_addrlen) != 0) {
-      close(fd);
-      fd = -1;
-    }
+  if (rc == CURLE_WRITE_ERROR || write_failed) {
+    return Unavailable("cannot write " + path + " (" + std::strerror(errno) + ")");
   }
-  freeaddrinfo(found);
-  if (fd < 0)
-    return Unavailable(url + ": cannot connect to " + authority + ": " + std::strerror(errno));
-  std::string request = "GET " + target + " HTTP/1.0\r\nHost: " + authority +
-                        "\r\nUser-Agent: mtc-scenarios\r\nConnection: close\r\n\r\n";
-  if (send(fd, request.data(), request.size(), MSG_NOSIGNAL) !=
-      static_cast<ssize_t>(request.size())) {
-    close(fd);
-    return Unavailable(url + ": send failed: " + std::strerror(errno));
+  if (rc != CURLE_OK) {
+    return Unavailable(url + ": " + (error[0] ? std::string(error) : curl_easy_strerror(rc)));
   }
-  std::string response;
-  auto deadline = std::chrono::steady_clock::now() +
-                  std::chrono::milliseconds(static_cast<int64_t>(timeout_s * 1000));
-  char buf[1 << 16];
-  for (;;) {
-    auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
-                    deadline - std::chrono::steady_clock::now())
-                    .count();
-    if (left <= 0) {
-      close(fd);
-      return Unavailable(url + ": timed out after " + std::to_string(static_cast<int>(timeout_s)) +
-                         " s");
-    }
-    pollfd p{fd, POLLIN, 0};
-    if (poll(&p, 1, static_cast<int>(left)) <= 0) continue;
-    ssize_t n = recv(fd, buf, sizeof(buf), 0);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      close(fd);
-      return Unavailable(url + ": receive failed: " + std::strerror(errno));
-    }
-    if (n == 0) break;
-    response.append(buf, static_cast<size_t>(n));
-  }
-  close(fd);
-  size_t header_end = response.find("\r\n\r\n");
-  if (header_end == std::string::npos) return DataLoss(url + ": malformed HTTP response");
-  std::string header = response.substr(0, header_end);
-  std::string status_line = header.substr(0, header.find("\r\n"));
-  if (status_line.find(" 200") == std::string::npos) return NotFound(url + ": HTTP " + status_line);
-  std::string body = response.substr(header_end + 4);
-  std::string lower = header;
-  for (char& c : lower) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  if (size_t cl = lower.find("\r\ncontent-length:"); cl != std::string::npos) {
-    unsigned long long expected = std::strtoull(lower.c_str() + cl + 17, nullptr, 10);
-    if (body.size() != expected) {
-      return DataLoss(url + ": truncated body (" + std::to_string(body.size()) + " of " +
-                      std::to_string(expected) + " bytes)");
-    }
-  }
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out.write(body.data(), static_cast<std::streamsize>(body.size()));
-  out.close();
-  if (!out) return Unavailable("cannot write " + path);
+  if (code == 404 || code == 410) return NotFound(url + ": HTTP " + std::to_string(code));
+  if (code < 200 || code >= 300) return Unavailable(url + ": HTTP " + std::to_string(code));
   return Status::Ok();
 }
 
@@ -115,17 +71,9 @@ StatusOr<DownloadSummary> DownloadMaps(const std::vector<ManifestRow>& rows,
   std::error_code ec;
   fs::create_directories(options.out_dir, ec);
   if (ec) return Unavailable("cannot create " + options.out_dir + ": " + ec.message());
-  std::string curl = "curl";
-  if (const char* c = std::getenv("MTC_CURL")) curl = c;
+  static const CURLcode global = curl_global_init(CURL_GLOBAL_DEFAULT);
+  if (global != CURLE_OK) return Internal(std::string("curl_global_init: ") + curl_easy_strerror(global));
   std::string base = options.base_url;
-  const bool plain_http = base.rfind("http://", 0) == 0;
-  if (!plain_http) {
-    auto probe = RunProcess({curl, "--version"});
-    if (!probe.ok() || probe->exit_code != 0) {
-      return FailedPrecondition("curl not found, needed for " + base +
-                                " (install curl or set MTC_CURL)");
-    }
-  }
   while (!base.empty() && base.back() == '/') base.pop_back();
 
   DownloadSummary summary;
@@ -143,21 +91,12 @@ StatusOr<DownloadSummary> DownloadMaps(const std::vector<ManifestRow>& rows,
       continue;
     }
     std::string url = base + "/" + row.upstream_path;
-    fs::path partial = target.string() + ".part-" + std::to_string(getpid());
-    ProcessOptions popts;
-    popts.timeout_s = options.timeout_s;
+    // A transfer cut short leaves <file>.part, resumed by the next try (or
+    // the next run); only a verified file takes the map's name.
+    fs::path partial = target.string() + ".part";
     Status last = Status::Ok();
     for (int attempt = 0; attempt <= options.retries; ++attempt) {
-      if (plain_http) {
-        last = HttpGet(url, partial.string(), options.timeout_s);
-      } else {
-        auto r = RunTool(url,
-                         {curl, "--fail", "--silent", "--show-error", "--location", "--max-time",
-                          std::to_string(static_cast<int>(options.timeout_s)), "--output",
-                          partial.string(), url},
-                         popts);
-        last = r.ok() ? Status::Ok() : r.status();
-      }
+      last = CurlGet(url, partial.string(), options.timeout_s, options.progress);
       if (last.ok() || last.code() == StatusCode::kNotFound) break;  // a 404 stays a 404
     }
     if (last.ok()) {
@@ -171,7 +110,12 @@ StatusOr<DownloadSummary> DownloadMaps(const std::vector<ManifestRow>& rows,
         if (ec) last = Unavailable("cannot rename into " + target.string() + ": " + ec.message());
       }
     }
-    fs::remove(partial, ec);
+    // A failed checksum or a 404 leaves nothing; an interrupted transfer
+    // keeps its .part for resuming.
+    if (last.ok() || last.code() != StatusCode::kUnavailable ||
+        last.message().rfind("cannot write", 0) == 0) {
+      fs::remove(partial, ec);
+    }
     if (last.ok()) {
       ++summary.downloaded;
     } else {

@@ -1,8 +1,8 @@
 // Download of the benchmark maps from their public source: each manifest
 // row's `upstream_path` under a base URL (the upstream repository at the
 // commit the benchmark README names), verified against the row's sha256.
-// http:// URLs are fetched over a plain socket (HTTP/1.0); https:// ones
-// with the `curl` binary.
+// Transfers through libcurl (http and https, redirects, proxies from the
+// environment, a timeout per file, resumption of a partial `<file>.part`).
 #pragma once
 
 #include <string>
@@ -24,6 +24,7 @@ struct DownloadOptions {
   std::string out_dir;     // files land as <out_dir>/<row.file>
   double timeout_s = 120;  // per file
   int retries = 2;         // extra tries per file on transfer errors
+  bool progress = false;   // libcurl's progress meter on stderr
 };
 
 struct DownloadSummary {
@@ -34,7 +35,7 @@ struct DownloadSummary {
 // Fetches every row not already present with the right sha256. A file is
 // written to a temporary name, verified, then renamed, so a bad or partial
 // download never takes a map's name. Per-file failures are collected; a
-// non-OK status only when curl is missing or out_dir cannot be created.
+// non-OK status only when out_dir cannot be created or libcurl cannot start.
 StatusOr<DownloadSummary> DownloadMaps(const std::vector<ManifestRow>& rows,
                                        const DownloadOptions& options);
 

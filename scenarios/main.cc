@@ -226,6 +226,7 @@ int Download(int argc, char** argv) {
   flags.Add("base-url", kDefaultBaseUrl, "URL the upstream paths are relative to");
   flags.Add("only", "", "only files whose name contains this text");
   flags.Add("timeout", "120", "seconds per file");
+  flags.AddBool("progress", false, "libcurl's progress meter on stderr");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
   DownloadOptions o;
   o.out_dir = flags.Get("out");
@@ -235,6 +236,7 @@ int Download(int argc, char** argv) {
   }
   o.base_url = flags.Get("base-url");
   o.timeout_s = flags.GetDouble("timeout");
+  o.progress = flags.GetBool("progress");
   auto rows = ReadManifest(flags.Get("manifest"));
   if (!rows.ok()) return Fail(rows.status());
   std::string only = flags.Get("only");

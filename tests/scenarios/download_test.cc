@@ -33,9 +33,18 @@ class LocalHttpServer {
     posix_spawn_file_actions_adddup2(&actions, out[1], 1);
     posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
     posix_spawn_file_actions_addclose(&actions, out[0]);
+    // /moved/<path> answers 302 with Location /<path> (a redirect to follow).
     const char* script =
         "import functools, http.server, sys\n"
-        "h = functools.partial(http.server.SimpleHTTPRequestHandler, directory=sys.argv[1])\n"
+        "class H(http.server.SimpleHTTPRequestHandler):\n"
+        "    def do_GET(self):\n"
+        "        if self.path.startswith('/moved/'):\n"
+        "            self.send_response(302)\n"
+        "            self.send_header('Location', self.path[len('/moved'):])\n"
+        "            self.end_headers()\n"
+        "            return\n"
+        "        super().do_GET()\n"
+        "h = functools.partial(H, directory=sys.argv[1])\n"
         "s = http.server.ThreadingHTTPServer(('127.0.0.1', 0), h)\n"
         "print(s.server_address[1], flush=True)\n"
         "s.serve_forever()\n";
@@ -123,6 +132,38 @@ TEST(Download, FetchesAndVerifiesAgainstTheManifest) {
   ASSERT_TRUE(again.ok());
   EXPECT_EQ(again->already_present, 2u);
   EXPECT_EQ(again->downloaded, 0u);
+}
+
+// Through a redirect (libcurl follows it); a partial file left by an
+// interrupted transfer is completed, then verified.
+TEST(Download, FollowsRedirectsAndCompletesAPartialFile) {
+  if (!testing::HaveBenchmark()) GTEST_SKIP() << "no benchmark";
+  auto rows = ReadManifest(testing::BenchmarkDir() + "/MANIFEST.csv");
+  ASSERT_TRUE(rows.ok());
+  testing::TempDir www, out;
+  ManifestRow row;
+  for (const auto& r : *rows) {
+    if (r.file == "train-intersection-map_47.osm") row = r;
+  }
+  ASSERT_FALSE(row.file.empty());
+  const std::string source = testing::BenchmarkDir() + "/osm/" + row.file;
+  fs::path served = fs::path(www.path()) / row.upstream_path;
+  fs::create_directories(served.parent_path());
+  fs::create_symlink(fs::absolute(source), served);
+  const std::string full = testing::ReadText(source);
+  testing::WriteText(out / (row.file + ".part"), full.substr(0, full.size() / 3));
+  LocalHttpServer server(www.path());
+  ASSERT_GT(server.port(), 0);
+  DownloadOptions o;
+  o.base_url = "http://127.0.0.1:" + std::to_string(server.port()) + "/moved";
+  o.out_dir = out.path();
+  o.retries = 0;
+  o.timeout_s = 20;
+  auto s = DownloadMaps({row}, o);
+  ASSERT_TRUE(s.ok()) << s.status().ToString();
+  EXPECT_EQ(s->downloaded, 1u) << (s->failures.empty() ? "" : s->failures[0]);
+  EXPECT_EQ(*Sha256File(out / row.file), row.sha256);
+  EXPECT_EQ(testing::ListDir(out.path()), row.file);
 }
 
 TEST(Download, DefaultSourceIsTheUpstreamCommit) {
