@@ -452,6 +452,18 @@ TEST(Build, RealMapsFromTheManifest) {
   EXPECT_EQ((*inputs)[0].id, "test-intersection-map-10");
   o.only_regex = "(";
   EXPECT_NE(BenchmarkInputs(o).status().message().find("--only"), std::string::npos);
+  // --only restricts what is built, never what the catalog keeps: rebuilding
+  // one of the two maps (forced) leaves the other's four scenarios listed.
+  o.only_regex = "^train-intersection-map_47$";
+  o.limit = 0;
+  o.build.force = true;
+  auto one = BuildBenchmark(o);
+  ASSERT_TRUE(one.ok()) << one.status().ToString();
+  EXPECT_EQ(one->built, 1u);
+  EXPECT_EQ(one->kept_from_catalog, 4u);
+  auto after = LoadCatalog(out.path());
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(after->scenarios_size(), 8);
 }
 
 // Every scenario of a sample loads in SUMO and runs 300 steps with vehicles
