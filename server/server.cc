@@ -606,14 +606,9 @@ void Server::HandleCluster(const transport::Request& req) {
     if (m) m->last_seen = now;
     return m;
   };
-  // The running train or eval job, when a report names it.
+  // The running train or eval job, when a report names it (set per type).
   TrainRun* train = nullptr;
   EvalRun* eval = nullptr;
-  auto current = [&](const std::string& job_id) {
-    train = train_ && train_->job_id == job_id ? &*train_ : nullptr;
-    eval = eval_ && eval_->job_id == job_id ? &*eval_ : nullptr;
-    return train != nullptr || eval != nullptr;
-  };
   if (type == "mtc.v1.LearnerReady") {
     mtc::v1::LearnerReady r;
     if (auto st = transport::Unpack(req.envelope, &r); !st.ok()) return bad(st);
@@ -625,7 +620,8 @@ void Server::HandleCluster(const transport::Request& req) {
                     InvalidArgument("LearnerReady from " + m->id + ": assignment " +
                                     r.assignment_id() + " is not a learner's"));
     }
-    if (current(r.job_id()) && train && train->learner == r.member_id()) {
+    train = TrainOf(r.job_id());
+    if (train && train->learner == r.member_id()) {
       train->endpoints = r.endpoints();
       train->learner_ready = true;
       Event(r.job_id(),
@@ -656,7 +652,7 @@ void Server::HandleCluster(const transport::Request& req) {
     if (!m) return;
     // The final report of a learner whose assignment was withdrawn because
     // the budget was met still counts (it names the final policy).
-    current(p.job_id());
+    train = TrainOf(p.job_id());
     const bool finishing_report = train && train->finishing &&
                                   !train->finishing_assignment.empty() &&
                                   p.assignment_id() == train->finishing_assignment &&
@@ -741,7 +737,8 @@ void Server::HandleCluster(const transport::Request& req) {
     if (RefuseStale(req, *m, "WorkerProgress", p.job_id(), p.assignment_id())) return;
     // A worker borrowed for a periodic evaluation may still send the last
     // progress of its training assignment: only a training member counts.
-    if (current(p.job_id()) && train && m->assignment->has_train()) {
+    train = TrainOf(p.job_id());
+    if (train && m->assignment->has_train()) {
       m->env_steps = p.env_steps();
       m->transitions = p.transitions();
       // Periodic reports only move the step count; an event per finished episode.
@@ -792,7 +789,7 @@ void Server::HandleCluster(const transport::Request& req) {
       metrics.set_method("policy@" + std::to_string(PeriodicUpdates(r.task_key())));
     } else if (IsPeriodicTlKey(r.task_key())) {
       metrics.set_method(kPeriodicTlMethod);
-    } else if (current(r.job_id()) && eval) {
+    } else if ((eval = EvalOf(r.job_id())) != nullptr) {
       for (const auto& t : eval->tasks) {
         if (t.task.task_key() == r.task_key() && !t.label.empty()) metrics.set_method(t.label);
       }
@@ -804,7 +801,8 @@ void Server::HandleCluster(const transport::Request& req) {
       StoreFailed("a result of " + r.job_id(), st);
       return bad(Unavailable("result not stored: " + store_error_));
     }
-    current(r.job_id());
+    train = TrainOf(r.job_id());
+    eval = EvalOf(r.job_id());
     if (train && (IsPeriodicKey(r.task_key()) || IsPeriodicTlKey(r.task_key()))) {
       bool all_done = !train->periodic.empty();
       for (auto& t : train->periodic) {
@@ -844,7 +842,8 @@ void Server::HandleCluster(const transport::Request& req) {
     Member* m = member_of(r.member_id());
     if (!m) return;
     cluster_->Reply(req, ack);
-    current(r.job_id());
+    train = TrainOf(r.job_id());
+    eval = EvalOf(r.job_id());
     if (train && train->finishing && !train->finishing_assignment.empty() &&
         r.assignment_id() == train->finishing_assignment && r.member_id() == train->finishing_learner) {
       // The learner wrapped up after the server's budget was reached.
@@ -854,7 +853,7 @@ void Server::HandleCluster(const transport::Request& req) {
     if (!m->assignment || m->assignment->assignment_id() != r.assignment_id()) return;  // stale
     mtc::v1::Assignment a = *m->assignment;
     m->assignment.reset();
-    if (!current(r.job_id())) return;
+    if (!train && !eval) return;
     if (a.has_learn() && train) {
       train->learner.clear();
       train->learner_ready = false;

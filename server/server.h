@@ -188,6 +188,13 @@ class Server {
     return train_ ? static_cast<const JobRun*>(&*train_) : eval_ ? &*eval_ : nullptr;
   }
   bool Running(const std::string& job_id) const { return running() && running()->job_id == job_id; }
+  // The running train (eval) job when it is `job_id`, else nullptr.
+  TrainRun* TrainOf(const std::string& job_id) {
+    return train_ && train_->job_id == job_id ? &*train_ : nullptr;
+  }
+  EvalRun* EvalOf(const std::string& job_id) {
+    return eval_ && eval_->job_id == job_id ? &*eval_ : nullptr;
+  }
 
   void HandleClient(const transport::Request& req);
   // Client API (server/client_api.cc): one handler per request type.

@@ -121,6 +121,15 @@ events_contiguous() {
   [ "$(echo "$seqs" | tail -1)" -eq "$n" ] ||
     fail "events have a gap: $n events, last seq $(echo "$seqs" | tail -1)"
 }
+# All of MTC_HOME on a 24 MiB tmpfs (the store_full cases); exit 77 =
+# skipped where none can be mounted.
+home_on_small_tmpfs() {
+  if ! mount -t tmpfs -o size=24m tmpfs "$MTC_HOME" 2>/dev/null; then
+    echo "$case_name: cannot mount a tmpfs here (not root or no CAP_SYS_ADMIN): skipped"
+    exit 77
+  fi
+  mounted="$MTC_HOME"
+}
 watch_ok() { timeout "$2" "$bin/mtc" watch "$1" > "$tmp/$1.watch" 2>&1; }
 # A small training job with a wall-clock budget (the learner runs 100 to 2000
 # updates/s here depending on the machine's load, so an update budget would
@@ -388,11 +397,7 @@ server_restart_fast)
   ;;
 
 store_full_eval)
-  if ! mount -t tmpfs -o size=24m tmpfs "$MTC_HOME" 2>/dev/null; then
-    echo "store_full_eval: cannot mount a tmpfs here (not root or no CAP_SYS_ADMIN): skipped"
-    exit 77
-  fi
-  mounted="$MTC_HOME"
+  home_on_small_tmpfs
   start_server 1
   ev=$(mtc submit eval --split test --methods notl,tl --repeats 4 --horizon 150 --workers 1)
   wait_for 60 has_event "$ev" "episodes: " || fail "no episode finished"
@@ -425,11 +430,7 @@ store_full_eval)
   ;;
 
 store_full)
-  if ! mount -t tmpfs -o size=24m tmpfs "$MTC_HOME" 2>/dev/null; then
-    echo "store_full: cannot mount a tmpfs here (not root or no CAP_SYS_ADMIN): skipped"
-    exit 77
-  fi
-  mounted="$MTC_HOME"
+  home_on_small_tmpfs
   start_server 1
   budget=40
   train=$(submit_train "$budget" 1 --checkpoint-every 100000)

@@ -135,7 +135,10 @@ TEST(Download, FetchesAndVerifiesAgainstTheManifest) {
 }
 
 // Through a redirect (libcurl follows it); a partial file left by an
-// interrupted transfer is completed, then verified.
+// interrupted transfer is completed, then verified. Python's http.server
+// ignores Range requests, so this exercises the fallback (the server sends
+// the whole body: the partial is dropped and fetched again), not a ranged
+// resume; that path needs a Range-capable server and is not tested here.
 TEST(Download, FollowsRedirectsAndCompletesAPartialFile) {
   if (!testing::HaveBenchmark()) GTEST_SKIP() << "no benchmark";
   auto rows = ReadManifest(testing::BenchmarkDir() + "/MANIFEST.csv");
