@@ -44,6 +44,12 @@ bool WorkContext::cancelled() const {
 }
 
 Status WorkContext::Report(const google::protobuf::Message& report) {
+  mtc::v1::Ack ack;
+  return Call(report, &ack);
+}
+
+Status WorkContext::Call(const google::protobuf::Message& report,
+                         google::protobuf::Message* reply) {
   // Every report names its member and the assignment it belongs to (the
   // server accepts reports only for the sender's current assignment): fill
   // them in where the work function left them empty.
@@ -61,8 +67,7 @@ Status WorkContext::Report(const google::protobuf::Message& report) {
   fill("member_id", agent_->options_.member_id);
   fill("assignment_id", assignment_id_);
   agent_->client_.set_session(agent_->session());
-  mtc::v1::Ack ack;
-  return agent_->client_.Call(*copy, &ack, agent_->options_.request_timeout);
+  return agent_->client_.Call(*copy, reply, agent_->options_.request_timeout);
 }
 
 const std::string& WorkContext::member_id() const { return agent_->options_.member_id; }

@@ -52,6 +52,9 @@ class WorkContext {
   // the envelope carries the member's session token. Unavailable when the
   // server does not answer within the request timeout.
   Status Report(const google::protobuf::Message& report);
+  // The same for a request with its own reply type (FetchContent ->
+  // ContentChunk, UploadArtifact -> UploadReply).
+  Status Call(const google::protobuf::Message& request, google::protobuf::Message* reply);
   const std::string& member_id() const;
   // The id of this assignment (the lease token reports and batches carry).
   const std::string& assignment_id() const { return assignment_id_; }

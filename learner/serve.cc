@@ -12,6 +12,7 @@
 
 #include "common/flags.h"
 #include "cluster/member_agent.h"
+#include "cluster/transfer.h"
 #include "learner/learner_service.h"
 
 namespace mtc::learner {
@@ -31,9 +32,28 @@ struct LearnerSecurity {
   transport::ZapHandler* zap = nullptr;  // set when sockets.curve()
 };
 
+// The update count in a checkpoint's name (ckpt-<updates>.pb), 0 if none.
+uint64_t CheckpointUpdates(const std::string& name) {
+  const std::string f = fs::path(name).filename().string();
+  if (f.rfind("ckpt-", 0) != 0) return 0;
+  return std::strtoull(f.c_str() + 5, nullptr, 10);
+}
+
 Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v1::Assignment& a,
-                cluster::WorkContext& ctx, const LearnerSecurity& security) {
+                cluster::WorkContext& ctx, const LearnerSecurity& security,
+                const std::string& home) {
   const auto& work = a.learn();
+  // The job's files live in this learner's own home; the server gets them
+  // by upload (UploadArtifact), never by path.
+  const std::string& job = a.job_id();
+  const std::string storage = work.storage_key().empty() ? job : work.storage_key();
+  if (storage.empty() || storage.size() > 128 ||
+      storage.find_first_not_of(
+          "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.") != std::string::npos ||
+      storage[0] == '.') {
+    return InvalidArgument("LearnWork.storage_key '" + storage + "' is not a plain name");
+  }
+  const fs::path local = fs::path(home) / "jobs" / storage;
   const auto& spec = work.spec();
   LearnerServiceOptions opt;
   opt.bind_host = bind_host;
@@ -88,11 +108,11 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   opt.member_id = ctx.member_id();
   opt.max_updates = spec.max_updates();
   opt.max_wall_s = work.max_wall_s_left() > 0 ? work.max_wall_s_left() : spec.max_wall_s();
-  opt.checkpoint_dir = (fs::path(work.artifact_dir()) / "checkpoints").string();
-  opt.policy_out = (fs::path(work.artifact_dir()) / "policy.pb").string();
+  opt.checkpoint_dir = (local / "checkpoints").string();
+  opt.policy_out = (local / "policy.pb").string();
   // Snapshots for the server's periodic evaluation (TrainSpec.eval_every_updates).
   opt.snapshot_every = spec.eval_every_updates();
-  opt.snapshot_dir = (fs::path(work.artifact_dir()) / "snapshots").string();
+  opt.snapshot_dir = (local / "snapshots").string();
   opt.metrics_every_s = 2;
   // Workers are paced at the source (worker/train_loop.h): with "block" the
   // learner stops reading when its samples-per-insert limiter says so, the
@@ -103,24 +123,35 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // available in TrainSpec.sac.flood_policy.
   if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("block");
   opt.hwm = 2;
-  // Resume from the newest valid checkpoint of the job's directory: it may be
-  // newer than the one the server last heard of (progress reports lag the
-  // checkpoints by up to metrics_every_s, and a learner killed before its
-  // first report has told the server of none), so fewer updates are lost.
+  // Resume from the newest valid checkpoint: this learner's own (it may be
+  // newer than the one the server last heard of: reports lag the
+  // checkpoints by up to metrics_every_s) or the server's copy
+  // (LearnWork.checkpoint, fetched by hash: a learner restarted on another
+  // host), whichever has more updates.
   std::string resumed_from;
   {
     auto cp = LoadLatestCheckpoint(opt.checkpoint_dir, &resumed_from);
-    if (!cp.ok() && !work.checkpoint_path().empty()) {
-      spdlog::warn("no valid checkpoint in {}; trying {}", opt.checkpoint_dir,
-                   work.checkpoint_path());
-      cp = LoadCheckpoint(work.checkpoint_path());
-      resumed_from = work.checkpoint_path();
-      if (!cp.ok()) {
-        spdlog::warn("cannot resume from {}: {}", work.checkpoint_path(), cp.status().ToString());
+    const uint64_t own = cp.ok() ? cp->updates() : 0;
+    if (work.has_checkpoint() && (!cp.ok() || CheckpointUpdates(work.checkpoint().id()) > own)) {
+      cluster::ContentCache cache((fs::path(home) / "cache").string(), 0);
+      auto pin = cache.Ensure(work.checkpoint(), cluster::ServerFetcher(ctx, job));
+      if (pin.ok()) {
+        const std::string path = pin->file(work.checkpoint().files(0).name());
+        auto server_cp = LoadCheckpoint(path);
+        if (server_cp.ok()) {
+          cp = std::move(server_cp);
+          resumed_from = "server:" + work.checkpoint().id();
+        } else {
+          spdlog::warn("cannot resume from the server's {}: {}", work.checkpoint().id(),
+                       server_cp.status().ToString());
+        }
+      } else {
+        spdlog::warn("cannot fetch the server's checkpoint {}: {}", work.checkpoint().id(),
+                     pin.status().ToString());
       }
     }
     if (cp.ok()) {
-      spdlog::info("resuming job {} from update {} ({})", a.job_id(), cp->updates(), resumed_from);
+      spdlog::info("resuming job {} from update {} ({})", job, cp->updates(), resumed_from);
       opt.resume = std::move(cp).value();
     } else {
       resumed_from.clear();
@@ -140,6 +171,28 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // after minutes of training that could never be resumed.
   auto first = (*svc)->WriteCheckpoint();
   if (!first.ok()) return first.status();
+  // Uploads of what the service wrote, each file once; the report names
+  // what the server holds (a failed upload is retried with the next one).
+  cluster::UploadStats uploads;
+  std::string uploaded_checkpoint, uploaded_snapshot, uploaded_policy;
+  auto upload = [&](const std::string& path, const char* subdir, std::string* done) -> std::string {
+    if (path.empty()) return "";
+    const std::string f = fs::path(path).filename().string();
+    const std::string name = subdir[0] ? std::string(subdir) + "/" + f : f;
+    if (*done == path) return name;
+    Status st = cluster::UploadFile(ctx, job, name, path, &uploads);
+    if (!st.ok()) {
+      spdlog::warn("upload of {} failed: {}", name, st.ToString());
+      return "";
+    }
+    *done = path;
+    return name;
+  };
+  if (auto name = upload((*svc)->last_checkpoint_path(), "checkpoints", &uploaded_checkpoint);
+      name.empty()) {
+    return Unavailable("the server did not take this learner's first checkpoint of " + job +
+                       " (see the log); not training what could not be resumed");
+  }
   MTC_RETURN_IF_ERROR((*svc)->Bind());
   mtc::v1::LearnerReady ready;
   ready.set_member_id(ctx.member_id());
@@ -157,9 +210,12 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
     p.set_member_id(ctx.member_id());
     p.set_job_id(a.job_id());
     *p.mutable_metrics() = m;
-    p.set_checkpoint_path(service->last_checkpoint_path());
-    if (final_report && fs::exists(opt.policy_out)) p.set_policy_path(opt.policy_out);
-    p.set_snapshot_path(service->last_snapshot_path());
+    p.set_checkpoint_path(
+        upload(service->last_checkpoint_path(), "checkpoints", &uploaded_checkpoint));
+    if (final_report && fs::exists(opt.policy_out)) {
+      p.set_policy_path(upload(opt.policy_out, "", &uploaded_policy));
+    }
+    p.set_snapshot_path(upload(service->last_snapshot_path(), "snapshots", &uploaded_snapshot));
     (void)ctx.Report(p);  // best effort: the server may be restarting
   };
   // Runs on this thread (inside Run), so the cluster socket keeps one owner.
@@ -188,8 +244,8 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   watcher.join();
   if (!st.ok()) return st;
   report(service->TakeMetrics(), true);
-  spdlog::info("learner for {} finished after {} updates", a.job_id(),
-               service->trainer().sac().updates());
+  spdlog::info("learner for {} finished after {} updates; uploaded {} files, {} bytes", a.job_id(),
+               service->trainer().sac().updates(), uploads.files, uploads.bytes);
   return Status::Ok();
 }
 
@@ -205,6 +261,9 @@ int ServeMain(int argc, char** argv) {
         "interface (address or name, e.g. eth0) the data sockets bind; its address is advertised "
         "to workers");
   f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
+  f.Add("home", "",
+        "this learner's own directory: jobs/<job>/ (checkpoints, snapshots, policy) and cache/ "
+        "(default $MTC_MEMBER_HOME, else ~/.cache/mtc)");
   transport::AddCurveFlags(f, /*connects=*/true);
   f.Add("curve-allow-members", "",
         "file of worker public keys allowed on the data sockets, besides the server's list");
@@ -248,12 +307,14 @@ int ServeMain(int argc, char** argv) {
   opt.security = *curve;
   cluster::MemberAgent agent(ctx, opt);
   const std::string bind_host = f.Get("bind-host");
+  const std::string home = f.Get("home").empty() ? cluster::DefaultMemberHome() : f.Get("home");
+  spdlog::info("learner home {}", home);
   auto st = agent.Run(
       [&](const mtc::v1::Assignment& a, cluster::WorkContext& wc) -> Status {
         if (!a.has_learn()) {
           return InvalidArgument("a learner cannot run assignment " + a.assignment_id());
         }
-        return RunLearn(ctx, bind_host, a, wc, security);
+        return RunLearn(ctx, bind_host, a, wc, security, home);
       },
       &g_stop);
   if (!st.ok()) {

@@ -20,17 +20,15 @@ add_library(mtc_scenarios STATIC
   geo.cc
   import.cc
   report.cc
-  sha256.cc
   subprocess.cc
   sumo_check.cc
   synthetic.cc
   tools.cc
   topology.cc)
 target_include_directories(mtc_scenarios PUBLIC ${PROJECT_SOURCE_DIR})
-pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
 find_package(CURL REQUIRED)
 target_link_libraries(mtc_scenarios
-  PUBLIC mtc_catalog mtc_common mtc_proto PkgConfig::SODIUM
+  PUBLIC mtc_catalog mtc_common mtc_proto
   PRIVATE CURL::libcurl pugixml::pugixml Threads::Threads mtc_warnings)
 # Build-time defaults for the SUMO tools; every one can be overridden at run
 # time (SUMO_HOME, PATH, MTC_NETCONVERT, ...), see tools.h.

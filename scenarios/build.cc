@@ -23,7 +23,7 @@
 #include "scenarios/demand.h"
 #include "scenarios/manifest.h"
 #include "scenarios/net_reader.h"
-#include "scenarios/sha256.h"
+#include "common/sha256.h"
 #include "scenarios/topology.h"
 
 namespace mtc::scenarios {

@@ -7,7 +7,7 @@
 #include <cstring>
 #include <filesystem>
 
-#include "scenarios/sha256.h"
+#include "common/sha256.h"
 
 namespace mtc::scenarios {
 

@@ -1,10 +1,17 @@
 #include "server/artifacts.h"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <cctype>
+#include <cerrno>
 #include <cstring>
 
 #include "common/crc32.h"
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "server/eval_plan.h"
 #include "server/members.h"
 
@@ -97,7 +104,8 @@ StatusOr<std::string> Artifacts::LearnerReported(const std::string& job_id,
   if (field == "checkpoint_path" && Numbered(f, "ckpt-")) want = dir / "checkpoints" / name;
   if (field == "snapshot_path" && Numbered(f, "policy-")) want = dir / "snapshots" / name;
   if (field == "policy_path" && f == "policy.pb") want = dir / "policy.pb";
-  if (want.empty() || fs::path(reported).lexically_normal() != want.lexically_normal()) {
+  const fs::path as_given = fs::path(reported).is_relative() ? dir / reported : fs::path(reported);
+  if (want.empty() || as_given.lexically_normal() != want.lexically_normal()) {
     return InvalidArgument("LearnerProgress." + field + " '" + Printable(reported) +
                            "' is not where the server keeps that artifact of " + job_id + " (" +
                            (want.empty() ? (dir / "...").string() : want.string()) + ")");
@@ -107,6 +115,116 @@ StatusOr<std::string> Artifacts::LearnerReported(const std::string& job_id,
                            " is not a regular file in the job's artifact directory");
   }
   return want.string();
+}
+
+StatusOr<std::string> Artifacts::UploadPath(const std::string& job_id,
+                                            const std::string& name) const {
+  const fs::path dir = Dir(job_id);
+  const fs::path p(name);
+  const std::string f = p.filename().string();
+  const std::string parent = p.parent_path().string();
+  fs::path want;
+  if (parent == "checkpoints" && Numbered(f, "ckpt-")) want = dir / "checkpoints" / f;
+  if (parent == "snapshots" && Numbered(f, "policy-")) want = dir / "snapshots" / f;
+  if (parent.empty() && f == "policy.pb") want = dir / "policy.pb";
+  if (want.empty()) {
+    return InvalidArgument("UploadArtifact.name '" + Printable(name) +
+                           "' is not an artifact a learner uploads (checkpoints/ckpt-<updates>.pb, "
+                           "snapshots/policy-<updates>.pb, policy.pb)");
+  }
+  return want.string();
+}
+
+StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
+                                                  const mtc::v1::UploadArtifact& u) const {
+  auto path = UploadPath(job_id, u.name());
+  if (!path.ok()) return path.status();
+  const bool checkpoint = u.name().rfind("checkpoints/", 0) == 0;
+  const uint64_t limit = checkpoint ? kMaxCheckpointBytes : kMaxPolicyFileBytes;
+  const std::string what = "upload of " + u.name() + " (" + job_id + ")";
+  if (u.total_size() > limit) {
+    return InvalidArgument(what + ": " + std::to_string(u.total_size()) +
+                           " bytes exceed the limit of " + std::to_string(limit));
+  }
+  if (u.offset() + u.data().size() > u.total_size()) {
+    return InvalidArgument(what + ": chunk at " + std::to_string(u.offset()) + " of " +
+                           std::to_string(u.data().size()) + " bytes runs past total_size " +
+                           std::to_string(u.total_size()));
+  }
+  if (u.sha256().size() != 64) return InvalidArgument(what + ": sha256 is not 64 hex digits");
+  const std::string part = *path + ".part";
+  std::error_code ec;
+  fs::create_directories(fs::path(*path).parent_path(), ec);
+  if (ec) return Unavailable(what + ": cannot create " + fs::path(*path).parent_path().string() +
+                             ": " + ec.message());
+  uint64_t held = 0;
+  struct stat st {};
+  const bool exists = ::lstat(part.c_str(), &st) == 0;
+  if (exists && !S_ISREG(st.st_mode)) {
+    return InvalidArgument(what + ": " + part + " is not a regular file");
+  }
+  if (exists) held = static_cast<uint64_t>(st.st_size);
+  if (u.offset() != 0) {
+    if (!exists) {
+      return InvalidArgument(what + ": no transfer of it was started (a transfer begins at offset 0)");
+    }
+    if (u.offset() != held) {
+      return InvalidArgument(what + ": chunk at offset " + std::to_string(u.offset()) +
+                             ", the server holds " + std::to_string(held) + " bytes");
+    }
+  }
+  const int flags = O_WRONLY | O_CREAT | O_CLOEXEC | O_NOFOLLOW | (u.offset() == 0 ? O_TRUNC : O_APPEND);
+  int fd = ::open(part.c_str(), flags, 0644);
+  if (fd < 0) return Unavailable(what + ": cannot write " + part + ": " + std::strerror(errno));
+  const char* p = u.data().data();
+  size_t left = u.data().size();
+  while (left > 0) {
+    ssize_t n = ::write(fd, p, left);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int err = errno;
+      ::close(fd);
+      // Truncate back to what was held: the transfer can go on from there.
+      (void)::truncate(part.c_str(), static_cast<off_t>(u.offset()));
+      return Unavailable(what + ": cannot write " + part + ": " + std::strerror(err));
+    }
+    p += n;
+    left -= static_cast<size_t>(n);
+  }
+  const uint64_t now = u.offset() + u.data().size();
+  mtc::v1::UploadReply reply;
+  reply.set_received(now);
+  if (now < u.total_size()) {
+    ::close(fd);
+    return reply;
+  }
+  if (::fsync(fd) != 0) {
+    const int err = errno;
+    ::close(fd);
+    fs::remove(part, ec);
+    return Unavailable(what + ": cannot write " + part + ": " + std::strerror(err));
+  }
+  ::close(fd);
+  auto sha = Sha256File(part);
+  if (!sha.ok() || *sha != u.sha256()) {
+    fs::remove(part, ec);
+    return DataLoss(what + ": sha256 mismatch: got " + (sha.ok() ? *sha : sha.status().message()) +
+                    ", announced " + Printable(u.sha256()) + " (dropped; nothing replaced)");
+  }
+  fs::rename(part, *path, ec);
+  if (ec) return Unavailable(what + ": cannot rename " + part + ": " + ec.message());
+  reply.set_complete(true);
+  if (checkpoint) {
+    // As a learner does in its own directory: the newest kKeepCheckpoints.
+    std::vector<std::string> all;
+    for (const auto& e : fs::directory_iterator(fs::path(*path).parent_path(), ec)) {
+      const std::string f = e.path().filename().string();
+      if (Numbered(f, "ckpt-") && e.is_regular_file(ec)) all.push_back(e.path().string());
+    }
+    std::sort(all.begin(), all.end());  // zero-padded update counts
+    for (size_t i = 0; i + kKeepCheckpoints < all.size(); ++i) fs::remove(all[i], ec);
+  }
+  return reply;
 }
 
 std::optional<std::string> Artifacts::FinalPolicy(const std::string& job_id) const {

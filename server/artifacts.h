@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "common/status.h"
+#include "mtc/v1/cluster.pb.h"
 #include "mtc/v1/learner.pb.h"
 #include "mtc/v1/policy.pb.h"
 #include "server/job_store.h"
@@ -23,6 +24,8 @@ namespace mtc::server {
 inline constexpr uint64_t kMaxPolicyFileBytes = 64ull << 20;
 // Checkpoints larger than this are not read (a [256, 256] one is 4.3 MB).
 inline constexpr uint64_t kMaxCheckpointBytes = 256ull << 20;
+// Uploaded checkpoints kept per job (older ones are removed as new ones come).
+inline constexpr size_t kKeepCheckpoints = 3;
 
 // A regular file (not a symlink) in `dir` or below it, every directory on
 // the way resolved: a learner can create files in its job's directory, so a
@@ -51,10 +54,27 @@ class Artifacts {
   std::optional<std::string> Path(const std::string& job_id, const std::string& name) const;
   // The server's own path of an artifact a learner reports it wrote (field
   // `field` of LearnerProgress: checkpoint_path, snapshot_path, policy_path):
-  // `reported` must be exactly that path and a regular file, else
+  // `reported` must be exactly that path, or that artifact's name in the
+  // job's directory (what an uploading learner reports), and a regular
+  // file, else
   // InvalidArgument naming the field and where the server keeps it.
   StatusOr<std::string> LearnerReported(const std::string& job_id, const std::string& field,
                                         const std::string& reported) const;
+  // The path of an artifact a learner uploads (UploadArtifact.name):
+  // "checkpoints/ckpt-<n>.pb", "snapshots/policy-<n>.pb" or "policy.pb" in
+  // the job's directory; InvalidArgument naming the name otherwise.
+  StatusOr<std::string> UploadPath(const std::string& job_id, const std::string& name) const;
+  // One chunk of a learner's upload: appended to <path>.part when its
+  // offset is the number of bytes the server holds (offset 0 starts the
+  // transfer over); with the last chunk the file is kept under its name only
+  // when its size and sha256 are the announced ones, else the partial file
+  // is dropped and DataLoss says why. A chunk for a transfer that was not
+  // started, at another offset, past total_size or beyond the size limit of
+  // its kind is refused (InvalidArgument, naming what the server holds);
+  // Unavailable when the server's disk cannot take it. A kept artifact is
+  // replaced only by a complete, verified one.
+  StatusOr<mtc::v1::UploadReply> Receive(const std::string& job_id,
+                                         const mtc::v1::UploadArtifact& chunk) const;
   // policy.pb of a job when the learner wrote it.
   std::optional<std::string> FinalPolicy(const std::string& job_id) const;
   // Copies a periodic snapshot of the job to best_policy.pb; its path.

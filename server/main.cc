@@ -131,9 +131,15 @@ int main(int argc, char** argv) {
 
   std::string bin = flags.Get("bin-dir").empty() ? SelfDir() : flags.Get("bin-dir");
   std::string log = flags.Get("log");
+  // Each local member has its own home under MTC_HOME/members (its content
+  // cache, a learner's job files). (--member-id comes last: tests find a child by it.)
   for (int64_t i = 0; i < learners; ++i) {
     std::vector<std::string> args = {bin + "/mtc-learner", "serve",
                                      "--server",           server.cluster_endpoint(),
+                                     "--home",
+                                     (std::filesystem::path(options.home) / "members" /
+                                      ("local-learner-" + std::to_string(i)))
+                                         .string(),
                                      "--member-id",        "local-learner-" + std::to_string(i)};
     if (!log.empty()) args.push_back("--log=" + log);
     args.insert(args.end(), member_curve_args.begin(), member_curve_args.end());
@@ -142,6 +148,10 @@ int main(int argc, char** argv) {
   for (int64_t i = 0; i < workers; ++i) {
     std::vector<std::string> args = {bin + "/mtc-worker", "serve",
                                      "--server",          server.cluster_endpoint(),
+                                     "--home",
+                                     (std::filesystem::path(options.home) / "members" /
+                                      ("local-worker-" + std::to_string(i)))
+                                         .string(),
                                      "--member-id",       "local-worker-" + std::to_string(i)};
     if (!log.empty()) args.push_back("--log=" + log);
     args.insert(args.end(), member_curve_args.begin(), member_curve_args.end());

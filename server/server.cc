@@ -113,6 +113,20 @@ Status Server::Init() {
   if (!store.ok()) return store.status();
   store_ = std::move(store).value();
   artifacts_.set_store(store_.get());
+  // A random id of this home, made once: learners keep a job's files under
+  // it (LearnWork.storage_key), so that job ids of different servers never
+  // meet in one learner's home.
+  {
+    const std::string path = (fs::path(options_.home) / "home-id").string();
+    auto id = ReadFile(path);
+    std::string v = id.ok() ? *id : "";
+    while (!v.empty() && std::isspace(static_cast<unsigned char>(v.back()))) v.pop_back();
+    if (v.size() != 16 || v.find_first_not_of("0123456789abcdef") != std::string::npos) {
+      v = RandomHex(8);
+      MTC_RETURN_IF_ERROR(WriteFileAtomic(path, v + "\n"));
+    }
+    home_id_ = v;
+  }
   // CURVE (common/security.h): both APIs check their own allow-list.
   transport::SocketSecurity client_sec = options_.curve, cluster_sec = options_.curve;
   client_sec.zap_domain = transport::kClientsDomain;
@@ -896,6 +910,7 @@ void Server::HandleCluster(const transport::Request& req) {
         for (const auto& at : a.eval().tasks()) {
           if (t.task.task_key() != at.task_key()) continue;
           t.member.clear();
+          if (r.failed()) t.failed_on.insert(r.member_id());
           // A task whose result the server could not store (its own disk
           // full) is run again without counting against the task.
           const bool ours = !store_error_.empty();
@@ -909,8 +924,97 @@ void Server::HandleCluster(const transport::Request& req) {
     }
     return;
   }
+  if (type == "mtc.v1.FetchContent" || type == "mtc.v1.UploadArtifact") return HandleContent(req);
   cluster_->ReplyError(req, mtc::v1::ERROR_CODE_UNKNOWN_TYPE,
                        "the cluster API does not serve '" + type + "'");
+}
+
+std::string Server::ContentId(const std::string& path) const {
+  const fs::path rel = fs::path(path).lexically_relative(options_.home);
+  if (!rel.empty() && rel.native().rfind("..", 0) != 0) return rel.string();
+  return fs::path(path).filename().string();
+}
+
+Status Server::AttachContent(mtc::v1::EvalTask* task) {
+  if (!task->has_scenario() && !task->scenario_dir().empty()) {
+    auto ref = content_.Scenario(task->scenario_id(), task->scenario_dir());
+    if (!ref.ok()) return ref.status();
+    *task->mutable_scenario() = std::move(ref).value();
+  }
+  if (!task->has_policy() && !task->policy_path().empty()) {
+    auto ref = content_.File("policy", ContentId(task->policy_path()), task->policy_path());
+    if (!ref.ok()) return ref.status();
+    *task->mutable_policy() = std::move(ref).value();
+  }
+  return Status::Ok();
+}
+
+void Server::HandleContent(const transport::Request& req) {
+  const auto& type = req.envelope.payload_type();
+  auto bad = [&](const Status& st) {
+    cluster_->ReplyError(req, transport::ErrorCodeFromStatus(st), st.message());
+  };
+  if (type == "mtc.v1.FetchContent") {
+    mtc::v1::FetchContent f;
+    if (auto st = transport::Unpack(req.envelope, &f); !st.ok()) return bad(st);
+    Member* m = Authenticate(req, type, f.member_id());
+    if (!m) return;
+    m->last_seen = Clock::now();
+    if (RefuseStale(req, *m, "FetchContent", f.job_id(), f.assignment_id())) return;
+    // Only content of the member's own current assignment, as the server
+    // made it: the request names it, the server's copy says where it is.
+    const mtc::v1::ContentFile* file = FindContent(*m->assignment, f.kind(), f.id(), f.file());
+    if (!file) {
+      return Refuse(req, m->id,
+                    InvalidArgument("FetchContent from " + m->id + ": " + Printable(f.kind()) +
+                                    " '" + Printable(f.id()) + "' file '" + Printable(f.file()) +
+                                    "' is not content of assignment " + f.assignment_id()));
+    }
+    auto chunk = ReadChunk(*file, f.offset(), f.max_bytes());
+    if (!chunk.ok()) {
+      return bad(Status(chunk.status().code(), Printable(f.kind()) + " '" + Printable(f.id()) +
+                                                   "': " + chunk.status().message()));
+    }
+    ++content_stats_.chunks_served;
+    content_stats_.bytes_served += chunk->data().size();
+    return cluster_->Reply(req, *chunk);
+  }
+  mtc::v1::UploadArtifact u;
+  if (auto st = transport::Unpack(req.envelope, &u); !st.ok()) return bad(st);
+  Member* m = Authenticate(req, type, u.member_id());
+  if (!m) return;
+  m->last_seen = Clock::now();
+  // The learner of a job whose budget was met uploads its final policy
+  // after its assignment was withdrawn (as with LearnerProgress).
+  TrainRun* train = TrainOf(u.job_id());
+  const bool finishing = train && train->finishing && !train->finishing_assignment.empty() &&
+                         u.assignment_id() == train->finishing_assignment &&
+                         u.member_id() == train->finishing_learner;
+  if (!finishing) {
+    if (RefuseStale(req, *m, "UploadArtifact", u.job_id(), u.assignment_id())) return;
+    if (!m->assignment->has_learn() || !train || train->learner != m->id) {
+      return Refuse(req, m->id,
+                    InvalidArgument("UploadArtifact from " + m->id + ": it is not the learner of " +
+                                    Printable(u.job_id())));
+    }
+  }
+  auto reply = artifacts_.Receive(u.job_id(), u);
+  if (!reply.ok()) {
+    // A malformed transfer is counted against the member. The server's own
+    // trouble (its disk full) is not; it fails the job, naming the path, as
+    // the job's checkpoints and policy could not be kept (those stored stay).
+    if (reply.status().code() != StatusCode::kUnavailable) return Refuse(req, m->id, reply.status());
+    bad(reply.status());
+    if (train_ && train_->job_id == u.job_id()) {
+      FinishJob(mtc::v1::JOB_STATE_FAILED, "cannot store the learner's artifact: " +
+                                               reply.status().message());
+    }
+    return;
+  }
+  ++content_stats_.chunks_received;
+  content_stats_.bytes_received += u.data().size();
+  content_stats_.files_received += reply->complete();
+  return cluster_->Reply(req, *reply);
 }
 
 // ------------------------------------------------------------------ scheduling
@@ -1020,6 +1124,11 @@ Status Server::StartTrain(const mtc::v1::JobStatus& job, JobRun base) {
   auto sc = resolver_(job.train().scenarios());
   if (!sc.ok()) return sc.status();
   run.scenarios = std::move(sc).value();
+  for (const auto& s : run.scenarios) {
+    auto ref = content_.Scenario(s.id, s.dir);
+    if (!ref.ok()) return Status(ref.status().code(), "scenario " + s.id + ": " + ref.status().message());
+    run.scenario_refs.push_back(std::move(ref).value());
+  }
   if (!job.train().init_from().empty()) {
     // A fine-tune: the learner resumes from a copy of the earlier job's
     // checkpoint in this job's own directory (or from this job's own
@@ -1209,12 +1318,20 @@ void Server::ScheduleTrain() {
       *learn->mutable_spec() = spec;
       learn->set_leases_enforced(true);
       learn->set_artifact_dir(artifacts_.Dir(train_->job_id));
+      learn->set_storage_key(home_id_ + "-" + train_->job_id);
       for (const auto& [key, name] : options_.allowed_members)
         learn->add_curve_allowed_members(key);
       if (spec.max_wall_s() > 0)
         learn->set_max_wall_s_left(std::max(1.0, spec.max_wall_s() - elapsed));
       if (auto ckpt = artifacts_.Path(train_->job_id, "checkpoint")) {
         learn->set_checkpoint_path(*ckpt);
+        // The learner may be on another host: the checkpoint by hash.
+        auto ref = content_.File("checkpoint", ContentId(*ckpt), *ckpt);
+        if (ref.ok()) {
+          *learn->mutable_checkpoint() = std::move(ref).value();
+        } else {
+          spdlog::warn("checkpoint of {} not offered: {}", train_->job_id, ref.status().ToString());
+        }
       }
       m.assignment = a;
       train_->learner = id;
@@ -1245,6 +1362,7 @@ void Server::ScheduleTrain() {
     auto* tw = a.mutable_train();
     *tw->mutable_spec() = spec;
     for (const auto& s : train_->scenarios) tw->add_scenario_dirs(s.dir);
+    for (const auto& r : train_->scenario_refs) *tw->add_scenarios() = r;
     *tw->mutable_learner() = train_->endpoints;
     tw->set_seed(spec.seed() * 1000ULL + (++train_->worker_seq));
     m.assignment = a;
@@ -1269,23 +1387,34 @@ void Server::ScheduleEval() {
   for (auto& [id, m] : members_.all()) {
     if (m.assignment && m.assignment->job_id() == eval_->job_id) ++busy;
   }
+  size_t workers = 0;
+  for (auto& [id, m] : members_.all()) workers += m.role == mtc::v1::MEMBER_ROLE_WORKER;
   for (auto& [id, m] : members_.all()) {
     if (busy >= want) break;
     if (m.role != mtc::v1::MEMBER_ROLE_WORKER || m.assignment) continue;
+    // A task that failed on this member goes to another one while there is
+    // a worker it has not failed on.
     EvalTaskState* next = nullptr;
+    bool pending = false;
     for (auto& t : eval_->tasks) {
-      if (!t.done && t.member.empty()) {
-        next = &t;
-        break;
-      }
+      if (t.done || !t.member.empty()) continue;
+      pending = true;
+      if (t.failed_on.count(id) && t.failed_on.size() < workers) continue;
+      next = &t;
+      break;
     }
-    if (!next) break;
+    if (!pending) break;
+    if (!next) continue;
     mtc::v1::Assignment a;
     a.set_job_id(eval_->job_id);
     a.set_assignment_id(members_.NewAssignmentId());
     a.set_incarnation(members_.incarnation());
     auto* ew = a.mutable_eval();
     *ew->mutable_spec() = job->eval();
+    if (auto st = AttachContent(&next->task); !st.ok()) {
+      return FinishJob(mtc::v1::JOB_STATE_FAILED,
+                       "evaluation task " + next->task.task_key() + ": " + st.message());
+    }
     *ew->add_tasks() = next->task;
     next->member = id;
     m.assignment = a;
@@ -1338,6 +1467,15 @@ void Server::SchedulePeriodic() {
     if (!t.done && !next) next = &t;
   }
   if (!next) return;
+  if (auto st = AttachContent(&next->task); !st.ok()) {
+    Event(train_->job_id,
+          "periodic evaluation task " + next->task.task_key() + " given up: " + st.message());
+    next->done = true;
+    bool all_done = true;
+    for (const auto& t : train_->periodic) all_done &= t.done;
+    if (all_done) CompletePeriodic();
+    return;
+  }
   // An idle worker if there is one; else one is borrowed from training (its
   // share of the env steps so far is kept) and given back afterwards.
   Member* chosen = nullptr;

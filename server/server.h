@@ -31,6 +31,7 @@
 #include "mtc/v1/jobs.pb.h"
 #include "mtc/v1/scenario.pb.h"
 #include "server/artifacts.h"
+#include "server/content.h"
 #include "server/eval_plan.h"
 #include "server/job_store.h"
 #include "server/members.h"
@@ -115,6 +116,12 @@ class Server {
     return members_.refused(member_id);
   }
   const std::string& incarnation() const { return members_.incarnation(); }
+  // What went over the cluster API as content (for tests and figures).
+  struct ContentStats {
+    uint64_t chunks_served = 0, bytes_served = 0;
+    uint64_t chunks_received = 0, bytes_received = 0, files_received = 0;
+  };
+  const ContentStats& content_stats() const { return content_stats_; }
   // For tests and fuzz targets (what only the member itself is told): the
   // session token of a registered member and its current assignment id;
   // empty when none.
@@ -140,6 +147,7 @@ class Server {
     uint32_t attempts = 0;
     bool done = false;
     std::string label;  // the method as the results name it
+    std::set<std::string> failed_on;  // members whose attempt failed: others go first
   };
   // The running job, at most one: a train run or an eval run.
   struct JobRun {
@@ -149,6 +157,7 @@ class Server {
   };
   struct TrainRun : JobRun {
     std::vector<ResolvedScenario> scenarios;
+    std::vector<mtc::v1::ContentRef> scenario_refs;  // the same, by hash (TrainWork.scenarios)
     std::string learner;  // member id, empty when none
     bool learner_ready = false;
     bool finishing = false;            // budget met: learner asked to wrap up
@@ -214,6 +223,14 @@ class Server {
   StatusOr<mtc::v1::GetResultsReply> OnGetResults(const mtc::v1::GetResults& q);
   StatusOr<mtc::v1::DownloadArtifactReply> OnDownloadArtifact(const mtc::v1::DownloadArtifact& q);
   void HandleCluster(const transport::Request& req);
+  // FetchContent and UploadArtifact (content over the cluster API).
+  void HandleContent(const transport::Request& req);
+  // Fills an evaluation task's ContentRefs (scenario, policy) from its
+  // server-local paths.
+  Status AttachContent(mtc::v1::EvalTask* task);
+  // The server's name of one of its files in content references: the path
+  // relative to MTC_HOME when inside it, else the file name.
+  std::string ContentId(const std::string& path) const;
   void ExpireMembers();
   void Schedule();
   Status StartJob(mtc::v1::JobStatus& job);
@@ -279,6 +296,9 @@ class Server {
   Supervisor supervisor_;
   Members members_;      // identity, sessions, assignments, liveness
   Artifacts artifacts_;  // artifacts/<job>/ and policy references
+  ContentIndex content_;  // hashes of what assignments name (FetchContent)
+  std::string home_id_;   // MTC_HOME/home-id
+  ContentStats content_stats_;
   std::optional<TrainRun> train_;
   std::optional<EvalRun> eval_;
   int home_lock_fd_ = -1;    // flock on MTC_HOME/server.lock, held for life

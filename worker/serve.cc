@@ -13,6 +13,7 @@
 
 #include "common/flags.h"
 #include "cluster/member_agent.h"
+#include "cluster/transfer.h"
 #include "nn/policy.h"
 #include "worker/actions.h"
 #include "worker/rollout.h"
@@ -53,16 +54,40 @@ mtc::v1::WorkerProgress Progress(const cluster::WorkContext& ctx, const std::str
   return p;
 }
 
+void LogCache(const cluster::ContentCache& cache, const std::string& what) {
+  const auto s = cache.stats();
+  spdlog::info("content cache {} after {}: {} hits, {} fetched ({} bytes in {} chunks), {} files "
+               "linked, {} evicted",
+               cache.dir(), what, s.hits, s.misses, s.bytes_fetched, s.chunks_fetched,
+               s.files_linked, s.evictions);
+}
+
 Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx,
-                const transport::SocketSecurity& security) {
+                const transport::SocketSecurity& security, cluster::ContentCache& cache) {
   const auto& work = a.train();
   const auto& spec = work.spec();
   TrainConfig c;
-  for (const std::string& dir : work.scenario_dirs()) {
-    auto s = LoadScenarioDir(dir);
+  // The scenarios by hash, into the cache (pinned while the assignment runs);
+  // an assignment without refs (an older server) names server-local dirs.
+  std::vector<cluster::ContentCache::Pin> pins;
+  const auto fetch = cluster::ServerFetcher(ctx, a.job_id());
+  for (const auto& ref : work.scenarios()) {
+    if (ctx.cancelled()) return Status::Ok();
+    auto pin = cache.Ensure(ref, fetch);
+    if (!pin.ok()) return Status(pin.status().code(), "scenario " + ref.id() + ": " + pin.status().message());
+    auto s = LoadScenarioDir(pin->dir());
     if (!s.ok()) return s.status();
     c.scenarios.push_back(std::move(*s));
+    pins.push_back(std::move(pin).value());
   }
+  if (work.scenarios().empty()) {
+    for (const std::string& dir : work.scenario_dirs()) {
+      auto s = LoadScenarioDir(dir);
+      if (!s.ok()) return s.status();
+      c.scenarios.push_back(std::move(*s));
+    }
+  }
+  LogCache(cache, "the scenarios of " + a.job_id());
   if (spec.penetrations_size() > 0)
     c.penetrations.assign(spec.penetrations().begin(), spec.penetrations().end());
   c.transitions_endpoint = work.learner().transitions();
@@ -108,8 +133,42 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
   return result;
 }
 
+// A task's content (scenario, policy) in the cache; the scenario dir and
+// the policy file to use. Old-style tasks (no refs) keep their paths.
+struct TaskContent {
+  std::vector<cluster::ContentCache::Pin> pins;
+  std::string scenario_dir, policy_path;
+};
+StatusOr<TaskContent> EnsureTask(const mtc::v1::EvalTask& task, const std::string& job_id,
+                                 const std::string& catalog_dir, cluster::WorkContext& ctx,
+                                 cluster::ContentCache& cache) {
+  TaskContent out;
+  out.scenario_dir = ResolveDir(task.scenario_dir(), catalog_dir);
+  out.policy_path = task.policy_path();
+  const auto fetch = cluster::ServerFetcher(ctx, job_id);
+  if (task.has_scenario()) {
+    auto pin = cache.Ensure(task.scenario(), fetch);
+    if (!pin.ok()) {
+      return Status(pin.status().code(),
+                    "scenario " + task.scenario().id() + ": " + pin.status().message());
+    }
+    out.scenario_dir = pin->dir();
+    out.pins.push_back(std::move(pin).value());
+  }
+  if (task.has_policy()) {
+    auto pin = cache.Ensure(task.policy(), fetch);
+    if (!pin.ok()) {
+      return Status(pin.status().code(),
+                    "policy " + task.policy().id() + ": " + pin.status().message());
+    }
+    out.policy_path = pin->file(task.policy().files(0).name());
+    out.pins.push_back(std::move(pin).value());
+  }
+  return out;
+}
+
 mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
-                                const std::string& catalog_dir, cluster::WorkContext& ctx) {
+                                const TaskContent& content, cluster::WorkContext& ctx) {
   mtc::v1::EpisodeMetrics failed;
   failed.set_scenario_id(task.scenario_id());
   failed.set_method(task.method());
@@ -121,14 +180,14 @@ mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
     failed.set_error(st.ToString());
     return failed;
   };
-  auto scenario = LoadScenarioDir(ResolveDir(task.scenario_dir(), catalog_dir));
+  auto scenario = LoadScenarioDir(content.scenario_dir);
   if (!scenario.ok()) return fail(scenario.status());
   EvalRequest req;
   req.method = task.method();
   req.penetration = task.penetration();
   req.seed = task.seed();
   req.steps = task.horizon_steps() > 0 ? static_cast<int>(task.horizon_steps()) : 3000;
-  req.policy_ref = task.policy_path();
+  req.policy_ref = content.policy_path;
   auto setup = PrepareEval(&req, task.env(), /*deterministic=*/true);
   if (!setup.ok()) return fail(setup.status());
   std::unique_ptr<ActionSource> actions = std::move(setup->actions);
@@ -139,15 +198,24 @@ mtc::v1::EpisodeMetrics RunTask(Simulator* sim, const mtc::v1::EvalTask& task,
   return m;
 }
 
-Status RunEval(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx) {
+Status RunEval(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx,
+               cluster::ContentCache& cache) {
   for (const auto& task : a.eval().tasks()) {
     if (ctx.cancelled()) return Status::Ok();
+    // Content this worker cannot get is not the task's failure: the
+    // assignment fails naming why, and the server runs the task elsewhere.
+    auto content = EnsureTask(task, a.job_id(), a.eval().catalog_dir(), ctx, cache);
+    if (!content.ok()) {
+      if (ctx.cancelled()) return Status::Ok();
+      return Status(content.status().code(),
+                    "task " + task.task_key() + ": " + content.status().message());
+    }
     mtc::v1::EvalResult r;
     r.set_member_id(ctx.member_id());
     r.set_job_id(a.job_id());
     r.set_task_key(task.task_key());
     r.set_assignment_id(ctx.assignment_id());
-    *r.mutable_metrics() = RunTask(sim, task, a.eval().catalog_dir(), ctx);
+    *r.mutable_metrics() = RunTask(sim, task, *content, ctx);
     if (r.metrics().failed()) {
       spdlog::warn("eval task {} failed: {}", task.task_key(), r.metrics().error());
     }
@@ -234,7 +302,12 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
 }
 
 Status Serve(const std::string& server, const std::string& member_id, const std::atomic<bool>* stop,
-             const std::string& health_file, const transport::SocketSecurity& security) {
+             const std::string& health_file, const transport::SocketSecurity& security,
+             const WorkerStorage& storage) {
+  const std::string home = storage.home.empty() ? cluster::DefaultMemberHome() : storage.home;
+  cluster::ContentCache cache((fs::path(home) / "cache").string(), storage.cache_max_bytes);
+  spdlog::info("worker home {} (content cache {}, at most {} MB)", home, cache.dir(),
+               storage.cache_max_bytes >> 20);
   zmq::context_t ctx;
   cluster::MemberOptions opt;
   opt.server = server;
@@ -246,8 +319,12 @@ Status Serve(const std::string& server, const std::string& member_id, const std:
   LibsumoSimulator sim;
   return agent.Run(
       [&](const mtc::v1::Assignment& a, cluster::WorkContext& wc) -> Status {
-        if (a.has_train()) return RunTrain(&sim, a, wc, security);
-        if (a.has_eval()) return RunEval(&sim, a, wc);
+        if (a.has_train()) return RunTrain(&sim, a, wc, security, cache);
+        if (a.has_eval()) {
+          Status st = RunEval(&sim, a, wc, cache);
+          LogCache(cache, "assignment " + a.assignment_id());
+          return st;
+        }
         return InvalidArgument("a worker cannot run assignment " + a.assignment_id());
       },
       stop);
@@ -260,8 +337,24 @@ int ServeMain(int argc, char** argv) {
   f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
   f.Add("member-id", "", "member id (default host:pid:worker)");
   f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
+  f.Add("home", "",
+        "this member's own directory: the content cache is home/cache (default $MTC_MEMBER_HOME, "
+        "else ~/.cache/mtc)");
+  f.Add("cache-max-mb", "4096", "soft cap of the content cache (MB; 0: none)");
   transport::AddCurveFlags(f, /*connects=*/true);
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  WorkerStorage storage;
+  storage.home = f.Get("home");
+  {
+    char* end = nullptr;
+    const std::string v = f.Get("cache-max-mb");
+    const unsigned long long mb = std::strtoull(v.c_str(), &end, 10);
+    if (v.empty() || *end != '\0' || v[0] == '-') {
+      std::cerr << "mtc-worker serve: --cache-max-mb: not a number of MB: '" << v << "'\n";
+      return 2;
+    }
+    storage.cache_max_bytes = mb << 20;
+  }
   auto curve = transport::CurveFromFlags(f, /*connects=*/true);
   if (!curve.ok()) {
     std::cerr << "mtc-worker serve: " << curve.status().ToString() << "\n";
@@ -269,7 +362,8 @@ int ServeMain(int argc, char** argv) {
   }
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
-  Status st = Serve(f.Get("server"), f.Get("member-id"), &g_stop, f.Get("health-file"), *curve);
+  Status st =
+      Serve(f.Get("server"), f.Get("member-id"), &g_stop, f.Get("health-file"), *curve, storage);
   if (!st.ok()) {
     std::cerr << "mtc-worker serve: " << st.ToString() << "\n";
     return 1;

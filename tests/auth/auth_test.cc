@@ -42,12 +42,18 @@ fs::path TempRoot(const std::string& what) {
   return root;
 }
 
-// One scenario the resolver knows, so that eval jobs can be submitted.
+// One scenario the resolver knows, so that eval jobs can be submitted: a
+// directory with a network and a route file (the server hashes them for the
+// assignment; these members never read them).
 mtc::server::ScenarioResolver OneScenario() {
-  return [](const mtc::v1::ScenarioSelector&)
+  const fs::path dir = TempRoot("scenario") / "i1-1000";
+  fs::create_directories(dir);
+  std::ofstream(dir / "i1.net.xml") << "<net/>\n";
+  std::ofstream(dir / "i1.rou.xml") << "<routes/>\n";
+  return [dir](const mtc::v1::ScenarioSelector&)
              -> mtc::StatusOr<std::vector<mtc::server::ResolvedScenario>> {
     return std::vector<mtc::server::ResolvedScenario>{
-        {"i1-1000", "/nonexistent/i1-1000", mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION}};
+        {"i1-1000", dir.string(), mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION}};
   };
 }
 

@@ -2,7 +2,9 @@
 // mtc-server's cluster API (a RouterServer speaking the cluster protocol on
 // loopback), gets a LearnWork, reports LearnerReady, trains on transitions
 // pushed over TCP until its update budget, writes policy and checkpoints into
-// the artifact directory and releases the assignment.
+// its own home and uploads them (UploadArtifact, chunks checked against their
+// sha256 here) to the stand-in, which keeps them in the artifact directory,
+// and releases the assignment.
 #include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -10,9 +12,12 @@
 #include <sys/wait.h>
 
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <thread>
 
+#include "common/file_util.h"
+#include "common/sha256.h"
 #include "common/transport.h"
 #include "learner/trainer.h"
 #include "mtc/v1/cluster.pb.h"
@@ -50,6 +55,8 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   const fs::path artifacts =
       fs::temp_directory_path() / ("mtc_serve_test_" + std::to_string(::getpid()));
   fs::remove_all(artifacts);
+  const fs::path home = artifacts.string() + "-home";
+  fs::remove_all(home);
 
   zmq::context_t ctx(1);
   transport::RouterServer cluster(ctx, "tcp://127.0.0.1:*", "fake-server");
@@ -74,7 +81,8 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   sac->set_publish_every(5);
 
   std::vector<std::string> args = {exe,           "serve",        "--server",  cluster.endpoint(),
-                                   "--member-id", "test-learner", "--log=warn"};
+                                   "--member-id", "test-learner", "--log=warn",
+                                   "--home",      home.string()};
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
@@ -86,6 +94,8 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   mtc::v1::LearnerEndpoints endpoints;
   mtc::v1::LearnerProgress last_progress;
   int progress_reports = 0;
+  std::map<std::string, std::string> uploading;  // name -> bytes so far
+  int uploaded = 0;
   std::optional<transport::Pusher> push;
   auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
   while (!released && std::chrono::steady_clock::now() < deadline) {
@@ -118,6 +128,24 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
       ASSERT_TRUE(transport::Unpack(req->envelope, &last_progress).ok());
       ++progress_reports;
       cluster.Reply(*req, mtc::v1::Ack());
+    } else if (type == "mtc.v1.UploadArtifact") {
+      mtc::v1::UploadArtifact u;
+      ASSERT_TRUE(transport::Unpack(req->envelope, &u).ok());
+      EXPECT_EQ(u.job_id(), "job-1");
+      EXPECT_EQ(u.assignment_id(), "a-1");
+      std::string& bytes = uploading[u.name()];
+      if (u.offset() == 0) bytes.clear();
+      ASSERT_EQ(u.offset(), bytes.size()) << u.name();
+      bytes += u.data();
+      mtc::v1::UploadReply reply;
+      reply.set_received(bytes.size());
+      if (bytes.size() == u.total_size()) {
+        ASSERT_EQ(Sha256Hex(bytes), u.sha256()) << u.name();
+        ASSERT_TRUE(WriteFileAtomic((artifacts / u.name()).string(), bytes).ok());
+        reply.set_complete(true);
+        ++uploaded;
+      }
+      cluster.Reply(*req, reply);
     } else if (type == "mtc.v1.Release") {
       mtc::v1::Release r;
       ASSERT_TRUE(transport::Unpack(req->envelope, &r).ok());
@@ -140,6 +168,12 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   EXPECT_EQ(endpoints.transitions().rfind("tcp://127.0.0.1:", 0), 0u);
   ASSERT_GE(progress_reports, 1);
   EXPECT_EQ(last_progress.metrics().updates(), 40u);
+  // Named as the server keeps them, not by the learner's own paths.
+  EXPECT_EQ(last_progress.policy_path(), "policy.pb");
+  EXPECT_EQ(last_progress.checkpoint_path().rfind("checkpoints/ckpt-", 0), 0u)
+      << last_progress.checkpoint_path();
+  EXPECT_GE(uploaded, 3);  // the first checkpoint, at least one more, the policy
+  EXPECT_TRUE(fs::exists(home / "jobs" / "job-1" / "policy.pb"));
   auto policy = nn::LoadPolicyFile((artifacts / "policy.pb").string());
   ASSERT_TRUE(policy.ok()) << policy.status().ToString();
   EXPECT_EQ(policy->updates(), 40u);
@@ -149,6 +183,7 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   EXPECT_EQ(cp->updates(), 40u);
   EXPECT_TRUE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "exit status " << wstatus;
   fs::remove_all(artifacts);
+  fs::remove_all(home);
 }
 
 // The standalone CLI: endpoints JSON on stdout and in --endpoints-file,

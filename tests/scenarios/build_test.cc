@@ -12,7 +12,7 @@
 
 #include "scenarios/catalog.h"
 #include "scenarios/demand.h"
-#include "scenarios/sha256.h"
+#include "common/sha256.h"
 #include "scenarios/sumo_check.h"
 #include "scenarios/synthetic.h"
 #include "scenarios/topology.h"

@@ -12,7 +12,7 @@
 
 #include <filesystem>
 
-#include "scenarios/sha256.h"
+#include "common/sha256.h"
 #include "tests/scenarios/test_util.h"
 
 extern char** environ;

@@ -39,6 +39,7 @@
 #include <vector>
 
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "cluster/member_agent.h"
 #include "common/transport.h"
 #include "mtc/v1/policy.pb.h"
@@ -1637,6 +1638,185 @@ TEST_F(SecurityTest, EarlierIncarnationIsRefusedAfterRestart) {
   // Nothing of the old member's was stored.
   EXPECT_EQ(Results(job).report().episodes_size(), 0);
   again->StopHeartbeats();
+}
+
+// 17. Content over the wire (issue 18): a worker fetches only files of its
+// own current assignment, by the names the server gave them. Another
+// scenario of the catalog, a made-up kind or id, a file name with a path,
+// another member's assignment, no assignment, no token: refused (an error
+// reply, counted), nothing stored changes. The control fetch of its own
+// scenario's network returns the server's bytes with the assigned hash.
+TEST_F(SecurityTest, ContentOutsideTheAssignmentIsRefused) {
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  Peer* w = AddPeer("cw");
+  ASSERT_TRUE(w->Register(mtc::v1::MEMBER_ROLE_WORKER).ok());
+  w->StartHeartbeats();
+  const std::string job = Submit(EvalJob({"notl"}, 1));
+  auto a = w->WaitFor([](const mtc::v1::Assignment& x) { return x.has_eval(); });
+  ASSERT_TRUE(a.has_value());
+  ASSERT_EQ(a->eval().tasks_size(), 1);
+  const auto& task = a->eval().tasks(0);
+  ASSERT_EQ(task.scenario().kind(), "scenario");
+  ASSERT_EQ(task.scenario().files_size(), 2);
+  const auto& net = task.scenario().files(0);
+  EXPECT_EQ(net.name(), "net.net.xml");
+  EXPECT_EQ(*mtc::Sha256File(net.server_path()), net.sha256());
+  EXPECT_EQ(task.scenario().scenario().id(), task.scenario_id());
+  const JobSnapshot before = Take(job);
+  const Counters c0 = Count("cw");
+
+  auto fetch = [&](const std::string& kind, const std::string& id, const std::string& file,
+                   const std::string& assignment) {
+    mtc::v1::FetchContent f;
+    f.set_member_id("cw");
+    f.set_job_id(job);
+    f.set_assignment_id(assignment);
+    f.set_kind(kind);
+    f.set_id(id);
+    f.set_file(file);
+    f.set_max_bytes(1 << 20);
+    return f;
+  };
+  // Control: its own file, in full.
+  {
+    auto env = w->Send(fetch("scenario", task.scenario_id(), "net.net.xml", a->assignment_id()));
+    ASSERT_TRUE(env.ok() && !env->has_error())
+        << (env.ok() ? env->error().message() : env.status().ToString());
+    mtc::v1::ContentChunk chunk;
+    ASSERT_TRUE(mtc::transport::Unpack(*env, &chunk).ok());
+    EXPECT_EQ(chunk.data(), ReadOr(net.server_path()));
+    EXPECT_EQ(chunk.sha256(), net.sha256());
+    EXPECT_EQ(chunk.total_size(), net.size());
+  }
+  const std::string other = task.scenario_id() == "i1-1000" ? "r1-1000" : "i1-1000";
+  std::vector<mtc::v1::FetchContent> bad = {
+      fetch("scenario", other, "net.net.xml", a->assignment_id()),  // in the catalog, not assigned
+      fetch("scenario", "t1-1000", "routes.rou.xml", a->assignment_id()),
+      fetch("scenario", task.scenario_id(), "../../catalog.json", a->assignment_id()),
+      fetch("scenario", task.scenario_id(), "scenario.json", a->assignment_id()),
+      fetch("scenario", task.scenario_id(), net.server_path(), a->assignment_id()),
+      fetch("policy", "jobs.sqlite", "jobs.sqlite", a->assignment_id()),
+      fetch("checkpoint", "artifacts/" + job + "/report.pb", "report.pb", a->assignment_id()),
+  };
+  for (const auto& f : bad) {
+    EXPECT_TRUE(Refused(w->Send(f), mtc::v1::ERROR_CODE_INVALID_ARGUMENT)) << f.ShortDebugString();
+  }
+  int stale_or_refused = 0;
+  for (const std::string& assignment :
+       {std::string(), "a9-" + server_->incarnation() + "-00000000deadbeef"}) {
+    EXPECT_TRUE(Refused(w->Send(fetch("scenario", task.scenario_id(), "net.net.xml", assignment))))
+        << "assignment '" << assignment << "'";
+    ++stale_or_refused;
+  }
+  Peer* anon = AddPeer("anon");  // no token
+  auto f = fetch("scenario", task.scenario_id(), "net.net.xml", a->assignment_id());
+  EXPECT_TRUE(Refused(anon->Send(f), mtc::v1::ERROR_CODE_UNAUTHENTICATED));
+  Peer* other_member = AddPeer("cw2");  // registered, its own token, cw's assignment
+  ASSERT_TRUE(other_member->Register(mtc::v1::MEMBER_ROLE_WORKER).ok());
+  f.set_member_id("cw2");
+  EXPECT_TRUE(Refused(other_member->Send(f)));
+  // Counted against cw: the bad fetches, the one without assignment, the one
+  // under its id without its token. Stale (a server-wide count): the made-up
+  // assignment, and cw2 naming cw's.
+  const Counters c1 = Count("cw");
+  EXPECT_EQ(c1.stale - c0.stale, 2u);
+  EXPECT_EQ(c1.refused_member - c0.refused_member, bad.size() + 2);
+  EXPECT_GE(Count("cw2").refused_member + Count("cw2").stale, 1u);
+  w->StopHeartbeats();
+  ExpectSame(before, Take(job), "after fetches outside the assignment", true);
+}
+
+// 18. Uploads (issue 18): only the job's learner, only its own job, only
+// the artifact names the server keeps, chunks in order from offset 0, the
+// whole file matching its announced sha256 and under the size limit. Every
+// refusal is counted and leaves the artifact directory as it was (no
+// partial file kept). The control upload in two chunks is kept and served.
+TEST_F(SecurityTest, UploadsAreRefusedUnlessInOrderFromTheJobsLearner) {
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  Train t = StartTrainWithHandLearner();
+  const std::string dir = t.learn.learn().artifact_dir();
+  const std::string policy = PolicyBytes(11);
+  const std::string sha = mtc::Sha256Hex(policy);
+  auto chunk = [&](const std::string& member, const std::string& job, const std::string& name,
+                   uint64_t offset, const std::string& data, uint64_t total,
+                   const std::string& hash, const std::string& assignment) {
+    mtc::v1::UploadArtifact u;
+    u.set_member_id(member);
+    u.set_job_id(job);
+    u.set_assignment_id(assignment);
+    u.set_name(name);
+    u.set_offset(offset);
+    u.set_data(data);
+    u.set_total_size(total);
+    u.set_sha256(hash);
+    return u;
+  };
+  const std::string aid = t.learn.assignment_id();
+  const JobSnapshot before = Take(t.job);
+  const Counters c0 = Count("l1");
+  const std::string half = policy.substr(0, policy.size() / 2);
+  std::vector<mtc::v1::UploadArtifact> bad = {
+      // A chunk for a transfer that was not started.
+      chunk("l1", t.job, "policy.pb", half.size(), policy.substr(half.size()), policy.size(), sha, aid),
+      // Names the server does not keep, or outside the job's directory.
+      chunk("l1", t.job, "../../jobs.sqlite", 0, policy, policy.size(), sha, aid),
+      chunk("l1", t.job, "checkpoints/../policy.pb", 0, policy, policy.size(), sha, aid),
+      chunk("l1", t.job, "/etc/passwd", 0, policy, policy.size(), sha, aid),
+      chunk("l1", t.job, "report.pb", 0, policy, policy.size(), sha, aid),
+      chunk("l1", t.job, "snapshots/policy-x.pb", 0, policy, policy.size(), sha, aid),
+      // The whole file, but another hash: dropped, nothing replaced.
+      chunk("l1", t.job, "policy.pb", 0, policy, policy.size(), std::string(64, '0'), aid),
+      // Past its own total, or beyond the size limit of a policy file.
+      chunk("l1", t.job, "policy.pb", 0, policy, policy.size() - 1, sha, aid),
+      chunk("l1", t.job, "policy.pb", 0, half, 65ull << 20, sha, aid),
+      // Another job.
+      chunk("l1", "job-4242", "policy.pb", 0, policy, policy.size(), sha, aid),
+  };
+  for (const auto& u : bad) {
+    EXPECT_TRUE(Refused(t.learner->Send(u))) << u.name() << " at " << u.offset();
+  }
+  // Out of order: the first half taken, then a chunk at the wrong offset.
+  {
+    auto env = t.learner->Send(chunk("l1", t.job, "policy.pb", 0, half, policy.size(), sha, aid));
+    ASSERT_TRUE(env.ok() && !env->has_error());
+    EXPECT_TRUE(Refused(t.learner->Send(
+        chunk("l1", t.job, "policy.pb", half.size() + 1, policy.substr(half.size() + 1),
+              policy.size(), sha, aid))));
+  }
+  const size_t refused_l1 = bad.size() + 1;
+  // A worker, and a member with no assignment, uploading for the job.
+  Peer* evil = AddPeer("evil-up");
+  ASSERT_TRUE(evil->Register(mtc::v1::MEMBER_ROLE_LEARNER).ok());
+  EXPECT_TRUE(Refused(evil->Send(chunk("evil-up", t.job, "policy.pb", 0, policy, policy.size(), sha, ""))));
+  EXPECT_TRUE(Refused(evil->Send(chunk("evil-up", t.job, "policy.pb", 0, policy, policy.size(), sha, aid))));
+  EXPECT_TRUE(Refused(evil->Send(chunk("l1", t.job, "policy.pb", 0, policy, policy.size(), sha, aid)),
+                      mtc::v1::ERROR_CODE_UNAUTHENTICATED));
+  const Counters c1 = Count("l1");
+  EXPECT_EQ(c1.refused_member - c0.refused_member, refused_l1 + 1) << "and the spoofed one";
+  EXPECT_GE(Count("evil-up").refused_member + Count("evil-up").stale, 2u);
+  // The half transfer is the one file that exists besides what was there.
+  JobSnapshot after = Take(t.job);
+  EXPECT_EQ(after.files.count("policy.pb.part"), 1u);
+  after.files.erase("policy.pb.part");
+  ExpectSame(before, after, "after refused uploads");
+  EXPECT_FALSE(fs::exists(dir + "/policy.pb"));
+
+  // Control: in order from 0 in two chunks; kept, then reported by name.
+  auto first = t.learner->Send(chunk("l1", t.job, "policy.pb", 0, half, policy.size(), sha, aid));
+  ASSERT_TRUE(first.ok() && !first->has_error());
+  auto last = t.learner->Send(chunk("l1", t.job, "policy.pb", half.size(),
+                                    policy.substr(half.size()), policy.size(), sha, aid));
+  ASSERT_TRUE(last.ok() && !last->has_error()) << (last.ok() ? last->error().message() : "");
+  mtc::v1::UploadReply reply;
+  ASSERT_TRUE(mtc::transport::Unpack(*last, &reply).ok());
+  EXPECT_TRUE(reply.complete());
+  EXPECT_EQ(reply.received(), policy.size());
+  EXPECT_EQ(ReadOr(dir + "/policy.pb"), policy);
+  EXPECT_FALSE(fs::exists(dir + "/policy.pb.part"));
+  auto p = Progress("l1", t.job, aid, 11);
+  p.set_policy_path("policy.pb");
+  EXPECT_TRUE(Acked(t.learner->Send(p)));
+  EXPECT_EQ(Download(t.job, "policy"), policy);
 }
 
 }  // namespace

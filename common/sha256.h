@@ -1,6 +1,6 @@
 // SHA-256 through libsodium (crypto_hash_sha256, already a dependency of
 // libzmq's CURVE): content hashes for the catalog and checksum verification
-// of downloaded maps. Thread-safe.
+// of downloaded maps, content addressing of the cluster API. Thread-safe.
 #pragma once
 
 #include <sodium.h>
@@ -13,7 +13,7 @@
 
 #include "common/status.h"
 
-namespace mtc::scenarios {
+namespace mtc {
 
 // Incremental hasher: Update() any number of times, then Final() once.
 class Sha256 {
@@ -34,4 +34,4 @@ std::string Sha256Hex(std::string_view bytes);
 // Hex digest of a file's content, streamed. NotFound / DataLoss name the file.
 StatusOr<std::string> Sha256File(const std::string& path);
 
-}  // namespace mtc::scenarios
+}  // namespace mtc

@@ -1,4 +1,4 @@
-#include "scenarios/sha256.h"
+#include "common/sha256.h"
 
 #include <cerrno>
 #include <cstdio>
@@ -6,7 +6,7 @@
 
 #include "common/status.h"
 
-namespace mtc::scenarios {
+namespace mtc {
 
 Sha256::Sha256() {
   static const int ready = sodium_init();  // once; 1 = already initialised
@@ -58,4 +58,4 @@ StatusOr<std::string> Sha256File(const std::string& path) {
   return ToHex(hasher.Final());
 }
 
-}  // namespace mtc::scenarios
+}  // namespace mtc

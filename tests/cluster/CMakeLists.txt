@@ -1,0 +1,8 @@
+# The member's content cache (issue 18): transfers checked chunk by chunk and
+# by hash, resumption, eviction, a shared cache directory. A fake fetcher
+# here; the real server and sockets in tests/server/security_test.cc and the
+# multi-host test (tests/e2e/multihost_test.sh).
+mtc_add_gtest(test_cluster
+  SOURCES content_cache_test.cc
+  LIBS mtc_cluster mtc_common
+  TIMEOUT 60)
