@@ -18,10 +18,10 @@ std::string RandomHex(size_t bytes) {
   return out;
 }
 
-std::string Printable(const std::string& s) {
+std::string Printable(const std::string& s, size_t max) {
   std::string out;
-  for (unsigned char c : s.substr(0, 128)) out += (c >= 0x20 && c < 0x7f) ? char(c) : '?';
-  if (s.size() > 128) out += "...";
+  for (unsigned char c : s.substr(0, max)) out += (c >= 0x20 && c < 0x7f) ? char(c) : '?';
+  if (s.size() > max) out += "...";
   return out;
 }
 

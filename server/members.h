@@ -26,7 +26,7 @@ namespace mtc::server {
 std::string RandomHex(size_t bytes);
 // A peer-given name as it may appear in a log line or an event: printable
 // ASCII, at most 128 bytes (then "...").
-std::string Printable(const std::string& s);
+std::string Printable(const std::string& s, size_t max = 128);
 
 struct Member {
   std::string id;

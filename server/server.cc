@@ -910,7 +910,11 @@ void Server::HandleCluster(const transport::Request& req) {
         for (const auto& at : a.eval().tasks()) {
           if (t.task.task_key() != at.task_key()) continue;
           t.member.clear();
-          if (r.failed()) t.failed_on.insert(r.member_id());
+          if (r.failed()) {
+            t.failed_on.insert(r.member_id());
+            Event(r.job_id(), "task " + t.task.task_key() + " failed on " + r.member_id() + ": " +
+                                  Printable(r.reason(), 400));
+          }
           // A task whose result the server could not store (its own disk
           // full) is run again without counting against the task.
           const bool ours = !store_error_.empty();

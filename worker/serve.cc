@@ -87,7 +87,8 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
       c.scenarios.push_back(std::move(*s));
     }
   }
-  LogCache(cache, "the scenarios of " + a.job_id());
+  LogCache(cache, "the scenarios of " + a.job_id() + " (" +
+                     std::to_string(c.scenarios.size()) + ")");
   if (spec.penetrations_size() > 0)
     c.penetrations.assign(spec.penetrations().begin(), spec.penetrations().end());
   c.transitions_endpoint = work.learner().transitions();
@@ -143,6 +144,8 @@ StatusOr<TaskContent> EnsureTask(const mtc::v1::EvalTask& task, const std::strin
                                  const std::string& catalog_dir, cluster::WorkContext& ctx,
                                  cluster::ContentCache& cache) {
   TaskContent out;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto before = cache.stats();
   out.scenario_dir = ResolveDir(task.scenario_dir(), catalog_dir);
   out.policy_path = task.policy_path();
   const auto fetch = cluster::ServerFetcher(ctx, job_id);
@@ -164,6 +167,13 @@ StatusOr<TaskContent> EnsureTask(const mtc::v1::EvalTask& task, const std::strin
     out.policy_path = pin->file(task.policy().files(0).name());
     out.pins.push_back(std::move(pin).value());
   }
+  const auto after = cache.stats();
+  spdlog::info("content of task {}: {:.1f} ms, {} hits, {} fetched ({} bytes), {} files linked",
+               task.task_key(),
+               std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                   .count(),
+               after.hits - before.hits, after.misses - before.misses,
+               after.bytes_fetched - before.bytes_fetched, after.files_linked - before.files_linked);
   return out;
 }
 
@@ -207,8 +217,7 @@ Status RunEval(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContex
     auto content = EnsureTask(task, a.job_id(), a.eval().catalog_dir(), ctx, cache);
     if (!content.ok()) {
       if (ctx.cancelled()) return Status::Ok();
-      return Status(content.status().code(),
-                    "task " + task.task_key() + ": " + content.status().message());
+      return content.status();
     }
     mtc::v1::EvalResult r;
     r.set_member_id(ctx.member_id());
