@@ -10,11 +10,15 @@
 #   MTC_WORKERS=3 podman-compose -p mtc -f deploy/compose.yaml up -d worker
 # (give both to stay portable: MTC_WORKERS=3 ... up -d --scale worker=3 worker).
 #
-# Storage: every role mounts the volume mtc-home at /var/lib/mtc (MTC_HOME).
-# The server's assignments name server-local paths (catalog scenarios,
-# policies, the learner's checkpoint directory), so all roles need the same
-# volume at the same path. The catalog service builds a small synthetic
-# scenario catalog there once; to use the benchmark maps instead, run
+# Storage: only the server (and its one-shot catalog helper) mounts the
+# volume mtc-home at /var/lib/mtc (MTC_HOME: job store, catalog, artifacts).
+# The learner and the workers share no volume with it: each has a home of its
+# own (an anonymous volume at /var/lib/mtc-member, one per replica) where
+# scenarios and policies arrive over the cluster API by hash, and the
+# learner keeps the job's files before it uploads them to the server
+# (issue 18). Only the CURVE keys (mtc-keys, read-only) are mounted by all.
+# The catalog service builds a small synthetic scenario catalog once; to use
+# the benchmark maps instead, run
 #   podman-compose ... run --rm -v ../shared/benchmark:/bench:ro catalog \
 #     mtc-scenarios build --manifest /bench/MANIFEST.csv --osm-dir /bench/osm --out /var/lib/mtc/catalog
 #
@@ -40,6 +44,16 @@ x-mtc: &mtc
     MTC_LOG: ${MTC_LOG:-info}
   volumes:
     - mtc-home:/var/lib/mtc
+    - mtc-keys:/etc/mtc/keys:ro
+  restart: unless-stopped
+
+# Members: no MTC_HOME volume; a home of their own per container.
+x-member: &member
+  image: ${MTC_IMAGE:-localhost/mtc:latest}
+  environment:
+    MTC_LOG: ${MTC_LOG:-info}
+  volumes:
+    - /var/lib/mtc-member
     - mtc-keys:/etc/mtc/keys:ro
   restart: unless-stopped
 
@@ -95,7 +109,7 @@ services:
       retries: 3
 
   learner:
-    <<: *mtc
+    <<: *member
     depends_on: [server]
     command:
       - mtc-learner
@@ -107,6 +121,7 @@ services:
       # that address to workers.
       - --bind-host=eth0
       - --health-file=/tmp/mtc-health
+      - --home=/var/lib/mtc-member
     healthcheck: &member-health
       # The server answered this member's heartbeat in the last 20 s.
       test: test $$(( $$(date +%s) - $$(stat -c %Y /tmp/mtc-health) )) -lt 20
@@ -115,7 +130,7 @@ services:
       retries: 3
 
   worker:
-    <<: *mtc
+    <<: *member
     depends_on: [server]
     command:
       - mtc-worker
@@ -124,6 +139,7 @@ services:
       - --curve-secret=/etc/mtc/keys/member.key
       - --curve-server-key=/etc/mtc/keys/server.pub
       - --health-file=/tmp/mtc-health
+      - --home=/var/lib/mtc-member
     healthcheck: *member-health
     deploy:
       replicas: ${MTC_WORKERS:-2}

@@ -6,7 +6,8 @@
 #   1. builds the image (deploy/container/image.sh: local Debian 12 base,
 #      multi-stage build with ccache) and reports its size;
 #   2. podman, host network: a catalog, then mtc-server, mtc-learner serve
-#      and two mtc-worker serve, each its own container on one volume; from
+#      and two mtc-worker serve, each its own container, only the server on
+#      the volume (members get their content over the cluster API); from
 #      the host, `mtc` submits a tiny training job and an evaluation job of
 #      its policy against NoTL and TL, and fetches the results;
 #   3. compose (deploy/compose.yaml, podman-compose): CURVE keys made by its
@@ -71,10 +72,12 @@ endpoints=$(podman logs "$tag-server" 2>/dev/null | grep '"cluster"' | head -1)
 [ -n "$endpoints" ] || { podman logs "$tag-server" >&2; fail "mtc-server did not start"; }
 client=$(sed -E 's/.*"client":"([^"]+)".*/\1/' <<<"$endpoints")
 cluster=$(sed -E 's/.*"cluster":"([^"]+)".*/\1/' <<<"$endpoints")
-podman run -d --name "$tag-learner" --network host -v "$tag-home:/var/lib/mtc" "$MTC_IMAGE" \
+# The members share no volume with the server (issue 18): each its own home
+# in its container; scenarios and policies come over the cluster API.
+podman run -d --name "$tag-learner" --network host "$MTC_IMAGE" \
   mtc-learner serve --server "$cluster" --bind-host 127.0.0.1 --health-file /tmp/mtc-health >/dev/null
 for i in 1 2; do
-  podman run -d --name "$tag-worker-$i" --network host -v "$tag-home:/var/lib/mtc" "$MTC_IMAGE" \
+  podman run -d --name "$tag-worker-$i" --network host "$MTC_IMAGE" \
     mtc-worker serve --server "$cluster" --health-file /tmp/mtc-health >/dev/null
 done
 for _ in $(seq 1 100); do

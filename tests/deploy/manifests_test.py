@@ -135,6 +135,9 @@ def render(kubectl, path):
 def check_k8s(objs, where, bin_dir):
     services = {o["metadata"]["name"]: o for o in objs if o["kind"] == "Service"}
     pvcs = {o["metadata"]["name"] for o in objs if o["kind"] == "PersistentVolumeClaim"}
+    for o in objs:
+        if o["kind"] == "PersistentVolumeClaim" and "ReadWriteMany" in o["spec"].get("accessModes", []):
+            fail(f"{where}/{o['metadata']['name']}", "ReadWriteMany: no claim may need shared storage")
     workloads = [o for o in objs if o["kind"] in ("Deployment", "StatefulSet", "Job")]
     if not {"mtc-server", "mtc-learner", "mtc-worker"} <= {o["metadata"]["name"] for o in workloads}:
         fail(where, "mtc-server, mtc-learner and mtc-worker Deployments expected")
@@ -175,7 +178,21 @@ def check_k8s(objs, where, bin_dir):
                 for path in re.findall(r"/etc/mtc/keys/[\w.-]+", str(a)):
                     if not any(path.startswith(d.rstrip("/") + "/") for d in secret_dirs):
                         fail(cw, f"{path} is not on a mounted Secret")
-            if not {"/var/lib/mtc"} <= {m["mountPath"] for m in c.get("volumeMounts", [])}:
+            mounts = {m["mountPath"]: volumes.get(m["name"], {}) for m in c.get("volumeMounts", [])}
+            if argv[0] in ("mtc-learner", "mtc-worker"):
+                # Issue 18: members share no volume with the server; their
+                # own home is an emptyDir of their pod.
+                for path, vol in mounts.items():
+                    if "persistentVolumeClaim" in vol:
+                        fail(cw, f"a member mounts the claim {vol['persistentVolumeClaim']['claimName']}"
+                             f" at {path}: members must not share the server's volume")
+                home = flag_value(argv, "home")
+                if not home:
+                    fail(cw, "a member needs --home (its own directory)")
+                elif not any((home + "/").startswith(p.rstrip("/") + "/") and "emptyDir" in v
+                             for p, v in mounts.items()):
+                    fail(cw, f"--home {home} is not on an emptyDir of the pod")
+            elif "/var/lib/mtc" not in mounts:
                 fail(cw, "MTC_HOME (/var/lib/mtc) is not mounted")
             res = c.get("resources", {})
             if "memory" not in res.get("requests", {}) or "memory" not in res.get("limits", {}):
@@ -289,9 +306,22 @@ def check_compose(bin_dir):
             if host not in svcs or port != cluster_port:
                 fail(where, f"--server {host}:{port} is not the server service's cluster port "
                      f"{cluster_port}")
-            vols = [str(v).split(":")[1] for v in s.get("volumes", [])]
-            if "/var/lib/mtc" not in vols:
-                fail(where, "MTC_HOME (/var/lib/mtc) is not on the shared volume")
+            # Issue 18: no volume of the server's; --home on one of its own.
+            vols = {}
+            for v in s.get("volumes", []):
+                parts = str(v).split(":")
+                if len(parts) == 1:
+                    vols[parts[0]] = None  # anonymous: this container's own
+                else:
+                    vols[parts[1]] = parts[0]
+            server_vols = {str(v).split(":")[0] for v in svcs["server"].get("volumes", [])
+                           if ":" in str(v) and not str(v).endswith(":ro")}
+            for path, source in vols.items():
+                if source in server_vols:
+                    fail(where, f"mounts the server's volume {source} at {path}")
+            home = flag_value(cmd, "home")
+            if not home or home not in vols or vols[home] is not None:
+                fail(where, f"--home {home!r} is not an anonymous volume of its own")
     # The one-shot helpers (sh -c): every mtc command line in them, and the
     # files they write (mtc keygen --out BASE: BASE.key, BASE.pub; > FILE).
     written = set()

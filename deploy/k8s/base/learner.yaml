@@ -31,6 +31,9 @@ spec:
             - --curve-server-key=/etc/mtc/keys/server.pub
             - --bind-host=$(POD_IP)
             - --health-file=$(MTC_HEALTH_FILE)
+            # Its own home (an emptyDir): its content cache and the job's
+            # files before they are uploaded to the server.
+            - --home=/var/lib/mtc-member
           env:
             - name: POD_IP
               valueFrom:
@@ -40,7 +43,7 @@ spec:
               value: /tmp/mtc-health
           volumeMounts:
             - name: home
-              mountPath: /var/lib/mtc
+              mountPath: /var/lib/mtc-member
             - name: tmp
               mountPath: /tmp
             - name: curve-keys
@@ -71,9 +74,11 @@ spec:
             requests: {cpu: "1", memory: 256Mi}
             limits: {memory: 1Gi}
       volumes:
+        # No shared volume: what the server's assignments name comes over
+        # the cluster API into this cache (lost with the pod, fetched again).
         - name: home
-          persistentVolumeClaim:
-            claimName: mtc-home
+          emptyDir:
+            sizeLimit: 4Gi
         - name: tmp
           emptyDir: {}
         # CURVE key files (see kustomization.yaml). 0440 with fsGroup: the

@@ -1,14 +1,14 @@
-# MTC_HOME of every role. The server's assignments name server-local paths
-# (catalog scenarios, policies, the learner's checkpoint directory), so the
-# learner and the workers mount the same volume at the same path: the claim
-# is ReadWriteMany (NFS, CephFS, ...). On a one-node cluster ReadWriteOnce
-# is enough (overlays/single-node).
+# MTC_HOME of the server: the job store, the catalog, the artifacts users
+# download. Only the server mounts it: members get scenarios and policies
+# over the cluster API (by hash, into their own cache) and the learner
+# uploads its checkpoints and policies, so ReadWriteOnce is enough on any
+# cluster, one node or many (issue 18).
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
   name: mtc-home
 spec:
-  accessModes: [ReadWriteMany]
+  accessModes: [ReadWriteOnce]
   resources:
     requests:
       storage: 20Gi

@@ -32,12 +32,15 @@ spec:
             - --curve-secret=/etc/mtc/keys/member.key
             - --curve-server-key=/etc/mtc/keys/server.pub
             - --health-file=$(MTC_HEALTH_FILE)
+            # Its own home (an emptyDir): the content cache.
+            - --home=/var/lib/mtc-member
+            - --cache-max-mb=6144
           env:
             - name: MTC_HEALTH_FILE
               value: /tmp/mtc-health
           volumeMounts:
             - name: home
-              mountPath: /var/lib/mtc
+              mountPath: /var/lib/mtc-member
             - name: tmp
               mountPath: /tmp
             - name: curve-keys
@@ -65,9 +68,11 @@ spec:
             requests: {cpu: "1", memory: 256Mi}
             limits: {memory: 512Mi}
       volumes:
+        # No shared volume: what the server's assignments name comes over
+        # the cluster API into this cache (lost with the pod, fetched again).
         - name: home
-          persistentVolumeClaim:
-            claimName: mtc-home
+          emptyDir:
+            sizeLimit: 8Gi
         - name: tmp
           emptyDir: {}
         # CURVE key files (see kustomization.yaml). 0440 with fsGroup: the

@@ -1,6 +1,5 @@
 # A one-node cluster (kind, minikube, k3s): the image loaded into the node
-# (no registry), a ReadWriteOnce claim (every pod runs on the same node) and
-# three rollout workers.
+# (no registry), a smaller claim for the server and three rollout workers.
 #   kubectl apply -k deploy/k8s/overlays/single-node
 namespace: mtc
 bases:
