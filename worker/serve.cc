@@ -71,6 +71,8 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
   // an assignment without refs (an older server) names server-local dirs.
   std::vector<cluster::ContentCache::Pin> pins;
   const auto fetch = cluster::ServerFetcher(ctx, a.job_id());
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto before = cache.stats();
   for (const auto& ref : work.scenarios()) {
     if (ctx.cancelled()) return Status::Ok();
     auto pin = cache.Ensure(ref, fetch);
@@ -87,8 +89,15 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
       c.scenarios.push_back(std::move(*s));
     }
   }
-  LogCache(cache, "the scenarios of " + a.job_id() + " (" +
-                     std::to_string(c.scenarios.size()) + ")");
+  if (!work.scenarios().empty()) {
+    const auto after = cache.stats();
+    spdlog::info("content of train job {}: {} scenarios in {:.2f} s: {} hits, {} fetched ({} bytes), "
+                 "{} files linked",
+                 a.job_id(), c.scenarios.size(),
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
+                 after.hits - before.hits, after.misses - before.misses,
+                 after.bytes_fetched - before.bytes_fetched, after.files_linked - before.files_linked);
+  }
   if (spec.penetrations_size() > 0)
     c.penetrations.assign(spec.penetrations().begin(), spec.penetrations().end());
   c.transitions_endpoint = work.learner().transitions();
@@ -145,35 +154,45 @@ StatusOr<TaskContent> EnsureTask(const mtc::v1::EvalTask& task, const std::strin
                                  cluster::ContentCache& cache) {
   TaskContent out;
   const auto t0 = std::chrono::steady_clock::now();
-  const auto before = cache.stats();
   out.scenario_dir = ResolveDir(task.scenario_dir(), catalog_dir);
   out.policy_path = task.policy_path();
   const auto fetch = cluster::ServerFetcher(ctx, job_id);
-  if (task.has_scenario()) {
-    auto pin = cache.Ensure(task.scenario(), fetch);
+  // What each ref cost: "hit", "fetched N bytes" or "linked".
+  std::string how;
+  auto ensure = [&](const mtc::v1::ContentRef& ref) -> StatusOr<cluster::ContentCache::Pin> {
+    const auto before = cache.stats();
+    auto pin = cache.Ensure(ref, fetch);
     if (!pin.ok()) {
-      return Status(pin.status().code(),
-                    "scenario " + task.scenario().id() + ": " + pin.status().message());
+      return Status(pin.status().code(), ref.kind() + " " + ref.id() + ": " + pin.status().message());
     }
+    const auto after = cache.stats();
+    how += ", " + ref.kind() + " " +
+           (after.hits > before.hits
+                ? std::string("hit")
+                : "fetched " + std::to_string(after.bytes_fetched - before.bytes_fetched) +
+                      " bytes" +
+                      (after.files_linked > before.files_linked
+                           ? " (" + std::to_string(after.files_linked - before.files_linked) +
+                                 " files linked)"
+                           : std::string()));
+    return pin;
+  };
+  if (task.has_scenario()) {
+    auto pin = ensure(task.scenario());
+    if (!pin.ok()) return pin.status();
     out.scenario_dir = pin->dir();
     out.pins.push_back(std::move(pin).value());
   }
   if (task.has_policy()) {
-    auto pin = cache.Ensure(task.policy(), fetch);
-    if (!pin.ok()) {
-      return Status(pin.status().code(),
-                    "policy " + task.policy().id() + ": " + pin.status().message());
-    }
+    auto pin = ensure(task.policy());
+    if (!pin.ok()) return pin.status();
     out.policy_path = pin->file(task.policy().files(0).name());
     out.pins.push_back(std::move(pin).value());
   }
-  const auto after = cache.stats();
-  spdlog::info("content of task {}: {:.1f} ms, {} hits, {} fetched ({} bytes), {} files linked",
-               task.task_key(),
+  spdlog::info("content of task {}: {:.1f} ms{}", task.task_key(),
                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
                    .count(),
-               after.hits - before.hits, after.misses - before.misses,
-               after.bytes_fetched - before.bytes_fetched, after.files_linked - before.files_linked);
+               how);
   return out;
 }
 

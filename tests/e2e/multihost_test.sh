@@ -25,6 +25,11 @@
 #
 # Needs root (network namespaces, setpriv, tmpfs mounts): exits 77 (skipped)
 # without. Usage: multihost_test.sh BIN_DIR
+#
+# Figures on the benchmark maps instead of the synthetic catalog:
+#   MTC_MULTIHOST_CATALOG=DIR      a built catalog (linked into the server's home)
+#   MTC_MULTIHOST_TRAIN_SELECT=..  selection flags of the training jobs (default --split train)
+#   MTC_MULTIHOST_EVAL_SELECT=..   of the evaluation jobs (default --split test)
 set -euo pipefail
 bin="$1"
 if [ "$(id -u)" != 0 ] || ! command -v ip >/dev/null || ! command -v setpriv >/dev/null; then
@@ -86,7 +91,13 @@ done
 shome="$tmp/server"
 mkdir -p "$shome"
 chmod 700 "$shome"
-"$bin/mtc-scenarios" synth --out "$shome/catalog" --demands 1000 > /dev/null || fail "synth"
+if [ -n "${MTC_MULTIHOST_CATALOG:-}" ]; then
+  ln -s "$(cd "$MTC_MULTIHOST_CATALOG" && pwd)" "$shome/catalog"
+else
+  "$bin/mtc-scenarios" synth --out "$shome/catalog" --demands 1000 > /dev/null || fail "synth"
+fi
+read -r -a train_sel <<< "${MTC_MULTIHOST_TRAIN_SELECT:---split train}"
+read -r -a eval_sel <<< "${MTC_MULTIHOST_EVAL_SELECT:---split test}"
 keys="$tmp/keys"
 mkdir -p "$keys"
 "$bin/mtc" keygen --out "$keys/server" > /dev/null
@@ -136,7 +147,7 @@ member w1 worker
 member w2 worker
 
 # --- 1. train, then evaluate its policy.
-train=$(mtc submit train --name multihost --split train --penetration 1.0 --max-updates 300 \
+train=$(mtc submit train --name multihost "${train_sel[@]}" --penetration 1.0 --max-updates 300 \
   --episode-steps 150 --checkpoint-every 100 --batch-size 64 --hidden 32,32 --workers 2 \
   --eval-every 150 --eval-split test)
 mtc watch "$train" > "$tmp/train.watch" 2>&1 || { cat "$tmp/train.watch"; fail "train job did not succeed"; }
@@ -148,16 +159,15 @@ ls "$shome/artifacts/$train/checkpoints/" | grep -q '^ckpt-.*\.pb$' || fail "no 
 ls "$tmp/home-l/jobs/"*"-$train/checkpoints/" | grep -q '^ckpt-' || fail "the learner kept no checkpoint of its own"
 grep -q "uploaded [1-9][0-9]* files" "$tmp/l.log" || fail "the learner logged no uploads"
 
-evalspec=(--split test --methods "job:$train,notl,tl" --penetrations 1.0 --repeats 1 --horizon 150 --workers 2)
+evalspec=("${eval_sel[@]}" --methods "job:$train,notl,tl" --penetrations 1.0 --repeats 1 --horizon 150 --workers 2)
 ev1=$(mtc submit eval "${evalspec[@]}")
 mtc watch "$ev1" > "$tmp/ev1.watch" 2>&1 || { cat "$tmp/ev1.watch"; fail "eval job 1 did not succeed"; }
 mtc results "$ev1" --format csv > "$tmp/ev1.csv"
 log "eval $ev1 succeeded"
 for w in w1 w2; do
-  grep -q "content of task .* [1-9][0-9]* fetched" "$tmp/$w.log" || fail "$w fetched nothing"
+  grep -q "content of task .* fetched [1-9][0-9]* bytes" "$tmp/$w.log" || fail "$w fetched nothing"
   [ -n "$(ls "$tmp/home-$w/cache/scenario" 2>/dev/null)" ] || fail "$w's cache is empty"
 done
-fetched_before=$(cat "$tmp/w1.log" "$tmp/w2.log" | grep -c "content of task .* [1-9][0-9]* fetched" || true)
 
 # --- 2. the same evaluation: same metrics, only cache hits.
 marks=()
@@ -166,17 +176,30 @@ ev2=$(mtc submit eval "${evalspec[@]}")
 mtc watch "$ev2" > "$tmp/ev2.watch" 2>&1 || fail "eval job 2 did not succeed"
 mtc results "$ev2" --format csv > "$tmp/ev2.csv"
 cmp -s "$tmp/ev1.csv" "$tmp/ev2.csv" || { diff "$tmp/ev1.csv" "$tmp/ev2.csv" >&2; fail "eval 2 differs from eval 1"; }
+# A worker fetches in the second job only what it never had (a scenario or
+# the policy of tasks that ran on the other worker the first time); there
+# are hits.
 i=0
+hits=0
 for w in w1 w2; do
+  head -n "${marks[i]}" "$tmp/$w.log" > "$tmp/$w.first"
   tail -n +"$((marks[i] + 1))" "$tmp/$w.log" > "$tmp/$w.second"
   i=$((i + 1))
-  grep -q "content of task" "$tmp/$w.second" || continue
-  if grep "content of task" "$tmp/$w.second" | grep -qv " 0 fetched (0 bytes)"; then
-    grep "content of task" "$tmp/$w.second" >&2
-    fail "$w fetched content for the second job (its cache should have it)"
+  hits=$((hits + $(grep -c "content of task .*scenario hit" "$tmp/$w.second" || true)))
+  while read -r key; do
+    scen="${key%%|*}"
+    if grep -q "content of task $scen|.*, scenario " "$tmp/$w.first"; then
+      grep "content of task $scen|" "$tmp/$w.second" >&2
+      fail "$w fetched scenario $scen again (its cache had it)"
+    fi
+  done < <(grep "content of task .*scenario fetched" "$tmp/$w.second" |
+             sed 's/.*content of task \([^:]*\):.*/\1/')
+  if grep -q "policy fetched" "$tmp/$w.second" && grep -q "policy \(hit\|fetched\)" "$tmp/$w.first"; then
+    fail "$w fetched the policy again (its cache had it)"
   fi
 done
-log "eval $ev2: same results, every content from the caches"
+[ "$hits" -gt 0 ] || fail "no cache hit in the second job"
+log "eval $ev2: same results, $hits tasks' content from the caches, no content fetched twice"
 
 # --- 3. the same evaluation on one host: the server's local workers on
 # loopback, reading the catalog in place.
@@ -190,7 +213,7 @@ pids+=($!)
 for _ in $(seq 1 100); do [ -f "$ohome/server.json" ] && break; sleep 0.1; done
 oclient=$(sed -n 's/.*"client":"\([^"]*\)".*/\1/p' "$ohome/server.json")
 omtc() { MTC_SERVER="$oclient" "$bin/mtc" "$@"; }
-ev3=$(omtc submit eval --split test --methods "$ohome/policies/policy.pb,notl,tl" \
+ev3=$(omtc submit eval "${eval_sel[@]}" --methods "$ohome/policies/policy.pb,notl,tl" \
   --penetrations 1.0 --repeats 1 --horizon 150 --workers 2)
 omtc watch "$ev3" > "$tmp/ev3.watch" 2>&1 || fail "one-host eval did not succeed"
 omtc results "$ev3" --format csv > "$tmp/ev3.csv"
@@ -210,7 +233,7 @@ dd if=/dev/zero of="$tmp/home-w4/cache/filler" bs=4k 2> /dev/null || true
 member w3 worker
 member w4 worker
 sleep 1
-ev4=$(mtc submit eval --split test --methods notl --penetrations 1.0 --repeats 3 --horizon 60 --workers 4)
+ev4=$(mtc submit eval "${eval_sel[@]}" --methods notl --penetrations 1.0 --repeats 3 --horizon 60 --workers 4)
 mtc watch "$ev4" > "$tmp/ev4.watch" 2>&1 || { cat "$tmp/ev4.watch"; fail "eval 4 did not succeed"; }
 mtc events "$ev4" > "$tmp/ev4.events"
 grep -q "failed on w3: .*Read-only file system" "$tmp/ev4.events" ||
@@ -221,7 +244,7 @@ grep "failed on w3" "$tmp/ev4.events" | head -1 | grep -q "$tmp/home-w3/cache" |
 log "eval $ev4: tasks failed on w3 (read-only) and w4 (full) ran on w1/w2"
 
 # --- 5. the learner dies; another one on another host resumes the job.
-long=$(mtc submit train --split train --penetration 1.0 --max-wall-s 12 --episode-steps 150 \
+long=$(mtc submit train "${train_sel[@]}" --penetration 1.0 --max-wall-s 12 --episode-steps 150 \
   --checkpoint-every 200 --batch-size 64 --hidden 32,32 --workers 2)
 for _ in $(seq 1 300); do
   ls "$shome/artifacts/$long/checkpoints/" 2>/dev/null | grep -qv 'ckpt-000000000000.pb' && break
@@ -239,14 +262,14 @@ grep -q "learner l2 ready .*resumed at update [1-9][0-9]* from server:artifacts/
 log "train $long: learner l killed, l2 resumed it from the server's checkpoint ($(grep -o 'resumed at update [0-9]*' "$tmp/long.events" | tail -1))"
 
 # --- figures.
-echo "--- figures (synthetic catalog, 2 CPU, load $(cut -d' ' -f1-3 /proc/loadavg))"
+echo "--- figures (catalog: ${MTC_MULTIHOST_CATALOG:-synthetic}; 2 CPU, load $(cut -d' ' -f1-3 /proc/loadavg))"
 for w in w1 w2; do
-  cold=$(grep -m1 "content of task .* [1-9][0-9]* fetched" "$tmp/$w.log" | sed 's/.*content of task \([^:]*\): \([0-9.]*\) ms.*(\([0-9]*\) bytes).*/\2 ms, \3 bytes/')
-  warm=$(grep "content of task" "$tmp/$w.second" 2>/dev/null | head -1 | sed 's/.*: \([0-9.]*\) ms.*/\1 ms/')
-  echo "$w first task content: cold $cold; warm ${warm:-n/a}"
+  cold=$(grep -m1 "content of task .*scenario fetched" "$tmp/$w.log" | sed 's/.*content of task [^ ]*: //')
+  warm=$(grep -m1 "content of task .*scenario hit" "$tmp/$w.second" 2>/dev/null | sed 's/.*content of task [^ ]*: //')
+  echo "$w first task content: cold: $cold; warm: ${warm:-n/a}"
+  grep "content of train job" "$tmp/$w.log" | sed 's/.*content of train job/  train job/'
 done
-scen=$(cat "$tmp/w1.log" "$tmp/w2.log" | grep -o "content of task [^|]*|[^|]*|[^:]*: [0-9.]* ms, [0-9]* hits, 1 fetched ([0-9]*" | head -3)
-echo "single-entry fetches (a scenario bundle, or a policy): $(echo "$scen" | sed 's/.*(//' | tr '\n' ' ') bytes"
+echo "policy fetches: $(cat "$tmp/w1.log" "$tmp/w2.log" | grep -o 'policy fetched [0-9]* bytes' | sort | uniq -c | tr '\n' ';')"
 grep "uploaded" "$tmp/l.log" | tail -1 | sed 's/.*learner for/learner for/'
 echo "policy file $(stat -c %s "$tmp/policy.pb") bytes, checkpoint $(stat -c %s "$tmp/ckpt.pb") bytes"
 echo "multihost: train $train, eval $ev1 / $ev2 (= one host $ev3), bad caches $ev4: ok"
