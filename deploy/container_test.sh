@@ -153,7 +153,10 @@ t=$(date +%s)
 ev=$("$bin/mtc" submit eval --split test --methods notl,tl --penetrations 1.0 --repeats 2 \
   --horizon 150 --workers 3)
 "$bin/mtc" watch "$ev" >"$work/eval3.watch" || { cat "$work/eval3.watch" >&2; fail "eval job on 3 workers"; }
-podman logs "$w3" 2>&1 | grep -q "starting assignment .* of $ev" ||
+# podman's log pipeline (conmon) can lag the container by a moment: a run
+# failed here once with the line arriving just after the check. Poll.
+in_log() { for _ in $(seq 1 50); do podman logs "$1" 2>&1 | grep -q "$2" && return 0; sleep 0.2; done; return 1; }
+in_log "$w3" "starting assignment .* of $ev" ||
   { podman logs "$w3" >&2; fail "the third worker was given no work of $ev"; }
 log "eval job $ev on 3 workers succeeded in $(elapsed "$t") s; the third worker's work:"
 podman logs "$w3" 2>&1 | grep "assignment" >&2
@@ -166,7 +169,15 @@ train=$("$bin/mtc" submit train --name compose-train --split train --max-wall-s 
 "$bin/mtc" watch "$train" >"$work/train3.watch" || { cat "$work/train3.watch" >&2; fail "train job on compose"; }
 ready=$("$bin/mtc" events "$train" | grep -o 'learner [^ ]* ready at [^,"]*' | head -1)
 log "train job $train on compose (3 workers, 15 s) succeeded in $(elapsed "$t") s; $ready; $(tail -1 "$work/train3.watch")"
-podman logs "$w3" 2>&1 | grep -q "starting assignment .* of $train" || fail "the third worker did not train"
+in_log "$w3" "starting assignment .* of $train" || fail "the third worker did not train"
+# No volume of the server's in any member (issue 18): their content came
+# over the cluster API into their own homes.
+for c in learner_1 worker_1 worker_3; do
+  if podman inspect "${project}_$c" --format '{{range .Mounts}}{{.Name}} {{end}}' | grep -q "${project}_mtc-home"; then
+    fail "${project}_$c mounts the server's volume"
+  fi
+done
+in_log "$w3" "content of task .*scenario fetched" || fail "the third worker fetched no scenario"
 # The compose healthchecks, run once by hand (podman runs them from systemd
 # timers, which this host lacks).
 for c in server_1 learner_1 worker_3; do
