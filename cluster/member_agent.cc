@@ -159,6 +159,10 @@ void MemberAgent::HeartbeatLoop() {
       hb.set_job_id(running_job_);
     }
     hb.set_state(hb.job_id().empty() ? "idle" : "running");
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (latest_ && latest_->has_train()) hb.set_have_scenarios_of(latest_->assignment_id());
+    }
     mtc::v1::HeartbeatReply reply;
     auto st = client.Call(hb, &reply, options_.request_timeout);
     if (!st.ok()) {
@@ -171,7 +175,19 @@ void MemberAgent::HeartbeatLoop() {
       if (!options_.health_file.empty()) TouchHealthFile(options_.health_file, &health_warned);
       std::lock_guard<std::mutex> lock(mu_);
       if (reply.has_assignment() && !reply.assignment().assignment_id().empty()) {
-        latest_ = reply.assignment();
+        mtc::v1::Assignment a = reply.assignment();
+        if (a.has_train() && a.train().scenarios_omitted()) {
+          // The lists this member holds (it named their assignment).
+          if (latest_ && latest_->assignment_id() == a.assignment_id() && latest_->has_train()) {
+            *a.mutable_train()->mutable_scenarios() = latest_->train().scenarios();
+            *a.mutable_train()->mutable_scenario_dirs() = latest_->train().scenario_dirs();
+            a.mutable_train()->set_scenarios_omitted(false);
+            latest_ = std::move(a);
+          }
+          // else: not ours to complete; the next heartbeat asks for all.
+        } else {
+          latest_ = std::move(a);
+        }
       } else {
         latest_.reset();
       }

@@ -610,7 +610,20 @@ void Server::HandleCluster(const transport::Request& req) {
     Member* m = Authenticate(req, type, hb.member_id());
     if (!m) return;
     m->last_seen = m->last_heartbeat = now;
-    if (m->assignment && LeaseVisible(*m)) *reply.mutable_assignment() = *m->assignment;
+    if (m->assignment && LeaseVisible(*m)) {
+      auto* a = reply.mutable_assignment();
+      if (m->assignment->has_train() && !hb.have_scenarios_of().empty() &&
+          hb.have_scenarios_of() == m->assignment->assignment_id()) {
+        // The member has this assignment's scenario lists: the rest only.
+        mtc::v1::Assignment light = *m->assignment;
+        light.mutable_train()->clear_scenarios();
+        light.mutable_train()->clear_scenario_dirs();
+        light.mutable_train()->set_scenarios_omitted(true);
+        *a = std::move(light);
+      } else {
+        *a = *m->assignment;
+      }
+    }
     return cluster_->Reply(req, reply);
   }
   // Reports: only from known members carrying their session token, only for

@@ -1819,4 +1819,64 @@ TEST_F(SecurityTest, UploadsAreRefusedUnlessInOrderFromTheJobsLearner) {
   EXPECT_EQ(Download(t.job, "policy"), policy);
 }
 
+// 19. Heartbeats of a training worker: the reply leaves out the scenario
+// lists (by hash and by dir) of the assignment the member says it holds, so
+// that a 388-scenario job does not resend ~0.4 MB twice a second per worker;
+// anything else (no id, another id) gets the whole assignment. The member
+// agent puts the lists back (the FakeMember trains on, with its endpoints).
+TEST_F(SecurityTest, HeartbeatLeavesOutScenarioListsTheMemberHolds) {
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  Train t = StartTrainWithHandLearner();
+  mtc::v1::LearnerReady ready;
+  ready.set_member_id("l1");
+  ready.set_job_id(t.job);
+  ready.set_assignment_id(t.learn.assignment_id());
+  ready.mutable_endpoints()->set_transitions("tcp://127.0.0.1:1");
+  ready.mutable_endpoints()->set_weights_pub("tcp://127.0.0.1:2");
+  ready.mutable_endpoints()->set_weights_snapshot("tcp://127.0.0.1:3");
+  ASSERT_TRUE(Acked(t.learner->Send(ready)));
+  ASSERT_TRUE(Eventually([&] { return t.worker->trainings_started == 1; }));
+  // A hand-played second worker with its own train assignment.
+  Peer* w = AddPeer("hw2");
+  ASSERT_TRUE(w->Register(mtc::v1::MEMBER_ROLE_WORKER).ok());
+  std::optional<mtc::v1::Assignment> full;
+  ASSERT_TRUE(Eventually([&] {
+    auto hb = w->MakeHeartbeat();
+    auto env = w->Send(hb);
+    mtc::v1::HeartbeatReply reply;
+    if (!env.ok() || env->has_error() || !mtc::transport::Unpack(*env, &reply).ok()) return false;
+    if (!reply.assignment().has_train()) return false;
+    full = reply.assignment();
+    return true;
+  }));
+  ASSERT_GE(full->train().scenarios_size(), 1);
+  EXPECT_EQ(full->train().scenarios_size(), full->train().scenario_dirs_size());
+  EXPECT_FALSE(full->train().scenarios_omitted());
+  auto beat = [&](const std::string& have) {
+    auto hb = w->MakeHeartbeat();
+    hb.set_have_scenarios_of(have);
+    mtc::v1::HeartbeatReply reply;
+    auto env = w->Send(hb);
+    EXPECT_TRUE(env.ok() && !env->has_error());
+    if (env.ok()) EXPECT_TRUE(mtc::transport::Unpack(*env, &reply).ok());
+    return reply;
+  };
+  auto light = beat(full->assignment_id());
+  EXPECT_EQ(light.assignment().assignment_id(), full->assignment_id());
+  EXPECT_TRUE(light.assignment().train().scenarios_omitted());
+  EXPECT_EQ(light.assignment().train().scenarios_size(), 0);
+  EXPECT_EQ(light.assignment().train().scenario_dirs_size(), 0);
+  EXPECT_EQ(light.assignment().train().learner().transitions(), "tcp://127.0.0.1:1");
+  EXPECT_LT(light.ByteSizeLong(), full->ByteSizeLong());
+  for (const std::string& other : {std::string(), std::string("a1-x-0000000000000000")}) {
+    auto again = beat(other);
+    EXPECT_FALSE(again.assignment().train().scenarios_omitted()) << "'" << other << "'";
+    EXPECT_EQ(again.assignment().train().scenarios_size(), full->train().scenarios_size());
+  }
+  // The agent-driven worker keeps training under its assignment.
+  const int before = t.worker->trainings_started;
+  std::this_thread::sleep_for(300ms);
+  EXPECT_EQ(t.worker->trainings_started, before) << "no restart from a light heartbeat";
+}
+
 }  // namespace
