@@ -1,6 +1,6 @@
 #include "cluster/transfer.h"
 
-#include <fstream>
+#include <chrono>
 
 #include "common/file_util.h"
 #include "common/sha256.h"
@@ -29,6 +29,7 @@ ChunkFetcher ServerFetcher(WorkContext& ctx, const std::string& job_id) {
 
 Status UploadFile(WorkContext& ctx, const std::string& job_id, const std::string& name,
                   const std::string& local_path, UploadStats* stats) {
+  const auto t0 = std::chrono::steady_clock::now();
   auto data = ReadFile(local_path);
   if (!data.ok()) return data.status();
   const std::string sha = Sha256Hex(*data);
@@ -66,6 +67,7 @@ Status UploadFile(WorkContext& ctx, const std::string& job_id, const std::string
   if (stats) {
     ++stats->files;
     stats->bytes += data->size();
+    stats->seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
   return Status::Ok();
 }

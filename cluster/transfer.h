@@ -19,6 +19,7 @@ ChunkFetcher ServerFetcher(WorkContext& ctx, const std::string& job_id);
 struct UploadStats {
   uint64_t files = 0;
   uint64_t bytes = 0;
+  double seconds = 0;  // wall time spent uploading (the caller waits)
 };
 
 // Uploads the file at local_path as artifact `name` of job_id (see

@@ -244,8 +244,9 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   watcher.join();
   if (!st.ok()) return st;
   report(service->TakeMetrics(), true);
-  spdlog::info("learner for {} finished after {} updates; uploaded {} files, {} bytes", a.job_id(),
-               service->trainer().sac().updates(), uploads.files, uploads.bytes);
+  spdlog::info("learner for {} finished after {} updates; uploaded {} files, {} bytes in {:.2f} s",
+               a.job_id(), service->trainer().sac().updates(), uploads.files, uploads.bytes,
+               uploads.seconds);
   return Status::Ok();
 }
 
