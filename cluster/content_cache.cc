@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cerrno>
 #include <cstdlib>
 #include <cstring>
@@ -205,6 +206,23 @@ StatusOr<ContentCache::Pin> ContentCache::TryPin(const std::string& entry) {
 }
 
 void ContentCache::Evict(uint64_t incoming) {
+  // Leftovers first: trash of an eviction that was interrupted, and
+  // transfers abandoned more than a day ago (their key lock free).
+  std::error_code ec;
+  const auto day_ago = fs::file_time_type::clock::now() - std::chrono::hours(24);
+  for (const auto& e : fs::directory_iterator(fs::path(dir_) / ".staging", ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("evicted-", 0) == 0) {
+      fs::remove_all(e.path(), ec);
+      continue;
+    }
+    if (fs::last_write_time(e.path(), ec) > day_ago || ec) continue;
+    const std::string lock_path = (fs::path(dir_) / ".locks" / (name + ".lock")).string();
+    int fd = ::open(lock_path.c_str(), O_RDWR | O_CLOEXEC);
+    if (fd < 0) continue;
+    if (Flock(fd, LOCK_EX | LOCK_NB) == 0) fs::remove_all(e.path(), ec);
+    ::close(fd);
+  }
   if (max_bytes_ == 0) return;
   auto entries = Entries(dir_);
   uint64_t total = incoming;
@@ -243,23 +261,30 @@ Status ContentCache::FetchFile(const mtc::v1::ContentRef& ref, const mtc::v1::Co
   std::error_code ec;
   if (fs::is_regular_file(target, ec)) return Status::Ok();  // verified earlier
   const std::string what = ref.kind() + " " + ref.id() + " file " + file.name();
-  // The server's own path, when this member can read it (a shared volume).
+  const std::string part = target.string() + ".part";
+  // The server's own path, when this member can read it (a shared volume):
+  // linked (or copied) as the partial file, then what was linked is hashed,
+  // so a file replaced on the server meanwhile is never kept unverified.
   if (!file.server_path().empty() && ::access(file.server_path().c_str(), R_OK) == 0 &&
       fs::file_size(file.server_path(), ec) == file.size() && !ec) {
-    auto sha = Sha256File(file.server_path());
-    if (sha.ok() && *sha == file.sha256()) {
-      fs::create_hard_link(file.server_path(), target, ec);
-      if (ec) {
-        ec.clear();
-        fs::copy_file(file.server_path(), target, fs::copy_options::overwrite_existing, ec);
-        if (ec) return WriteError(dir_, "cannot copy " + file.server_path(), ec.value());
-      }
+    fs::remove(part, ec);
+    ec.clear();
+    fs::create_hard_link(file.server_path(), part, ec);
+    if (ec) {
+      ec.clear();
+      fs::copy_file(file.server_path(), part, fs::copy_options::overwrite_existing, ec);
+    }
+    auto sha = ec ? StatusOr<std::string>(DataLoss("copy failed")) : Sha256File(part);
+    if (sha.ok() && *sha == file.sha256() && fs::file_size(part, ec) == file.size() && !ec) {
+      fs::rename(part, target, ec);
+      if (ec) return WriteError(dir_, "cannot rename " + part, ec.value());
       std::lock_guard<std::mutex> lock(mu_);
       ++stats_.files_linked;
       return Status::Ok();
     }
+    fs::remove(part, ec);  // not the assigned file: fetched instead
+    ec.clear();
   }
-  const std::string part = target.string() + ".part";
   uint64_t have = 0;
   if (fs::is_regular_file(part, ec)) have = fs::file_size(part, ec);
   if (ec || have > file.size()) have = 0;
@@ -333,12 +358,22 @@ Status ContentCache::FetchFile(const mtc::v1::ContentRef& ref, const mtc::v1::Co
   return Status::Ok();
 }
 
+// The entry's files have the sizes of the ref (a hit checks no hash: this
+// catches a file lost or cut short on the member's disk).
+static bool Complete(const std::string& entry, const mtc::v1::ContentRef& ref) {
+  std::error_code ec;
+  for (const auto& f : ref.files()) {
+    if (fs::file_size(fs::path(entry) / f.name(), ec) != f.size() || ec) return false;
+  }
+  return true;
+}
+
 StatusOr<ContentCache::Pin> ContentCache::Ensure(const mtc::v1::ContentRef& ref,
                                                  const ChunkFetcher& fetch) {
   MTC_RETURN_IF_ERROR(ValidateContentRef(ref));
   const std::string key = Key(ref);
   const std::string entry = (fs::path(dir_) / ref.kind() / key).string();
-  if (auto pin = TryPin(entry); pin.ok()) {
+  if (auto pin = TryPin(entry); pin.ok() && Complete(entry, ref)) {
     std::lock_guard<std::mutex> lock(mu_);
     ++stats_.hits;
     return pin;
@@ -354,10 +389,31 @@ StatusOr<ContentCache::Pin> ContentCache::Ensure(const mtc::v1::ContentRef& ref,
     ~Unlock() { ::close(fd); }
   } unlock{lock_fd};
   if (Flock(lock_fd, LOCK_EX) != 0) return WriteError(dir_, "cannot lock " + lock_path, errno);
+  std::error_code ec;
   if (auto pin = TryPin(entry); pin.ok()) {
-    std::lock_guard<std::mutex> lock(mu_);
-    ++stats_.hits;
-    return pin;
+    if (Complete(entry, ref)) {
+      std::lock_guard<std::mutex> lock(mu_);
+      ++stats_.hits;
+      return pin;
+    }
+    // A damaged entry (a file missing or cut short): replaced, unless some
+    // process still uses it (then it is left and this one fails).
+    spdlog::warn("content cache {}: {} {} is damaged; fetching it again", dir_, ref.kind(),
+                 ref.id());
+  }
+  if (fs::exists(entry, ec)) {
+    const std::string pin_path = entry + "/" + kPinFile;
+    int fd = ::open(pin_path.c_str(), O_RDONLY | O_CLOEXEC);
+    const bool unused = fd < 0 || Flock(fd, LOCK_EX | LOCK_NB) == 0;
+    if (unused) {
+      const fs::path trash = fs::path(dir_) / ".staging" / ("evicted-" + RandomSuffix());
+      MTC_RETURN_IF_ERROR(MakeDirs(dir_, fs::path(dir_) / ".staging"));
+      fs::rename(entry, trash, ec);
+      fs::remove_all(trash, ec);
+    }
+    if (fd >= 0) ::close(fd);
+    if (!unused) return Unavailable("content cache " + dir_ + ": " + ref.kind() + " " + ref.id() +
+                                  " is damaged and in use elsewhere");
   }
   uint64_t incoming = 0;
   for (const auto& f : ref.files()) incoming += f.size();
@@ -375,19 +431,27 @@ StatusOr<ContentCache::Pin> ContentCache::Ensure(const mtc::v1::ContentRef& ref,
       return Unavailable("content cache " + dir_ + ": " + st.message());
     }
   }
+  // Pinned before it is published: no evictor can take it in between
+  // (flock follows the inode through the rename).
   const std::string pin_path = staging + "/" + kPinFile;
-  int pfd = ::open(pin_path.c_str(), O_WRONLY | O_CREAT | O_CLOEXEC, 0644);
+  int pfd = ::open(pin_path.c_str(), O_RDONLY | O_CREAT | O_CLOEXEC, 0644);
   if (pfd < 0) return WriteError(dir_, "cannot create " + pin_path, errno);
-  ::close(pfd);
-  std::error_code ec;
+  if (Flock(pfd, LOCK_SH) != 0) {
+    ::close(pfd);
+    return WriteError(dir_, "cannot lock " + pin_path, errno);
+  }
   fs::rename(staging, entry, ec);
-  if (ec) return WriteError(dir_, "cannot publish " + entry, ec.value());
+  if (ec) {
+    ::close(pfd);
+    return WriteError(dir_, "cannot publish " + entry, ec.value());
+  }
   {
     std::lock_guard<std::mutex> lock(mu_);
     ++stats_.misses;
   }
-  auto pin = TryPin(entry);
-  if (!pin.ok()) return Unavailable("content cache " + dir_ + ": " + pin.status().message());
+  Pin pin;
+  pin.dir_ = entry;
+  pin.fd_ = pfd;
   return pin;
 }
 

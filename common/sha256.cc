@@ -36,6 +36,11 @@ std::string ToHex(const std::array<uint8_t, 32>& digest) {
 }
 }  // namespace
 
+std::string Sha256Hex(const Sha256& hasher) {
+  Sha256 copy = hasher;
+  return ToHex(copy.Final());
+}
+
 std::string Sha256Hex(std::string_view bytes) {
   Sha256 hasher;
   hasher.Update(bytes);

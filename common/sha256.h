@@ -30,6 +30,8 @@ class Sha256 {
 
 // Lower-case hex digest of `bytes` (as `sha256sum` prints it).
 std::string Sha256Hex(std::string_view bytes);
+// Lower-case hex of the hasher's digest (finalizes a copy: `hasher` may go on).
+std::string Sha256Hex(const Sha256& hasher);
 
 // Hex digest of a file's content, streamed. NotFound / DataLoss name the file.
 StatusOr<std::string> Sha256File(const std::string& path);

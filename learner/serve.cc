@@ -32,13 +32,6 @@ struct LearnerSecurity {
   transport::ZapHandler* zap = nullptr;  // set when sockets.curve()
 };
 
-// The update count in a checkpoint's name (ckpt-<updates>.pb), 0 if none.
-uint64_t CheckpointUpdates(const std::string& name) {
-  const std::string f = fs::path(name).filename().string();
-  if (f.rfind("ckpt-", 0) != 0) return 0;
-  return std::strtoull(f.c_str() + 5, nullptr, 10);
-}
-
 Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v1::Assignment& a,
                 cluster::WorkContext& ctx, const LearnerSecurity& security,
                 const std::string& home) {
@@ -123,32 +116,40 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // available in TrainSpec.sac.flood_policy.
   if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("block");
   opt.hwm = 2;
-  // Resume from the newest valid checkpoint: this learner's own (it may be
-  // newer than the one the server last heard of: reports lag the
-  // checkpoints by up to metrics_every_s) or the server's copy
-  // (LearnWork.checkpoint, fetched by hash: a learner restarted on another
-  // host), whichever has more updates.
+  // Resume from the server's copy of the job's newest checkpoint
+  // (LearnWork.checkpoint, fetched by hash: a learner restarted on any host)
+  // when the server offers one; a copy that cannot be had fails the
+  // assignment (the server gives it again) rather than training from zero
+  // beside a job that has progress. This learner's own newest checkpoint is
+  // used only when the server has none (it may be one the server never got:
+  // a learner that died before its first upload). The server's copy lags
+  // the newest checkpoint by at most one upload.
   std::string resumed_from;
   {
-    auto cp = LoadLatestCheckpoint(opt.checkpoint_dir, &resumed_from);
-    const uint64_t own = cp.ok() ? cp->updates() : 0;
-    if (work.has_checkpoint() && (!cp.ok() || CheckpointUpdates(work.checkpoint().id()) > own)) {
-      cluster::ContentCache cache((fs::path(home) / "cache").string(), 0);
+    StatusOr<mtc::v1::Checkpoint> cp = NotFound("no checkpoint");
+    if (work.has_checkpoint()) {
+      cluster::ContentCache cache((fs::path(home) / "cache").string(), 2ull << 30);
       auto pin = cache.Ensure(work.checkpoint(), cluster::ServerFetcher(ctx, job));
-      if (pin.ok()) {
-        const std::string path = pin->file(work.checkpoint().files(0).name());
-        auto server_cp = LoadCheckpoint(path);
-        if (server_cp.ok()) {
-          cp = std::move(server_cp);
-          resumed_from = "server:" + work.checkpoint().id();
-        } else {
-          spdlog::warn("cannot resume from the server's {}: {}", work.checkpoint().id(),
-                       server_cp.status().ToString());
-        }
-      } else {
-        spdlog::warn("cannot fetch the server's checkpoint {}: {}", work.checkpoint().id(),
-                     pin.status().ToString());
+      if (!pin.ok()) {
+        return Status(pin.status().code(), "cannot fetch the server's checkpoint " +
+                                               work.checkpoint().id() + ": " +
+                                               pin.status().message());
       }
+      cp = LoadCheckpoint(pin->file(work.checkpoint().files(0).name()));
+      if (!cp.ok()) {
+        return Status(cp.status().code(), "the server's checkpoint " + work.checkpoint().id() +
+                                              ": " + cp.status().message());
+      }
+      resumed_from = "server:" + work.checkpoint().id();
+      // Checkpoints of this home beyond the server's copy (written by a
+      // learner here that died before uploading them) are of a run this
+      // one does not continue: dropped, so that this run's own are kept.
+      std::error_code ec;
+      for (const auto& e : fs::directory_iterator(opt.checkpoint_dir, ec)) {
+        if (e.path().filename().string().rfind("ckpt-", 0) == 0) fs::remove(e.path(), ec);
+      }
+    } else {
+      cp = LoadLatestCheckpoint(opt.checkpoint_dir, &resumed_from);
     }
     if (cp.ok()) {
       spdlog::info("resuming job {} from update {} ({})", job, cp->updates(), resumed_from);

@@ -135,8 +135,27 @@ StatusOr<std::string> Artifacts::UploadPath(const std::string& job_id,
   return want.string();
 }
 
+namespace {
+// A directory that is a directory, not a symlink to one.
+bool RealDir(const fs::path& p) {
+  std::error_code ec;
+  return fs::symlink_status(p, ec).type() == fs::file_type::directory;
+}
+// Bytes of the regular files under dir (symlinks not followed).
+uint64_t BytesUnder(const fs::path& dir) {
+  uint64_t n = 0;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (it->symlink_status(ec).type() == fs::file_type::regular) n += it->file_size(ec);
+  }
+  return n;
+}
+}  // namespace
+
 StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
-                                                  const mtc::v1::UploadArtifact& u) const {
+                                                  const mtc::v1::UploadArtifact& u,
+                                                  std::string* kept_sha256) const {
   auto path = UploadPath(job_id, u.name());
   if (!path.ok()) return path.status();
   const bool checkpoint = u.name().rfind("checkpoints/", 0) == 0;
@@ -146,25 +165,60 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     return InvalidArgument(what + ": " + std::to_string(u.total_size()) +
                            " bytes exceed the limit of " + std::to_string(limit));
   }
-  if (u.offset() + u.data().size() > u.total_size()) {
+  if (u.data().size() > kMaxUploadChunkBytes) {
+    return InvalidArgument(what + ": a chunk of " + std::to_string(u.data().size()) +
+                           " bytes; at most " + std::to_string(kMaxUploadChunkBytes));
+  }
+  if (u.offset() > u.total_size() || u.data().size() > u.total_size() - u.offset()) {
     return InvalidArgument(what + ": chunk at " + std::to_string(u.offset()) + " of " +
                            std::to_string(u.data().size()) + " bytes runs past total_size " +
                            std::to_string(u.total_size()));
   }
   if (u.sha256().size() != 64) return InvalidArgument(what + ": sha256 is not 64 hex digits");
-  const std::string part = *path + ".part";
+  // The server's directories, made by the server; a symlink put in their
+  // place (a learner on this host can write here) is refused, not followed.
+  const fs::path job_dir = Dir(job_id);
+  const fs::path parent = fs::path(*path).parent_path();
   std::error_code ec;
-  fs::create_directories(fs::path(*path).parent_path(), ec);
-  if (ec) return Unavailable(what + ": cannot create " + fs::path(*path).parent_path().string() +
-                             ": " + ec.message());
-  uint64_t held = 0;
+  auto not_ours = [&](const fs::path& d) {
+    return InvalidArgument(what + ": " + d.string() +
+                           " is not the server's own directory (a symlink on the way)");
+  };
+  // Each level checked before the next is made inside it.
+  fs::create_directories(job_dir, ec);
+  if (ec) return Unavailable(what + ": cannot create " + job_dir.string() + ": " + ec.message());
+  if (!RealDir(fs::path(home_) / "artifacts")) return not_ours(fs::path(home_) / "artifacts");
+  if (!RealDir(job_dir)) return not_ours(job_dir);
+  if (parent != job_dir) {
+    fs::create_directory(parent, ec);
+    if (ec) return Unavailable(what + ": cannot create " + parent.string() + ": " + ec.message());
+    if (!RealDir(parent)) return not_ours(parent);
+  }
+  const std::string part = *path + ".part";
   struct stat st {};
   const bool exists = ::lstat(part.c_str(), &st) == 0;
-  if (exists && !S_ISREG(st.st_mode)) {
-    return InvalidArgument(what + ": " + part + " is not a regular file");
+  if (exists && (!S_ISREG(st.st_mode) || st.st_nlink != 1)) {
+    return InvalidArgument(what + ": " + part + " is not a plain regular file");
   }
-  if (exists) held = static_cast<uint64_t>(st.st_size);
-  if (u.offset() != 0) {
+  const uint64_t held = exists ? static_cast<uint64_t>(st.st_size) : 0;
+  int fd = -1;
+  if (u.offset() == 0) {
+    // A new transfer: room for it in the job's quota, one partial file per
+    // directory (an earlier one is dropped), created afresh (O_EXCL).
+    const uint64_t used = BytesUnder(job_dir);
+    if (used + u.total_size() > kMaxJobArtifactBytes) {
+      return InvalidArgument(what + ": the job's artifacts would exceed " +
+                             std::to_string(kMaxJobArtifactBytes >> 20) + " MiB (" +
+                             std::to_string(used >> 20) + " MiB used)");
+    }
+    for (const auto& e : fs::directory_iterator(parent, ec)) {
+      const std::string f = e.path().filename().string();
+      if (f.size() > 5 && f.compare(f.size() - 5, 5, ".part") == 0) fs::remove(e.path(), ec);
+    }
+    uploads_.erase(part);
+    fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
+    if (fd >= 0) uploads_[part] = {Sha256(), 0};
+  } else {
     if (!exists) {
       return InvalidArgument(what + ": no transfer of it was started (a transfer begins at offset 0)");
     }
@@ -172,9 +226,8 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
       return InvalidArgument(what + ": chunk at offset " + std::to_string(u.offset()) +
                              ", the server holds " + std::to_string(held) + " bytes");
     }
+    fd = ::open(part.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC | O_NOFOLLOW);
   }
-  const int flags = O_WRONLY | O_CREAT | O_CLOEXEC | O_NOFOLLOW | (u.offset() == 0 ? O_TRUNC : O_APPEND);
-  int fd = ::open(part.c_str(), flags, 0644);
   if (fd < 0) return Unavailable(what + ": cannot write " + part + ": " + std::strerror(errno));
   const char* p = u.data().data();
   size_t left = u.data().size();
@@ -184,12 +237,22 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     if (n < 0) {
       const int err = errno;
       ::close(fd);
-      // Truncate back to what was held: the transfer can go on from there.
+      // Back to what was held: the transfer can go on from there.
       (void)::truncate(part.c_str(), static_cast<off_t>(u.offset()));
       return Unavailable(what + ": cannot write " + part + ": " + std::strerror(err));
     }
     p += n;
     left -= static_cast<size_t>(n);
+  }
+  // The hash as the bytes come (a server restarted mid-transfer hashes the
+  // file at the end instead).
+  auto hashing = uploads_.find(part);
+  if (hashing != uploads_.end() && hashing->second.second == u.offset()) {
+    hashing->second.first.Update(u.data());
+    hashing->second.second += u.data().size();
+  } else if (hashing != uploads_.end()) {
+    uploads_.erase(hashing);
+    hashing = uploads_.end();
   }
   const uint64_t now = u.offset() + u.data().size();
   mtc::v1::UploadReply reply;
@@ -202,10 +265,17 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     const int err = errno;
     ::close(fd);
     fs::remove(part, ec);
+    uploads_.erase(part);
     return Unavailable(what + ": cannot write " + part + ": " + std::strerror(err));
   }
   ::close(fd);
-  auto sha = Sha256File(part);
+  StatusOr<std::string> sha = std::string();
+  if (hashing != uploads_.end() && hashing->second.second == now) {
+    sha = Sha256Hex(hashing->second.first);
+  } else {
+    sha = Sha256File(part);
+  }
+  uploads_.erase(part);
   if (!sha.ok() || *sha != u.sha256()) {
     fs::remove(part, ec);
     return DataLoss(what + ": sha256 mismatch: got " + (sha.ok() ? *sha : sha.status().message()) +
@@ -214,15 +284,20 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
   fs::rename(part, *path, ec);
   if (ec) return Unavailable(what + ": cannot rename " + part + ": " + ec.message());
   reply.set_complete(true);
+  if (kept_sha256) *kept_sha256 = *sha;
   if (checkpoint) {
-    // As a learner does in its own directory: the newest kKeepCheckpoints.
-    std::vector<std::string> all;
-    for (const auto& e : fs::directory_iterator(fs::path(*path).parent_path(), ec)) {
+    // As a learner does in its own directory: the newest kKeepCheckpoints,
+    // never the one just kept.
+    std::vector<std::string> others;
+    for (const auto& e : fs::directory_iterator(parent, ec)) {
       const std::string f = e.path().filename().string();
-      if (Numbered(f, "ckpt-") && e.is_regular_file(ec)) all.push_back(e.path().string());
+      if (Numbered(f, "ckpt-") && e.symlink_status(ec).type() == fs::file_type::regular &&
+          e.path() != fs::path(*path)) {
+        others.push_back(e.path().string());
+      }
     }
-    std::sort(all.begin(), all.end());  // zero-padded update counts
-    for (size_t i = 0; i + kKeepCheckpoints < all.size(); ++i) fs::remove(all[i], ec);
+    std::sort(others.begin(), others.end());  // zero-padded update counts
+    for (size_t i = 0; i + kKeepCheckpoints < others.size() + 1; ++i) fs::remove(others[i], ec);
   }
   return reply;
 }

@@ -8,10 +8,12 @@
 #pragma once
 
 #include <filesystem>
+#include <map>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "common/sha256.h"
 #include "common/status.h"
 #include "mtc/v1/cluster.pb.h"
 #include "mtc/v1/learner.pb.h"
@@ -26,6 +28,9 @@ inline constexpr uint64_t kMaxPolicyFileBytes = 64ull << 20;
 inline constexpr uint64_t kMaxCheckpointBytes = 256ull << 20;
 // Uploaded checkpoints kept per job (older ones are removed as new ones come).
 inline constexpr size_t kKeepCheckpoints = 3;
+// Largest chunk of an upload, and all of a job's artifacts together.
+inline constexpr uint64_t kMaxUploadChunkBytes = 1ull << 20;
+inline constexpr uint64_t kMaxJobArtifactBytes = 16ull << 30;
 
 // A regular file (not a symlink) in `dir` or below it, every directory on
 // the way resolved: a learner can create files in its job's directory, so a
@@ -73,8 +78,10 @@ class Artifacts {
   // its kind is refused (InvalidArgument, naming what the server holds);
   // Unavailable when the server's disk cannot take it. A kept artifact is
   // replaced only by a complete, verified one.
+  // `kept_sha256` (optional): the hash of the file kept by the last chunk.
   StatusOr<mtc::v1::UploadReply> Receive(const std::string& job_id,
-                                         const mtc::v1::UploadArtifact& chunk) const;
+                                         const mtc::v1::UploadArtifact& chunk,
+                                         std::string* kept_sha256 = nullptr) const;
   // policy.pb of a job when the learner wrote it.
   std::optional<std::string> FinalPolicy(const std::string& job_id) const;
   // Copies a periodic snapshot of the job to best_policy.pb; its path.
@@ -98,6 +105,9 @@ class Artifacts {
   std::string home_;
   std::vector<std::string> policy_dirs_;
   JobStore* store_ = nullptr;
+  // Uploads in progress: their hash so far and the bytes it covers, by
+  // partial file.
+  mutable std::map<std::string, std::pair<Sha256, uint64_t>> uploads_;
 };
 
 }  // namespace mtc::server

@@ -1,9 +1,10 @@
 #include "server/content.h"
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <cerrno>
-#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <vector>
@@ -14,26 +15,86 @@
 namespace mtc::server {
 namespace fs = std::filesystem;
 
-StatusOr<mtc::v1::ContentFile> ContentIndex::Describe(const std::string& path,
-                                                      const std::string& name) {
+namespace {
+
+// An open regular file, not a symlink, and who it is.
+struct Opened {
+  int fd = -1;
   struct stat st {};
-  if (::stat(path.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) {
-    return NotFound(path + ": no such file (content " + name + ")");
+  ~Opened() {
+    if (fd >= 0) ::close(fd);
   }
-  const int64_t mtime = int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
+};
+
+Status OpenRegular(const std::string& path, const std::string& name, Opened* out) {
+  out->fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
+  if (out->fd < 0) {
+    if (errno == ELOOP) return FailedPrecondition(path + " is a symlink (content " + name + ")");
+    return NotFound(path + ": " + std::strerror(errno) + " (content " + name + ")");
+  }
+  if (::fstat(out->fd, &out->st) != 0 || !S_ISREG(out->st.st_mode)) {
+    return FailedPrecondition(path + " is not a regular file (content " + name + ")");
+  }
+  return Status::Ok();
+}
+
+int64_t MtimeNs(const struct stat& st) {
+  return int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
+}
+
+StatusOr<std::string> HashFd(int fd, const std::string& path) {
+  Sha256 hasher;
+  std::vector<char> buf(1 << 16);
+  for (off_t at = 0;;) {
+    ssize_t n = ::pread(fd, buf.data(), buf.size(), at);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return DataLoss(path + ": read error: " + std::strerror(errno));
+    if (n == 0) break;
+    hasher.Update(buf.data(), static_cast<size_t>(n));
+    at += n;
+  }
+  const auto digest = hasher.Final();
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string hex(64, '0');
+  for (size_t i = 0; i < digest.size(); ++i) {
+    hex[2 * i] = kHex[digest[i] >> 4];
+    hex[2 * i + 1] = kHex[digest[i] & 0xf];
+  }
+  return hex;
+}
+
+}  // namespace
+
+StatusOr<mtc::v1::ContentFile> ContentIndex::Describe(const std::string& path,
+                                                      const std::string& name,
+                                                      const std::string& known_sha256) {
+  Opened f;
+  MTC_RETURN_IF_ERROR(OpenRegular(path, name, &f));
+  const Identity id{f.st.st_dev, f.st.st_ino, uint64_t(f.st.st_size), MtimeNs(f.st)};
   Memo& m = memo_[path];
-  if (m.sha256.empty() || m.size != uintmax_t(st.st_size) || m.mtime_ns != mtime) {
-    auto sha = Sha256File(path);
-    if (!sha.ok()) return sha.status();
-    m = Memo{uintmax_t(st.st_size), mtime, *sha};
-    ++hashed_;
+  if (m.sha256.empty() || !(m.id == id) || (!known_sha256.empty() && m.sha256 != known_sha256)) {
+    if (!known_sha256.empty()) {
+      m = Memo{id, known_sha256};
+    } else {
+      auto sha = HashFd(f.fd, path);
+      if (!sha.ok()) return sha.status();
+      m = Memo{id, *sha};
+      ++hashed_;
+    }
   }
-  mtc::v1::ContentFile f;
-  f.set_name(name);
-  f.set_sha256(m.sha256);
-  f.set_size(m.size);
-  f.set_server_path(path);
-  return f;
+  mtc::v1::ContentFile out;
+  out.set_name(name);
+  out.set_sha256(m.sha256);
+  out.set_size(m.id.size);
+  out.set_server_path(path);
+  return out;
+}
+
+void ContentIndex::Remember(const std::string& path, const std::string& sha256) {
+  Opened f;
+  if (!OpenRegular(path, fs::path(path).filename().string(), &f).ok()) return;
+  memo_[path] = Memo{Identity{f.st.st_dev, f.st.st_ino, uint64_t(f.st.st_size), MtimeNs(f.st)},
+                     sha256};
 }
 
 StatusOr<mtc::v1::ContentRef> ContentIndex::Scenario(const std::string& id,
@@ -41,7 +102,7 @@ StatusOr<mtc::v1::ContentRef> ContentIndex::Scenario(const std::string& id,
   mtc::v1::ContentRef ref;
   ref.set_kind("scenario");
   ref.set_id(id);
-  std::string net, routes;
+  std::string net, routes, net_sha, route_sha;
   const fs::path json = fs::path(dir) / "scenario.json";
   std::error_code ec;
   if (fs::exists(json, ec)) {
@@ -52,24 +113,36 @@ StatusOr<mtc::v1::ContentRef> ContentIndex::Scenario(const std::string& id,
     }
     net = (fs::path(dir) / s.net_path()).lexically_normal().string();
     routes = (fs::path(dir) / s.route_path()).lexically_normal().string();
+    // The catalog recorded the hashes when it built the files; a member
+    // checks what it gets against them (a file changed since fails there,
+    // naming both hashes).
+    net_sha = s.net_sha256();
+    route_sha = s.route_sha256();
     *ref.mutable_scenario() = s;
   } else {
+    std::vector<std::string> nets, routes_found;
     for (const auto& e : fs::directory_iterator(dir, ec)) {
       const std::string n = e.path().filename().string();
       auto ends = [&](const std::string& suffix) {
-        return n.size() > suffix.size() && n.compare(n.size() - suffix.size(), suffix.size(), suffix) == 0;
+        return n.size() > suffix.size() &&
+               n.compare(n.size() - suffix.size(), suffix.size(), suffix) == 0;
       };
-      if (ends(".net.xml")) net = e.path().string();
-      if (ends(".rou.xml")) routes = e.path().string();
+      if (ends(".net.xml")) nets.push_back(e.path().string());
+      if (ends(".rou.xml")) routes_found.push_back(e.path().string());
     }
-    if (net.empty() || routes.empty()) {
-      return NotFound("scenario dir " + dir + " has no scenario.json and no *.net.xml / *.rou.xml");
+    if (nets.size() != 1 || routes_found.size() != 1) {
+      return NotFound("scenario dir " + dir +
+                      " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
+                      std::to_string(nets.size()) + " nets, " +
+                      std::to_string(routes_found.size()) + " route files)");
     }
+    net = nets[0];
+    routes = routes_found[0];
     ref.mutable_scenario()->set_id(id);
   }
-  auto n = Describe(net, "net.net.xml");
+  auto n = Describe(net, "net.net.xml", net_sha);
   if (!n.ok()) return n.status();
-  auto r = Describe(routes, "routes.rou.xml");
+  auto r = Describe(routes, "routes.rou.xml", route_sha);
   if (!r.ok()) return r.status();
   *ref.add_files() = *n;
   *ref.add_files() = *r;
@@ -111,32 +184,32 @@ const mtc::v1::ContentFile* FindContent(const mtc::v1::Assignment& a, const std:
   return nullptr;
 }
 
-StatusOr<mtc::v1::ContentChunk> ReadChunk(const mtc::v1::ContentFile& f, uint64_t offset,
-                                          uint32_t max_bytes) {
+StatusOr<mtc::v1::ContentChunk> ContentIndex::ReadChunk(const mtc::v1::ContentFile& f,
+                                                        uint64_t offset,
+                                                        uint32_t max_bytes) const {
   const std::string& path = f.server_path();
-  std::FILE* in = std::fopen(path.c_str(), "rb");
-  if (!in) return NotFound(path + ": " + std::strerror(errno));
-  struct stat st {};
-  if (::fstat(fileno(in), &st) != 0 || uint64_t(st.st_size) != f.size()) {
-    std::fclose(in);
-    return FailedPrecondition(f.name() + " changed on the server since it was assigned (" +
-                              std::to_string(st.st_size) + " bytes, assigned " +
-                              std::to_string(f.size()) + ")");
-  }
+  auto changed = [&] {
+    return FailedPrecondition(f.name() + " changed on the server since it was assigned");
+  };
+  auto memo = memo_.find(path);
+  if (memo == memo_.end() || memo->second.sha256 != f.sha256()) return changed();
+  Opened in;
+  if (auto st = OpenRegular(path, f.name(), &in); !st.ok()) return changed();
+  const Identity now{in.st.st_dev, in.st.st_ino, uint64_t(in.st.st_size), MtimeNs(in.st)};
+  if (!(now == memo->second.id) || now.size != f.size()) return changed();
   if (offset > f.size()) {
-    std::fclose(in);
     return InvalidArgument("offset " + std::to_string(offset) + " is past the end of " + f.name() +
-                      " (" + std::to_string(f.size()) + " bytes)");
+                           " (" + std::to_string(f.size()) + " bytes)");
   }
   const uint64_t n = std::min<uint64_t>({max_bytes == 0 ? kMaxChunkBytes : max_bytes,
                                          kMaxChunkBytes, f.size() - offset});
   std::string data(n, '\0');
-  if (n > 0 && (::fseeko(in, static_cast<off_t>(offset), SEEK_SET) != 0 ||
-                std::fread(data.data(), 1, n, in) != n)) {
-    std::fclose(in);
-    return DataLoss(path + ": read error at " + std::to_string(offset));
+  for (uint64_t got = 0; got < n;) {
+    ssize_t r = ::pread(in.fd, data.data() + got, n - got, static_cast<off_t>(offset + got));
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) return DataLoss(path + ": read error at " + std::to_string(offset + got));
+    got += static_cast<uint64_t>(r);
   }
-  std::fclose(in);
   mtc::v1::ContentChunk c;
   c.set_offset(offset);
   c.set_data(std::move(data));

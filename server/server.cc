@@ -141,8 +141,11 @@ Status Server::Init() {
   client_ = std::make_unique<transport::RouterServer>(ctx_, options_.client_endpoint, "client-api",
                                                       transport::kDefaultHwm, client_sec);
   MTC_RETURN_IF_ERROR(client_->status());
+  // Members ask one request at a time per socket; a low high-water mark
+  // bounds what a member that sends FetchContent requests without reading
+  // the replies (1 MiB each) can make the server hold: 64 per connection.
   cluster_ = std::make_unique<transport::RouterServer>(
-      ctx_, options_.cluster_endpoint, "cluster-api", transport::kDefaultHwm, cluster_sec);
+      ctx_, options_.cluster_endpoint, "cluster-api", kClusterHwm, cluster_sec);
   MTC_RETURN_IF_ERROR(cluster_->status());
   client_endpoint_ = client_->endpoint();
   cluster_endpoint_ = cluster_->endpoint();
@@ -953,12 +956,14 @@ std::string Server::ContentId(const std::string& path) const {
 }
 
 Status Server::AttachContent(mtc::v1::EvalTask* task) {
-  if (!task->has_scenario() && !task->scenario_dir().empty()) {
+  // Described at every assignment (a stat per file; hashed only when the
+  // file changed), so a retried task names the file as it is now.
+  if (!task->scenario_dir().empty()) {
     auto ref = content_.Scenario(task->scenario_id(), task->scenario_dir());
     if (!ref.ok()) return ref.status();
     *task->mutable_scenario() = std::move(ref).value();
   }
-  if (!task->has_policy() && !task->policy_path().empty()) {
+  if (!task->policy_path().empty()) {
     auto ref = content_.File("policy", ContentId(task->policy_path()), task->policy_path());
     if (!ref.ok()) return ref.status();
     *task->mutable_policy() = std::move(ref).value();
@@ -987,7 +992,7 @@ void Server::HandleContent(const transport::Request& req) {
                                     " '" + Printable(f.id()) + "' file '" + Printable(f.file()) +
                                     "' is not content of assignment " + f.assignment_id()));
     }
-    auto chunk = ReadChunk(*file, f.offset(), f.max_bytes());
+    auto chunk = content_.ReadChunk(*file, f.offset(), f.max_bytes());
     if (!chunk.ok()) {
       return bad(Status(chunk.status().code(), Printable(f.kind()) + " '" + Printable(f.id()) +
                                                    "': " + chunk.status().message()));
@@ -1015,7 +1020,8 @@ void Server::HandleContent(const transport::Request& req) {
                                     Printable(u.job_id())));
     }
   }
-  auto reply = artifacts_.Receive(u.job_id(), u);
+  std::string kept_sha;
+  auto reply = artifacts_.Receive(u.job_id(), u, &kept_sha);
   if (!reply.ok()) {
     // A malformed transfer is counted against the member. The server's own
     // trouble (its disk full) is not; it fails the job, naming the path, as
@@ -1031,6 +1037,12 @@ void Server::HandleContent(const transport::Request& req) {
   ++content_stats_.chunks_received;
   content_stats_.bytes_received += u.data().size();
   content_stats_.files_received += reply->complete();
+  if (reply->complete()) {
+    // Hashed as it came: offering it to the next learner costs no re-read.
+    if (auto path = artifacts_.UploadPath(u.job_id(), u.name()); path.ok()) {
+      content_.Remember(*path, kept_sha);
+    }
+  }
   return cluster_->Reply(req, *reply);
 }
 
@@ -1404,8 +1416,13 @@ void Server::ScheduleEval() {
   for (auto& [id, m] : members_.all()) {
     if (m.assignment && m.assignment->job_id() == eval_->job_id) ++busy;
   }
-  size_t workers = 0;
-  for (auto& [id, m] : members_.all()) workers += m.role == mtc::v1::MEMBER_ROLE_WORKER;
+  // Live workers a task has not failed on (members that left do not count).
+  auto others_left = [&](const EvalTaskState& t) {
+    for (const auto& [wid, w] : members_.all()) {
+      if (w.role == mtc::v1::MEMBER_ROLE_WORKER && !t.failed_on.count(wid)) return true;
+    }
+    return false;
+  };
   for (auto& [id, m] : members_.all()) {
     if (busy >= want) break;
     if (m.role != mtc::v1::MEMBER_ROLE_WORKER || m.assignment) continue;
@@ -1416,7 +1433,7 @@ void Server::ScheduleEval() {
     for (auto& t : eval_->tasks) {
       if (t.done || !t.member.empty()) continue;
       pending = true;
-      if (t.failed_on.count(id) && t.failed_on.size() < workers) continue;
+      if (t.failed_on.count(id) && others_left(t)) continue;
       next = &t;
       break;
     }

@@ -39,6 +39,10 @@
 
 namespace mtc::server {
 
+// Send/receive high-water mark of the cluster API's ROUTER (messages per
+// peer connection).
+inline constexpr int kClusterHwm = 64;
+
 // Resolves a selector against the scenario catalog. NotFound names a
 // scenario id that is not in the catalog; an empty result is an error too.
 using ScenarioResolver =

@@ -313,6 +313,25 @@ TEST_F(ContentCacheTest, ReadableServerPathIsLinkedNotFetchedWhenItsHashMatches)
   EXPECT_EQ(*ReadFile(pin->file("net.net.xml")), server_.files.at("scenario/s2/net.net.xml"));
 }
 
+TEST_F(ContentCacheTest, DamagedEntryIsFetchedAgain) {
+  ContentCache cache((root_ / "cache").string(), 0);
+  const auto ref = Scenario("s1", 200'000);
+  std::string dir;
+  {
+    auto pin = cache.Ensure(ref, server_.Fetcher());
+    ASSERT_TRUE(pin.ok());
+    dir = pin->dir();
+  }
+  // Cut short on the member's disk (a crash, a full disk elsewhere).
+  fs::resize_file(fs::path(dir) / "net.net.xml", 1000);
+  server_.offsets.clear();
+  auto again = cache.Ensure(ref, server_.Fetcher());
+  ASSERT_TRUE(again.ok()) << again.status().ToString();
+  EXPECT_FALSE(server_.offsets.empty()) << "not taken as a hit";
+  EXPECT_EQ(*ReadFile(again->file("net.net.xml")), server_.files.at("scenario/s1/net.net.xml"));
+  EXPECT_EQ(cache.stats().hits, 0u);
+}
+
 TEST_F(ContentCacheTest, CacheThatCannotBeWrittenIsUnavailableNamingIt) {
   // A regular file where the cache directory should be (no root privilege
   // needed; the read-only and full-disk cases run in the multi-host test).

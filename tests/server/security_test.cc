@@ -1688,6 +1688,22 @@ TEST_F(SecurityTest, ContentOutsideTheAssignmentIsRefused) {
     EXPECT_EQ(chunk.sha256(), net.sha256());
     EXPECT_EQ(chunk.total_size(), net.size());
   }
+  // The assigned file swapped on the server (a symlink to a server file, or
+  // another file, in its place): refused, never read.
+  {
+    const std::string path = net.server_path();
+    fs::rename(path, path + ".orig");
+    fs::create_symlink("/etc/passwd", path);
+    auto env = w->Send(fetch("scenario", task.scenario_id(), "net.net.xml", a->assignment_id()));
+    EXPECT_TRUE(Refused(env, mtc::v1::ERROR_CODE_INVALID_ARGUMENT));
+    fs::remove(path);
+    ASSERT_TRUE(mtc::WriteFileAtomic(path, std::string(net.size(), 'x')).ok());  // same size
+    EXPECT_TRUE(Refused(w->Send(fetch("scenario", task.scenario_id(), "net.net.xml",
+                                      a->assignment_id())),
+                        mtc::v1::ERROR_CODE_INVALID_ARGUMENT));
+    fs::remove(path);
+    fs::rename(path + ".orig", path);
+  }
   const std::string other = task.scenario_id() == "i1-1000" ? "r1-1000" : "i1-1000";
   std::vector<mtc::v1::FetchContent> bad = {
       fetch("scenario", other, "net.net.xml", a->assignment_id()),  // in the catalog, not assigned
@@ -1775,6 +1791,22 @@ TEST_F(SecurityTest, UploadsAreRefusedUnlessInOrderFromTheJobsLearner) {
   for (const auto& u : bad) {
     EXPECT_TRUE(Refused(t.learner->Send(u))) << u.name() << " at " << u.offset();
   }
+  // A chunk above 1 MiB; a symlinked subdirectory (a learner on this host
+  // can make one): refused, nothing written through it.
+  {
+    const std::string big(2u << 20, 'b');
+    EXPECT_TRUE(Refused(t.learner->Send(chunk("l1", t.job, "snapshots/policy-000000000001.pb", 0,
+                                              big, big.size(), mtc::Sha256Hex(big), aid))));
+    const fs::path outside = root_ / "outside";
+    fs::create_directories(outside);
+    fs::create_directories(dir);
+    fs::create_symlink(outside, fs::path(dir) / "checkpoints");
+    EXPECT_TRUE(Refused(t.learner->Send(chunk("l1", t.job, "checkpoints/ckpt-000000000001.pb", 0,
+                                              policy, policy.size(), sha, aid))));
+    EXPECT_TRUE(fs::is_empty(outside)) << "written through the symlink";
+    fs::remove(fs::path(dir) / "checkpoints");
+  }
+  const size_t refused_extra = 2;
   // Out of order: the first half taken, then a chunk at the wrong offset.
   {
     auto env = t.learner->Send(chunk("l1", t.job, "policy.pb", 0, half, policy.size(), sha, aid));
@@ -1783,7 +1815,7 @@ TEST_F(SecurityTest, UploadsAreRefusedUnlessInOrderFromTheJobsLearner) {
         chunk("l1", t.job, "policy.pb", half.size() + 1, policy.substr(half.size() + 1),
               policy.size(), sha, aid))));
   }
-  const size_t refused_l1 = bad.size() + 1;
+  const size_t refused_l1 = bad.size() + 1 + refused_extra;
   // A worker, and a member with no assignment, uploading for the job.
   Peer* evil = AddPeer("evil-up");
   ASSERT_TRUE(evil->Register(mtc::v1::MEMBER_ROLE_LEARNER).ok());
