@@ -7,7 +7,9 @@
 #include <google/protobuf/message.h>
 
 #include <fstream>
+#include <cstdio>
 #include <memory>
+#include <random>
 
 #include "common/version.h"
 
@@ -30,11 +32,17 @@ void TouchHealthFile(const std::string& path, bool* warned) {
   }
 }
 
+// host:pid:role:random. The random part: containers on the host network
+// share the host name and each is pid 1, and the server refuses a second
+// live member of the same id.
 std::string DefaultMemberId(mtc::v1::MemberRole role) {
   char host[256] = {0};
   gethostname(host, sizeof(host) - 1);
+  std::random_device rd;
+  char suffix[9];
+  std::snprintf(suffix, sizeof(suffix), "%08x", rd());
   return std::string(host) + ":" + std::to_string(getpid()) + ":" +
-         (role == mtc::v1::MEMBER_ROLE_LEARNER ? "learner" : "worker");
+         (role == mtc::v1::MEMBER_ROLE_LEARNER ? "learner" : "worker") + ":" + suffix;
 }
 }  // namespace
 

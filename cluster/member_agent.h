@@ -25,7 +25,7 @@ namespace mtc::cluster {
 struct MemberOptions {
   std::string server;  // cluster API endpoint of mtc-server
   mtc::v1::MemberRole role = mtc::v1::MEMBER_ROLE_WORKER;
-  std::string member_id;  // unique per process; default host:pid:role
+  std::string member_id;  // unique per process; default host:pid:role:random
   std::chrono::milliseconds request_timeout{3000};
   // When set, rewritten (unix seconds) after every heartbeat the server
   // answers: its mtime is the member's last contact, for container probes.

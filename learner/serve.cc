@@ -258,7 +258,7 @@ int ServeMain(int argc, char** argv) {
           "Joins an mtc-server cluster as a learner and runs its training jobs until "
           "SIGINT/SIGTERM.");
   f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
-  f.Add("member-id", "", "member id (default host:pid:learner)");
+  f.Add("member-id", "", "member id (default host:pid:learner:<random>)");
   f.Add("bind-host", "127.0.0.1",
         "interface (address or name, e.g. eth0) the data sockets bind; its address is advertised "
         "to workers");

@@ -363,7 +363,7 @@ int ServeMain(int argc, char** argv) {
           "Joins an mtc-server cluster as a rollout worker and runs its training and evaluation\n"
           "assignments until SIGINT/SIGTERM.");
   f.Add("server", "tcp://127.0.0.1:7701", "cluster API endpoint of mtc-server");
-  f.Add("member-id", "", "member id (default host:pid:worker)");
+  f.Add("member-id", "", "member id (default host:pid:worker:<random>)");
   f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
   f.Add("home", "",
         "this member's own directory: the content cache is home/cache (default $MTC_MEMBER_HOME, "
