@@ -13,7 +13,8 @@
 # Storage: only the server (and its one-shot catalog helper) mounts the
 # volume mtc-home at /var/lib/mtc (MTC_HOME: job store, catalog, artifacts).
 # The learner and the workers share no volume with it: each has a home of its
-# own (an anonymous volume at /var/lib/mtc-member, one per replica) where
+# own (an anonymous volume at /var/lib/mtc-member; podman-compose 1.0.3 gives
+# the replicas of a service one such volume, which the cache allows) where
 # scenarios and policies arrive over the cluster API by hash, and the
 # learner keeps the job's files before it uploads them to the server
 # (issue 18). Only the CURVE keys (mtc-keys, read-only) are mounted by all.

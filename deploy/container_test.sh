@@ -177,7 +177,12 @@ for c in learner_1 worker_1 worker_3; do
     fail "${project}_$c mounts the server's volume"
   fi
 done
-in_log "$w3" "content of task .*scenario fetched" || fail "the third worker fetched no scenario"
+# Its scenarios came by hash (fetched, or hits of the replicas' cache:
+# podman-compose 1.0.3 gives the replicas of a service one volume for an
+# anonymous one; the cache is safe for several processes), never linked
+# from a path of the server's.
+in_log "$w3" "content of task .*scenario \(fetched\|hit\)" || fail "the third worker got no scenario by hash"
+if podman logs "$w3" 2>&1 | grep -q "files linked)"; then fail "the third worker read a file of the server's"; fi
 # The compose healthchecks, run once by hand (podman runs them from systemd
 # timers, which this host lacks).
 for c in server_1 learner_1 worker_3; do
