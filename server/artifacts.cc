@@ -213,7 +213,10 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     }
     for (const auto& e : fs::directory_iterator(parent, ec)) {
       const std::string f = e.path().filename().string();
-      if (f.size() > 5 && f.compare(f.size() - 5, 5, ".part") == 0) fs::remove(e.path(), ec);
+      if (f.size() > 5 && f.compare(f.size() - 5, 5, ".part") == 0) {
+        fs::remove(e.path(), ec);
+        uploads_.erase(e.path().string());
+      }
     }
     uploads_.erase(part);
     fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
