@@ -155,6 +155,23 @@ int main(int argc, char** argv) {
   mtc::v1::Release rel;
   rel.set_member_id("w1");
   rel.set_job_id("job-1");
+  // Content over the cluster API (issue 18).
+  mtc::v1::FetchContent fetch;
+  fetch.set_member_id("w1");
+  fetch.set_job_id("job-1");
+  fetch.set_kind("scenario");
+  fetch.set_id("i1-1000");
+  fetch.set_file("net.net.xml");
+  fetch.set_max_bytes(1 << 20);
+  mtc::v1::UploadArtifact up;
+  up.set_member_id("l1");
+  up.set_job_id("job-1");
+  up.set_name("policy.pb");
+  up.set_data("0123456789");
+  up.set_total_size(10);
+  up.set_sha256("84d89877f0d4041efb6bf91a16f0248f2fd573e6af05c19f96bedb9f882f7882");
+  mtc::v1::Heartbeat light = Beat("w1", "job-1");
+  light.set_have_scenarios_of("a1");
   std::vector<std::vector<Frame>> server = {
       {{kClient, Encode(EvalJob(), 1)},
        {kCluster, Encode(Reg("w1", mtc::v1::MEMBER_ROLE_WORKER), 2)},
@@ -174,6 +191,16 @@ int main(int argc, char** argv) {
        {kCluster, Encode(lp, 8)},
        {kClient, Encode(cancel, 9)},
        {kClient, Encode(download, 10)}},
+      {{kClient, Encode(EvalJob(), 1)},
+       {kCluster, Encode(Reg("w1", mtc::v1::MEMBER_ROLE_WORKER), 2)},
+       {kCluster | kSchedule, Encode(Beat("w1"), 3)},
+       {kCluster, Encode(fetch, 4)},
+       {kCluster, Encode(light, 5)}},
+      {{kClient, Encode(TrainJob(), 1)},
+       {kCluster, Encode(Reg("l1", mtc::v1::MEMBER_ROLE_LEARNER), 2)},
+       {kCluster | kSchedule, Encode(Beat("l1"), 3)},
+       {kCluster, Encode(up, 4)},
+       {kCluster, Encode(lp, 5)}},
       {{kClient, Encode(list, 1)},
        {kClient, Encode(get("job-1"), 2)},
        {kClient, Encode(EvalJob(), 3)},
