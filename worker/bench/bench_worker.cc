@@ -192,10 +192,14 @@ class ShadowSimulator final : public mtc::worker::Simulator {
   mtc::worker::Simulator* inner_;
 };
 
+// The rule set and observation the policy was trained with (a policy file
+// records them; a random-init actor takes the defaults: mtc, the paper's 60).
+mtc::worker::EnvConfig g_env;
+
 Run RunWorker(mtc::worker::Simulator* sim, const mtc::worker::ScenarioInfo& scenario,
               double penetration, mtc::worker::TrafficRules rules, uint64_t seed, int steps,
               mtc::worker::ActionSource* actions, bool profile) {
-  mtc::worker::EnvConfig config;
+  mtc::worker::EnvConfig config = g_env;
   config.profile = profile;
   mtc::worker::Env env(sim, config);
   mtc::worker::EpisodeSpec spec;
@@ -310,6 +314,24 @@ int main(int argc, char** argv) {
     }
     weights = *w;
     actor_desc = f.Get("policy");
+    if (!weights.rules().empty()) {
+      auto rules = mtc::worker::ParseRuleSet(weights.rules(), "policy rules");
+      if (!rules.ok()) {
+        std::cerr << rules.status().ToString() << "\n";
+        return 1;
+      }
+      mtc::worker::ApplyRuleSet(*rules, &g_env);
+    }
+    if (!weights.observation().empty()) {
+      auto obs = mtc::worker::ParseObservation(weights.observation(), "policy observation");
+      if (!obs.ok()) {
+        std::cerr << obs.status().ToString() << "\n";
+        return 1;
+      }
+      g_env.observation_kind = *obs;
+    }
+    actor_desc += " (rules " + std::string(mtc::worker::RuleSetName(g_env.rules)) +
+                  ", observation " + mtc::worker::ObservationName(g_env.observation_kind) + ")";
   } else {
     const int h = static_cast<int>(f.GetInt("hidden"));
     mtc::nn::Mlp actor({60, h, h, 2});
@@ -324,6 +346,13 @@ int main(int argc, char** argv) {
       std::cerr << st.ToString() << "\n";
       return 1;
     }
+  }
+  if (weights.obs_dim() != 0 &&
+      weights.obs_dim() != static_cast<uint32_t>(mtc::worker::ObservationDim(g_env.observation_kind))) {
+    std::cerr << actor_desc << ": the policy reads " << weights.obs_dim() << " floats, observation '"
+              << mtc::worker::ObservationName(g_env.observation_kind) << "' has "
+              << mtc::worker::ObservationDim(g_env.observation_kind) << "\n";
+    return 1;
   }
   auto policy = mtc::nn::Policy::FromWeights(weights);
   if (!policy.ok()) {
