@@ -934,7 +934,12 @@ void Server::HandleCluster(const transport::Request& req) {
           // A task whose result the server could not store (its own disk
           // full) is run again without counting against the task.
           const bool ours = !store_error_.empty();
-          if (r.failed() && !t.done && !ours && ++t.attempts >= options_.max_task_attempts) {
+          // A member that could not get the task's content (its cache full
+          // or read-only: UNAVAILABLE) does not use up an attempt while a
+          // live worker the task has not failed on remains: it goes there.
+          const bool member_side = r.reason().rfind("UNAVAILABLE:", 0) == 0 && WorkerBesides(t);
+          if (r.failed() && !t.done && !ours && !member_side &&
+              ++t.attempts >= options_.max_task_attempts) {
             FinishJob(mtc::v1::JOB_STATE_FAILED,
                       "evaluation task " + t.task.task_key() + " failed: " + r.reason());
             return;
@@ -1405,6 +1410,13 @@ void Server::ScheduleTrain() {
   }
 }
 
+bool Server::WorkerBesides(const EvalTaskState& t) const {
+  for (const auto& [id, w] : members_.all()) {
+    if (w.role == mtc::v1::MEMBER_ROLE_WORKER && !t.failed_on.count(id)) return true;
+  }
+  return false;
+}
+
 void Server::ScheduleEval() {
   bool all_done = true;
   for (auto& t : eval_->tasks) all_done &= t.done;
@@ -1417,12 +1429,6 @@ void Server::ScheduleEval() {
     if (m.assignment && m.assignment->job_id() == eval_->job_id) ++busy;
   }
   // Live workers a task has not failed on (members that left do not count).
-  auto others_left = [&](const EvalTaskState& t) {
-    for (const auto& [wid, w] : members_.all()) {
-      if (w.role == mtc::v1::MEMBER_ROLE_WORKER && !t.failed_on.count(wid)) return true;
-    }
-    return false;
-  };
   for (auto& [id, m] : members_.all()) {
     if (busy >= want) break;
     if (m.role != mtc::v1::MEMBER_ROLE_WORKER || m.assignment) continue;
@@ -1433,7 +1439,7 @@ void Server::ScheduleEval() {
     for (auto& t : eval_->tasks) {
       if (t.done || !t.member.empty()) continue;
       pending = true;
-      if (t.failed_on.count(id) && others_left(t)) continue;
+      if (t.failed_on.count(id) && WorkerBesides(t)) continue;
       next = &t;
       break;
     }

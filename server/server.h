@@ -242,6 +242,8 @@ class Server {
   Status StartEval(const mtc::v1::JobStatus& job, JobRun base);
   void ScheduleTrain();
   void ScheduleEval();
+  // A live worker the task has not failed on (members that left do not count).
+  bool WorkerBesides(const EvalTaskState& t) const;
   void FinishJob(mtc::v1::JobState state, const std::string& reason);
   void WithdrawAll();
   void MemberLost(Member& m, const std::string& why);

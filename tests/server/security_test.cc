@@ -209,6 +209,8 @@ struct FakeMember {
   std::atomic<int> tasks_run{0};
   std::atomic<int> trainings_started{0};
   std::function<bool(const mtc::v1::EvalTask&)> fail;  // episodes reported as failed
+  mtc::Status refuse_content;  // when not OK: every eval assignment fails with it (no result)
+  std::atomic<int> refused{0};
   std::mutex mu;
   std::set<std::string> endpoints_seen;  // guarded by mu
   zmq::context_t ctx;
@@ -229,6 +231,10 @@ struct FakeMember {
 mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
                            mtc::cluster::WorkContext& ctx) {
   if (a.has_eval()) {
+    if (!self->refuse_content.ok()) {
+      ++self->refused;
+      return self->refuse_content;
+    }
     for (const auto& t : a.eval().tasks()) {
       std::this_thread::sleep_for(10ms);
       mtc::v1::EvalResult r;
@@ -1909,6 +1915,40 @@ TEST_F(SecurityTest, HeartbeatLeavesOutScenarioListsTheMemberHolds) {
   const int before = t.worker->trainings_started;
   std::this_thread::sleep_for(300ms);
   EXPECT_EQ(t.worker->trainings_started, before) << "no restart from a light heartbeat";
+}
+
+// 20. Workers that cannot get a task's content (their cache full or
+// read-only: the assignment fails with UNAVAILABLE) do not use up the
+// task's attempts while a worker it has not failed on remains: with three
+// such workers and one good one (max_task_attempts 3) the job succeeds, every
+// episode run by the good one, each failure an event naming the worker.
+TEST_F(SecurityTest, TasksWhoseContentAWorkerCannotGetRunElsewhere) {
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  std::vector<FakeMember*> bad;
+  for (const char* id : {"b1", "b2", "b3"}) {
+    FakeMember* m = AddWorker(id);
+    m->refuse_content = mtc::Unavailable("scenario i1-1000: content cache /x/cache: cannot create "
+                                         "/x/cache/.locks: Read-only file system");
+    bad.push_back(m);
+  }
+  FakeMember* good = AddWorker("z-good");  // last in id order: tried after the bad ones
+  ASSERT_TRUE(Eventually([&] { return server_->live_members() == 4; }));
+  const std::string job = Submit(EvalJob({"notl"}, 4));
+  auto st = WaitDone(job, 30s);
+  EXPECT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+  const int episodes = Results(job).report().episodes_size();
+  EXPECT_EQ(episodes, 2);  // two test scenarios, NoTL, one repeat
+  EXPECT_EQ(good->tasks_run, episodes) << "every episode on the good worker";
+  int refusals = 0;
+  for (auto* m : bad) refusals += m->refused;
+  EXPECT_GE(refusals, 3);
+  const JobSnapshot snap = Take(job);
+  int events = 0;
+  for (const auto& e : snap.event_text) {
+    events += e.find(" failed on b") != std::string::npos &&
+              e.find("Read-only file system") != std::string::npos;
+  }
+  EXPECT_EQ(events, refusals) << "one event per failed assignment, naming why";
 }
 
 }  // namespace
