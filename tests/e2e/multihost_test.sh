@@ -121,7 +121,16 @@ mtc() {
 }
 log "server at $cluster (client API $client in its namespace)"
 
-# --- members: user nobody, own home, own namespace.
+# --- members: user nobody, own home, own namespace. Their binaries are
+# copied out of the build tree (a checkout under /root is not open to
+# nobody); /tmp must let nobody run them.
+mbin="$tmp/bin"
+mkdir -p "$mbin"
+cp "$bin/mtc-worker" "$bin/mtc-learner" "$mbin/"
+chmod 755 "$mbin" "$mbin"/*
+if ! setpriv --reuid 65534 --regid 65534 --clear-groups "$mbin/mtc-worker" --version > /dev/null 2>&1; then
+  echo "multihost: user nobody cannot run binaries from $mbin (noexec /tmp?): skipped"; exit 77
+fi
 member() {  # member NAME ROLE [extra flags]
   local name="$1" role="$2"; shift 2
   local home="$tmp/home-$name"
@@ -132,7 +141,7 @@ member() {  # member NAME ROLE [extra flags]
   local extra=()
   [ "$role" = learner ] && extra=(--bind-host "${addr[$name]}")
   ip netns exec "${tag}$name" setpriv --reuid 65534 --regid 65534 --clear-groups \
-    env HOME="$home" SUMO_HOME="$SUMO_HOME" "$bin/mtc-$role" serve --server "$cluster" \
+    env HOME="$home" SUMO_HOME="$SUMO_HOME" "$mbin/mtc-$role" serve --server "$cluster" \
     --home "$home" --curve-secret "$home/member.key" --curve-server-key "$home/server.pub" \
     "${extra[@]}" "$@" --member-id "$name" > "$tmp/$name.log" 2>&1 &
   pids+=($!)
