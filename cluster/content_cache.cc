@@ -239,7 +239,7 @@ void ContentCache::Evict(uint64_t incoming) {
       ::close(fd);
       continue;
     }
-    std::error_code ec;
+    ec.clear();
     const fs::path trash = fs::path(dir_) / ".staging" / ("evicted-" + RandomSuffix());
     fs::rename(e.path, trash, ec);
     ::close(fd);
@@ -324,17 +324,8 @@ Status ContentCache::FetchFile(const mtc::v1::ContentRef& ref, const mtc::v1::Co
                            " bytes, asked for at most " + std::to_string(want)),
                   true);
     }
-    const char* p = c.data().data();
-    size_t left = c.data().size();
-    while (left > 0) {
-      ssize_t n = ::write(fd, p, left);
-      if (n < 0 && errno == EINTR) continue;
-      if (n < 0) {
-        const int err = errno;
-        return fail(WriteError(dir_, "cannot write " + part, err), false);
-      }
-      p += n;
-      left -= static_cast<size_t>(n);
+    if (int err = WriteAll(fd, c.data().data(), c.data().size()); err != 0) {
+      return fail(WriteError(dir_, "cannot write " + part, err), false);
     }
     have += c.data().size();
     std::lock_guard<std::mutex> lock(mu_);

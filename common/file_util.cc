@@ -12,6 +12,17 @@
 
 namespace mtc {
 
+int WriteAll(int fd, const char* data, size_t size) {
+  while (size > 0) {
+    ssize_t n = ::write(fd, data, size);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return errno;
+    data += n;
+    size -= static_cast<size_t>(n);
+  }
+  return 0;
+}
+
 Status WriteFileAtomic(const std::string& path, const std::string& bytes) {
   namespace fs = std::filesystem;
   std::error_code ec;
@@ -24,18 +35,11 @@ Status WriteFileAtomic(const std::string& path, const std::string& bytes) {
   if (fd < 0)
     return Unavailable("cannot write " + path + ": cannot create " + tmp + ": " +
                        std::strerror(errno));
-  size_t off = 0;
-  while (off < bytes.size()) {
-    ssize_t n = ::write(fd, bytes.data() + off, bytes.size() - off);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      std::string err = std::strerror(errno);
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      return Unavailable("cannot write " + path + ": " + err + " (temporary " + tmp +
-                         " removed, the previous file is untouched)");
-    }
-    off += static_cast<size_t>(n);
+  if (int err = WriteAll(fd, bytes.data(), bytes.size()); err != 0) {
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    return Unavailable("cannot write " + path + ": " + std::strerror(err) + " (temporary " + tmp +
+                       " removed, the previous file is untouched)");
   }
   if (::fsync(fd) != 0 || ::close(fd) != 0) {
     std::string err = std::strerror(errno);

@@ -1,6 +1,10 @@
 #include "common/sha256.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <cerrno>
+#include <vector>
 #include <cstdio>
 #include <cstring>
 
@@ -47,20 +51,29 @@ std::string Sha256Hex(std::string_view bytes) {
   return ToHex(hasher.Final());
 }
 
+StatusOr<std::string> Sha256Fd(int fd, const std::string& path) {
+  Sha256 hasher;
+  std::vector<char> buf(1 << 16);
+  for (off_t at = 0;;) {
+    ssize_t n = ::pread(fd, buf.data(), buf.size(), at);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return DataLoss(path + ": read error: " + std::strerror(errno));
+    if (n == 0) break;
+    hasher.Update(buf.data(), static_cast<size_t>(n));
+    at += n;
+  }
+  return ToHex(hasher.Final());
+}
+
 StatusOr<std::string> Sha256File(const std::string& path) {
-  std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (f == nullptr) {
+  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) {
     if (errno == ENOENT) return NotFound(path + ": no such file");
     return DataLoss(path + ": cannot open: " + std::strerror(errno));
   }
-  Sha256 hasher;
-  char buf[1 << 16];
-  size_t n;
-  while ((n = std::fread(buf, 1, sizeof(buf), f)) > 0) hasher.Update(buf, n);
-  bool failed = std::ferror(f) != 0;
-  std::fclose(f);
-  if (failed) return DataLoss(path + ": read error");
-  return ToHex(hasher.Final());
+  auto sha = Sha256Fd(fd, path);
+  ::close(fd);
+  return sha;
 }
 
 }  // namespace mtc

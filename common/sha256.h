@@ -35,5 +35,8 @@ std::string Sha256Hex(const Sha256& hasher);
 
 // Hex digest of a file's content, streamed. NotFound / DataLoss name the file.
 StatusOr<std::string> Sha256File(const std::string& path);
+// The same for an open file, from offset 0 (pread: the offset is not moved);
+// `path` names it in errors.
+StatusOr<std::string> Sha256Fd(int fd, const std::string& path);
 
 }  // namespace mtc

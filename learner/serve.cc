@@ -264,7 +264,8 @@ int ServeMain(int argc, char** argv) {
         "to workers");
   f.Add("health-file", "", "rewrite this file after every heartbeat the server answers (probes)");
   f.Add("home", "",
-        "this learner's own directory: jobs/<job>/ (checkpoints, snapshots, policy) and cache/ "
+        "this learner's own directory: jobs/<server home id>-<job>/ (checkpoints, snapshots, policy) "
+        "and cache/ "
         "(default $MTC_MEMBER_HOME, else ~/.cache/mtc)");
   transport::AddCurveFlags(f, /*connects=*/true);
   f.Add("curve-allow-members", "",

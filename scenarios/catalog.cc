@@ -239,4 +239,26 @@ Status ValidateSelector(const mtc::v1::ScenarioCatalog& catalog,
   return Status::Ok();
 }
 
+StatusOr<PlainScenarioFiles> FindPlainScenarioFiles(const std::string& dir) {
+  namespace fs = std::filesystem;
+  std::vector<std::string> nets, routes;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    auto ends = [&](const std::string& suffix) {
+      return name.size() > suffix.size() &&
+             name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
+    };
+    if (ends(".net.xml")) nets.push_back(entry.path().string());
+    if (ends(".rou.xml")) routes.push_back(entry.path().string());
+  }
+  if (nets.size() != 1 || routes.size() != 1) {
+    return InvalidArgument("scenario dir " + dir +
+                           " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
+                           std::to_string(nets.size()) + " nets, " +
+                           std::to_string(routes.size()) + " route files)");
+  }
+  return PlainScenarioFiles{nets[0], routes[0]};
+}
+
 }  // namespace mtc::scenarios

@@ -80,6 +80,16 @@ std::string ScenarioDir(const std::string& catalog_dir, const mtc::v1::Scenario&
 std::string NetPath(const std::string& catalog_dir, const mtc::v1::Scenario& scenario);
 std::string RoutePath(const std::string& catalog_dir, const mtc::v1::Scenario& scenario);
 
+// A scenario directory without scenario.json (tests, ad-hoc maps): its one
+// *.net.xml and one *.rou.xml, as {net, routes} paths. InvalidArgument
+// naming the counts when there are not exactly one of each. Read by the
+// worker (worker/scenario.h) and by the server when it describes the
+// directory's content (server/content.h).
+struct PlainScenarioFiles {
+  std::string net, routes;
+};
+StatusOr<PlainScenarioFiles> FindPlainScenarioFiles(const std::string& dir);
+
 // Protobuf JSON (the format of every *.json file of a catalog): the one
 // implementation in common/proto_json.h (pretty, proto field names, strict).
 using mtc::FromJson;

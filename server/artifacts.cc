@@ -232,20 +232,11 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     fd = ::open(part.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC | O_NOFOLLOW);
   }
   if (fd < 0) return Unavailable(what + ": cannot write " + part + ": " + std::strerror(errno));
-  const char* p = u.data().data();
-  size_t left = u.data().size();
-  while (left > 0) {
-    ssize_t n = ::write(fd, p, left);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const int err = errno;
-      ::close(fd);
-      // Back to what was held: the transfer can go on from there.
-      (void)::truncate(part.c_str(), static_cast<off_t>(u.offset()));
-      return Unavailable(what + ": cannot write " + part + ": " + std::strerror(err));
-    }
-    p += n;
-    left -= static_cast<size_t>(n);
+  if (int err = WriteAll(fd, u.data().data(), u.data().size()); err != 0) {
+    ::close(fd);
+    // Back to what was held: the transfer can go on from there.
+    (void)::truncate(part.c_str(), static_cast<off_t>(u.offset()));
+    return Unavailable(what + ": cannot write " + part + ": " + std::strerror(err));
   }
   // The hash as the bytes come (a server restarted mid-transfer hashes the
   // file at the end instead).

@@ -7,10 +7,10 @@
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
-#include <vector>
 
 #include "common/proto_json.h"
 #include "common/sha256.h"
+#include "scenarios/catalog.h"
 
 namespace mtc::server {
 namespace fs = std::filesystem;
@@ -42,27 +42,6 @@ int64_t MtimeNs(const struct stat& st) {
   return int64_t(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
 }
 
-StatusOr<std::string> HashFd(int fd, const std::string& path) {
-  Sha256 hasher;
-  std::vector<char> buf(1 << 16);
-  for (off_t at = 0;;) {
-    ssize_t n = ::pread(fd, buf.data(), buf.size(), at);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) return DataLoss(path + ": read error: " + std::strerror(errno));
-    if (n == 0) break;
-    hasher.Update(buf.data(), static_cast<size_t>(n));
-    at += n;
-  }
-  const auto digest = hasher.Final();
-  static constexpr char kHex[] = "0123456789abcdef";
-  std::string hex(64, '0');
-  for (size_t i = 0; i < digest.size(); ++i) {
-    hex[2 * i] = kHex[digest[i] >> 4];
-    hex[2 * i + 1] = kHex[digest[i] & 0xf];
-  }
-  return hex;
-}
-
 }  // namespace
 
 StatusOr<mtc::v1::ContentFile> ContentIndex::Describe(const std::string& path,
@@ -76,10 +55,9 @@ StatusOr<mtc::v1::ContentFile> ContentIndex::Describe(const std::string& path,
     if (!known_sha256.empty()) {
       m = Memo{id, known_sha256};
     } else {
-      auto sha = HashFd(f.fd, path);
+      auto sha = Sha256Fd(f.fd, path);
       if (!sha.ok()) return sha.status();
       m = Memo{id, *sha};
-      ++hashed_;
     }
   }
   mtc::v1::ContentFile out;
@@ -120,24 +98,10 @@ StatusOr<mtc::v1::ContentRef> ContentIndex::Scenario(const std::string& id,
     route_sha = s.route_sha256();
     *ref.mutable_scenario() = s;
   } else {
-    std::vector<std::string> nets, routes_found;
-    for (const auto& e : fs::directory_iterator(dir, ec)) {
-      const std::string n = e.path().filename().string();
-      auto ends = [&](const std::string& suffix) {
-        return n.size() > suffix.size() &&
-               n.compare(n.size() - suffix.size(), suffix.size(), suffix) == 0;
-      };
-      if (ends(".net.xml")) nets.push_back(e.path().string());
-      if (ends(".rou.xml")) routes_found.push_back(e.path().string());
-    }
-    if (nets.size() != 1 || routes_found.size() != 1) {
-      return NotFound("scenario dir " + dir +
-                      " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
-                      std::to_string(nets.size()) + " nets, " +
-                      std::to_string(routes_found.size()) + " route files)");
-    }
-    net = nets[0];
-    routes = routes_found[0];
+    auto plain = scenarios::FindPlainScenarioFiles(dir);
+    if (!plain.ok()) return plain.status();
+    net = plain->net;
+    routes = plain->routes;
     ref.mutable_scenario()->set_id(id);
   }
   auto n = Describe(net, "net.net.xml", net_sha);

@@ -51,7 +51,6 @@ class ContentIndex {
   // InvalidArgument past its end.
   StatusOr<mtc::v1::ContentChunk> ReadChunk(const mtc::v1::ContentFile& f, uint64_t offset,
                                             uint32_t max_bytes) const;
-  size_t hashed_files() const { return hashed_; }
 
  private:
   struct Identity {
@@ -68,7 +67,6 @@ class ContentIndex {
     std::string sha256;
   };
   std::map<std::string, Memo> memo_;
-  size_t hashed_ = 0;
 };
 
 // The file (kind, id, file) of assignment `a`, or nullptr when `a` has none.

@@ -1002,8 +1002,6 @@ void Server::HandleContent(const transport::Request& req) {
       return bad(Status(chunk.status().code(), Printable(f.kind()) + " '" + Printable(f.id()) +
                                                    "': " + chunk.status().message()));
     }
-    ++content_stats_.chunks_served;
-    content_stats_.bytes_served += chunk->data().size();
     return cluster_->Reply(req, *chunk);
   }
   mtc::v1::UploadArtifact u;
@@ -1039,9 +1037,6 @@ void Server::HandleContent(const transport::Request& req) {
     }
     return;
   }
-  ++content_stats_.chunks_received;
-  content_stats_.bytes_received += u.data().size();
-  content_stats_.files_received += reply->complete();
   if (reply->complete()) {
     // Hashed as it came: offering it to the next learner costs no re-read.
     if (auto path = artifacts_.UploadPath(u.job_id(), u.name()); path.ok()) {

@@ -120,12 +120,6 @@ class Server {
     return members_.refused(member_id);
   }
   const std::string& incarnation() const { return members_.incarnation(); }
-  // What went over the cluster API as content (for tests and figures).
-  struct ContentStats {
-    uint64_t chunks_served = 0, bytes_served = 0;
-    uint64_t chunks_received = 0, bytes_received = 0, files_received = 0;
-  };
-  const ContentStats& content_stats() const { return content_stats_; }
   // For tests and fuzz targets (what only the member itself is told): the
   // session token of a registered member and its current assignment id;
   // empty when none.
@@ -304,7 +298,6 @@ class Server {
   Artifacts artifacts_;  // artifacts/<job>/ and policy references
   ContentIndex content_;  // hashes of what assignments name (FetchContent)
   std::string home_id_;   // MTC_HOME/home-id
-  ContentStats content_stats_;
   std::optional<TrainRun> train_;
   std::optional<EvalRun> eval_;
   int home_lock_fd_ = -1;    // flock on MTC_HOME/server.lock, held for life

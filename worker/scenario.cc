@@ -8,6 +8,7 @@
 #include <map>
 
 #include "common/file_util.h"
+#include "scenarios/catalog.h"
 #include "scenarios/net_reader.h"
 
 namespace mtc::worker {
@@ -65,28 +66,13 @@ StatusOr<ScenarioInfo> LoadScenarioDir(const std::string& dir) {
     info.net_path = (fs::path(dir) / info.scenario.net_path()).string();
     info.route_path = (fs::path(dir) / info.scenario.route_path()).string();
   } else {
-    std::vector<std::string> nets, routes;
-    for (const auto& entry : fs::directory_iterator(dir, ec)) {
-      const std::string name = entry.path().filename().string();
-      auto ends = [&](const std::string& suffix) {
-        return name.size() > suffix.size() &&
-               name.compare(name.size() - suffix.size(), suffix.size(), suffix) == 0;
-      };
-      if (ends(".net.xml")) nets.push_back(entry.path().string());
-      if (ends(".rou.xml")) routes.push_back(entry.path().string());
-    }
-    if (nets.size() != 1 || routes.size() != 1) {
-      return InvalidArgument(
-          "scenario dir " + dir +
-          " has no scenario.json and not exactly one *.net.xml and one *.rou.xml (" +
-          std::to_string(nets.size()) + " nets, " + std::to_string(routes.size()) +
-          " route files)");
-    }
-    info.net_path = nets[0];
-    info.route_path = routes[0];
+    auto plain = mtc::scenarios::FindPlainScenarioFiles(dir);
+    if (!plain.ok()) return plain.status();
+    info.net_path = plain->net;
+    info.route_path = plain->routes;
     info.scenario.set_id(fs::path(dir).filename().string());
-    info.scenario.set_net_path(fs::path(nets[0]).filename().string());
-    info.scenario.set_route_path(fs::path(routes[0]).filename().string());
+    info.scenario.set_net_path(fs::path(plain->net).filename().string());
+    info.scenario.set_route_path(fs::path(plain->routes).filename().string());
   }
   if (!fs::exists(info.route_path, ec))
     return NotFound("route file " + info.route_path + " does not exist");

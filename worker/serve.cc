@@ -54,14 +54,6 @@ mtc::v1::WorkerProgress Progress(const cluster::WorkContext& ctx, const std::str
   return p;
 }
 
-void LogCache(const cluster::ContentCache& cache, const std::string& what) {
-  const auto s = cache.stats();
-  spdlog::info("content cache {} after {}: {} hits, {} fetched ({} bytes in {} chunks), {} files "
-               "linked, {} evicted",
-               cache.dir(), what, s.hits, s.misses, s.bytes_fetched, s.chunks_fetched,
-               s.files_linked, s.evictions);
-}
-
 Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkContext& ctx,
                 const transport::SocketSecurity& security, cluster::ContentCache& cache) {
   const auto& work = a.train();
@@ -88,8 +80,7 @@ Status RunTrain(Simulator* sim, const mtc::v1::Assignment& a, cluster::WorkConte
       if (!s.ok()) return s.status();
       c.scenarios.push_back(std::move(*s));
     }
-  }
-  if (!work.scenarios().empty()) {
+  } else {
     const auto after = cache.stats();
     spdlog::info("content of train job {}: {} scenarios in {:.2f} s: {} hits, {} fetched ({} bytes), "
                  "{} files linked",
@@ -348,11 +339,7 @@ Status Serve(const std::string& server, const std::string& member_id, const std:
   return agent.Run(
       [&](const mtc::v1::Assignment& a, cluster::WorkContext& wc) -> Status {
         if (a.has_train()) return RunTrain(&sim, a, wc, security, cache);
-        if (a.has_eval()) {
-          Status st = RunEval(&sim, a, wc, cache);
-          LogCache(cache, "assignment " + a.assignment_id());
-          return st;
-        }
+        if (a.has_eval()) return RunEval(&sim, a, wc, cache);
         return InvalidArgument("a worker cannot run assignment " + a.assignment_id());
       },
       stop);
@@ -373,16 +360,12 @@ int ServeMain(int argc, char** argv) {
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   WorkerStorage storage;
   storage.home = f.Get("home");
-  {
-    char* end = nullptr;
-    const std::string v = f.Get("cache-max-mb");
-    const unsigned long long mb = std::strtoull(v.c_str(), &end, 10);
-    if (v.empty() || *end != '\0' || v[0] == '-') {
-      std::cerr << "mtc-worker serve: --cache-max-mb: not a number of MB: '" << v << "'\n";
-      return 2;
-    }
-    storage.cache_max_bytes = mb << 20;
+  const int64_t cache_mb = f.GetInt("cache-max-mb");  // exits 2 on bad text
+  if (cache_mb < 0) {
+    std::cerr << "mtc-worker serve: --cache-max-mb must be >= 0 (got " << cache_mb << ")\n";
+    return 2;
   }
+  storage.cache_max_bytes = static_cast<uint64_t>(cache_mb) << 20;
   auto curve = transport::CurveFromFlags(f, /*connects=*/true);
   if (!curve.ok()) {
     std::cerr << "mtc-worker serve: " << curve.status().ToString() << "\n";

@@ -574,6 +574,19 @@ class SecurityTest : public ::testing::Test {
   std::vector<std::unique_ptr<FakeMember>> members_;
 };
 
+// The hand-played learner's LearnerReady, with loopback endpoints nobody binds.
+mtc::v1::LearnerReady Ready(const std::string& member, const std::string& job,
+                            const std::string& assignment) {
+  mtc::v1::LearnerReady ready;
+  ready.set_member_id(member);
+  ready.set_job_id(job);
+  ready.set_assignment_id(assignment);
+  ready.mutable_endpoints()->set_transitions("tcp://127.0.0.1:1");
+  ready.mutable_endpoints()->set_weights_pub("tcp://127.0.0.1:2");
+  ready.mutable_endpoints()->set_weights_snapshot("tcp://127.0.0.1:3");
+  return ready;
+}
+
 mtc::v1::LearnerProgress Progress(const std::string& member, const std::string& job,
                                   const std::string& assignment, uint64_t updates) {
   mtc::v1::LearnerProgress p;
@@ -827,14 +840,7 @@ TEST_F(SecurityTest, SpoofedLearnerReadyCannotRedirectWorkers) {
   ExpectSame(before, Take(t.job), "after LearnerReady spoofs before the learner is ready");
 
   // Phase B: the real learner is ready; both workers train against it.
-  mtc::v1::LearnerReady ready;
-  ready.set_member_id("l1");
-  ready.set_job_id(t.job);
-  ready.set_assignment_id(t.learn.assignment_id());
-  ready.mutable_endpoints()->set_transitions("tcp://127.0.0.1:1");
-  ready.mutable_endpoints()->set_weights_pub("tcp://127.0.0.1:2");
-  ready.mutable_endpoints()->set_weights_snapshot("tcp://127.0.0.1:3");
-  ASSERT_TRUE(Acked(t.learner->Send(ready)));
+  ASSERT_TRUE(Acked(t.learner->Send(Ready("l1", t.job, t.learn.assignment_id()))));
   ASSERT_TRUE(Eventually([&] { return t.worker->trainings_started == 1; }));
   auto evil_train = evil->WaitFor([](const mtc::v1::Assignment& a) { return a.has_train(); });
   ASSERT_TRUE(evil_train.has_value()) << "the attacker's worker is a worker of the job too";
@@ -1865,14 +1871,7 @@ TEST_F(SecurityTest, UploadsAreRefusedUnlessInOrderFromTheJobsLearner) {
 TEST_F(SecurityTest, HeartbeatLeavesOutScenarioListsTheMemberHolds) {
   ASSERT_NO_FATAL_FAILURE(StartServer());
   Train t = StartTrainWithHandLearner();
-  mtc::v1::LearnerReady ready;
-  ready.set_member_id("l1");
-  ready.set_job_id(t.job);
-  ready.set_assignment_id(t.learn.assignment_id());
-  ready.mutable_endpoints()->set_transitions("tcp://127.0.0.1:1");
-  ready.mutable_endpoints()->set_weights_pub("tcp://127.0.0.1:2");
-  ready.mutable_endpoints()->set_weights_snapshot("tcp://127.0.0.1:3");
-  ASSERT_TRUE(Acked(t.learner->Send(ready)));
+  ASSERT_TRUE(Acked(t.learner->Send(Ready("l1", t.job, t.learn.assignment_id()))));
   ASSERT_TRUE(Eventually([&] { return t.worker->trainings_started == 1; }));
   // A hand-played second worker with its own train assignment.
   Peer* w = AddPeer("hw2");
