@@ -13,6 +13,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(MTC_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(MTC_BUILD_BENCHMARKS "Build the benchmark executables" ON)
+option(MTC_BUILD_PYTHON "Build the Python package (pybind11 module, python/)" ON)
 
 include(BuildType)
 include(Ccache)
@@ -26,7 +27,7 @@ enable_testing()
 add_subdirectory(proto)
 add_subdirectory(common)
 # Modules are added when present so that each can land on its own.
-foreach(module cluster report nn learner worker scenarios server client)
+foreach(module cluster report nn learner worker scenarios server client python)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
     add_subdirectory(${module})
   endif()

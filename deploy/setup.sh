@@ -27,11 +27,17 @@ packages=(
   libpugixml-dev libcurl4-openssl-dev
   sumo sumo-tools python3 python3-yaml curl
   gnuplot-nox
+  # The Python package (python/): pybind11 module, client, policy readers.
+  python3-dev pybind11-dev python3-numpy python3-protobuf python3-zmq python3-pandas
 )
 # `test` also renders the Kubernetes manifests (tests/deploy) with kubectl;
 # an existing kubectl (maybe another vendor's package) is kept.
 if [ "$mode" = "test" ] && ! command -v kubectl >/dev/null; then
   packages+=(kubernetes-client)
+fi
+# `test` also runs the Python tests (pytest; load_policy and mtc-export need torch).
+if [ "$mode" = "test" ]; then
+  packages+=(python3-pytest python3-torch)
 fi
 # `test` also runs the short libFuzzer run (deploy/fuzz.sh): clang and its
 # runtime libraries (libFuzzer, ASan, UBSan).
@@ -76,6 +82,12 @@ log "configuring $build_dir ($build_type)"
 cmake -S "$here" -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE="$build_type" >/dev/null
 log "building with $jobs jobs"
 cmake --build "$build_dir" -j "$jobs"
+# The Python package into Debian's interpreter's site directory (root only;
+# else use PYTHONPATH=$build_dir/python).
+if [ -d "$build_dir/python/mtc" ] && [ -w /usr/local/lib ]; then
+  cmake --install "$build_dir" --component python >/dev/null &&
+    log "installed the Python package: /usr/bin/python3 -c 'import mtc'"
+fi
 
 case "$mode" in
   build) ;;
