@@ -39,10 +39,11 @@ def test_torch_and_numpy_match_cpp_inference(real_observations, policy_path):
     a_np = npp.act(real_observations)
     scale = cpp.action_scale
     assert scale == tp.action_scale == 10.0
-    # Within 1e-5 of the action range (float32 through three layers: the
-    # C++ kernel sums in another order with FMA; see python/README.md).
-    assert np.abs(a_torch - a_cpp).max() / scale <= 1e-5
-    assert np.abs(a_np - a_cpp).max() / scale <= 1e-5
+    # Within 1e-5 m/s^2 (float32 through three layers; the C++ kernel sums in
+    # another order, with FMA: 8.3e-6 at most here with the AVX2 and AVX-512
+    # kernels, 2.9e-6 with the generic one; python/README.md).
+    assert np.abs(a_torch - a_cpp).max() <= 1e-5
+    assert np.abs(a_np - a_cpp).max() <= 1e-5
     assert np.std(a_cpp) > 0.1, "the policy does not act the same everywhere"
     assert tp.obs_dim == 88 and tp.rules == "mtc" and tp.observation == "conflict"
 
