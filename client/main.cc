@@ -8,7 +8,9 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <algorithm>
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -82,6 +84,13 @@ void AddClientCurveFlags(mtc::Flags& f) {
 
 using mtc::SplitList;
 
+// The options every command takes (they may also come before the command).
+void AddGlobalFlags(mtc::Flags& f) {
+  f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
+  AddClientCurveFlags(f);
+}
+
+
 // Parses a comma list of numbers; exits 2 naming the flag on bad text.
 std::vector<double> NumberList(const std::string& flag, const std::string& s) {
   std::vector<double> out;
@@ -98,7 +107,13 @@ std::vector<double> NumberList(const std::string& flag, const std::string& s) {
 }
 
 int ExitFor(const mtc::Status& st) {
-  std::cerr << "mtc: " << st.ToString() << "\n";
+  // The server's error code is already in the status code: "INVALID_ARGUMENT:
+  // <message>", not "INVALID_ARGUMENT: ERROR_CODE_INVALID_ARGUMENT: <message>".
+  std::string message = st.message();
+  if (message.rfind("ERROR_CODE_", 0) == 0) {
+    if (auto colon = message.find(": "); colon != std::string::npos) message = message.substr(colon + 2);
+  }
+  std::cerr << "mtc: " << mtc::StatusCodeName(st.code()) << ": " << message << "\n";
   return st.code() == mtc::StatusCode::kUnavailable ? kExitUnreachable : kExitRefused;
 }
 
@@ -155,10 +170,57 @@ class Client {
   mtc::transport::RequestClient rpc_;
 };
 
-int Watch(Client& client, const std::string& job_id) {
+struct WatchOptions {
+  bool verbose = false;   // every event, one line each
+  double interval_s = 10;  // not a terminal: a progress line this often
+};
+
+// A lease refusal (a worker's late report after its assignment changed) is
+// routine in a clean run: shown with --verbose only.
+bool Routine(const mtc::v1::JobEvent& e) {
+  return e.message().rfind("refused stale ", 0) == 0;
+}
+
+std::string Duration(double s) {
+  char buf[32];
+  const long t = static_cast<long>(s + 0.5);
+  if (t >= 3600) {
+    std::snprintf(buf, sizeof(buf), "%ldh%02ldm", t / 3600, (t % 3600) / 60);
+  } else if (t >= 60) {
+    std::snprintf(buf, sizeof(buf), "%ldm%02lds", t / 60, t % 60);
+  } else {
+    std::snprintf(buf, sizeof(buf), "%lds", t);
+  }
+  return buf;
+}
+
+// `mtc watch`: on a terminal one progress line, rewritten in place (state,
+// %, updates, updates/s, the last periodic evaluation, ETA) with the job's
+// notable events printed above it; not on a terminal, the same line every
+// --interval seconds and each notable event, flushed. --verbose: every event.
+int Watch(Client& client, const std::string& job_id, const WatchOptions& opt = {}) {
   const bool tty = isatty(STDOUT_FILENO);
   uint64_t after = 0;
   int misses = 0;
+  uint64_t updates = 0, env_steps = 0;  // the newest figures the events carry
+  double rate = 0, eta = 0;
+  std::string last_eval;  // the newest periodic evaluation's figures
+  auto last_line = std::chrono::steady_clock::now() - std::chrono::hours(1);
+  auto progress_line = [&](const mtc::v1::JobStatus& j) {
+    std::ostringstream os;
+    os << "[" << Safe(job_id) << "] " << StateName(j.state()) << " "
+       << static_cast<int>(j.progress() * 100) << "%";
+    if (updates > 0) os << "  updates " << updates;
+    if (rate > 0 && !Terminal(j.state())) {
+      char r[32];
+      std::snprintf(r, sizeof(r), "%.1f", rate);
+      os << " (" << r << "/s)";
+    }
+    if (env_steps > 0) os << "  env steps " << env_steps;
+    if (!last_eval.empty()) os << "  last eval " << last_eval;
+    if (eta > 0 && !Terminal(j.state())) os << "  eta " << Duration(eta);
+    return os.str();
+  };
   while (true) {
     mtc::v1::WatchJob q;
     q.set_job_id(job_id);
@@ -170,26 +232,47 @@ int Watch(Client& client, const std::string& job_id) {
         std::this_thread::sleep_for(1s);  // server restarting: keep watching
         continue;
       }
+      if (tty) std::cout << "\n";
       return ExitFor(st);
     }
     misses = 0;
     for (const auto& e : reply.events()) {
       after = e.seq();
+      updates = std::max<uint64_t>(updates, e.updates());
+      env_steps = std::max<uint64_t>(env_steps, e.env_steps());
+      if (e.updates_per_s() > 0) rate = e.updates_per_s();
+      if (e.eta_s() > 0) eta = e.eta_s();
+      const std::string& m = e.message();
+      const bool eval = m.rfind("periodic evaluation at ", 0) == 0;
+      if (eval) {
+        // "periodic evaluation at N updates: throughput ..." -> "N: throughput ..."
+        last_eval = m.substr(std::string("periodic evaluation at ").size());
+        if (auto cut = last_eval.find(" (TL "); cut != std::string::npos) last_eval.resize(cut);
+      }
+      // Per-episode and learner reports are what the progress line sums up.
+      const bool episode = m.rfind("worker ", 0) == 0 && m.find(": episode ") != std::string::npos;
+      const bool report = m.rfind("updates ", 0) == 0;
+      if (!opt.verbose && (Routine(e) || episode || report || m.empty())) continue;
       if (tty) std::cout << "\r\033[K";
-      std::cout << "[" << job_id << " " << StateName(e.state()) << " "
-                << static_cast<int>(e.progress() * 100) << "%] " << Safe(e.message());
-      if (e.eta_s() > 0) std::cout << "  eta " << static_cast<int>(e.eta_s()) << " s";
-      std::cout << "\n";
+      std::cout << "[" << Safe(job_id) << " " << StateName(e.state()) << " "
+                << static_cast<int>(e.progress() * 100) << "%] " << Safe(m) << "\n";
     }
+    // Catching up on a long history (a full page of events): no progress
+    // line until the figures are the newest.
+    if (reply.events_size() >= 200 && !Terminal(reply.status().state())) continue;
+    const auto now = std::chrono::steady_clock::now();
     if (tty) {
-      int pct = static_cast<int>(reply.status().progress() * 100);
-      int bars = pct * 30 / 100;
-      std::cout << "\r[" << std::string(bars, '#') << std::string(30 - bars, '.') << "] " << pct
-                << "% " << StateName(reply.status().state()) << std::flush;
+      std::cout << "\r\033[K" << progress_line(reply.status()) << std::flush;
+    } else if (std::chrono::duration<double>(now - last_line).count() >= opt.interval_s ||
+               Terminal(reply.status().state())) {
+      std::cout << progress_line(reply.status()) << "\n";
+      last_line = now;
     }
+    std::cout << std::flush;
     if (Terminal(reply.status().state())) {
       if (tty) std::cout << "\n";
       PrintJob(reply.status());
+      std::cout << std::flush;
       return reply.status().state() == mtc::v1::JOB_STATE_SUCCEEDED ? 0 : kExitJobFailed;
     }
     std::this_thread::sleep_for(500ms);
@@ -211,15 +294,15 @@ int Submit(int argc, char** argv) {
     return kExitUsage;
   }
   const bool train = std::string(argv[2]) == "train";
-  mtc::Flags f("mtc", std::string("mtc submit ") + argv[2] + " [options]",
+  mtc::Flags f(std::string("mtc submit ") + argv[2], std::string("mtc submit ") + argv[2] + " [options]",
                train ? "Submits a training job (SAC on the selected catalog scenarios)."
                      : "Submits an evaluation job (methods x scenarios x penetrations x repeats).");
-  f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
-  AddClientCurveFlags(f);
+  AddGlobalFlags(f);
   f.Add("spec", "", "JSON file with a TrainSpec / EvalSpec; flags given override it");
   f.Add("name", "", "job name");
   f.Add("split", train ? "train" : "test", "scenario split: train, test or '' for any");
-  f.Add("category", "", "intersection or roundabout ('' = both)");
+  f.Add("category", "", "intersection or roundabout (default: both)")
+      .Choices({"intersection", "roundabout"});
   f.Add("ids", "", "comma list of scenario ids (overrides split/category)");
   f.Add("demands", "", "comma list of demand levels, veh/h (default: all)");
   f.Add("limit", "0", "use at most N scenarios (0 = all)");
@@ -228,9 +311,9 @@ int Submit(int argc, char** argv) {
   f.AddBool("wait", false, "watch the job until it ends; exit code tells how it ended");
   if (train) {
     f.Add("penetration", "1.0", "RV penetration, or a comma list sampled per episode");
-    f.Add("max-updates", "0", "budget: SAC updates");
-    f.Add("max-env-steps", "0", "budget: environment steps (all workers)");
-    f.Add("max-wall-s", "0", "budget: wall-clock seconds");
+    f.Add("max-updates", "0", "budget: SAC updates (0: none; at least one budget is required)");
+    f.Add("max-env-steps", "0", "budget: environment steps, all workers (0: none)");
+    f.Add("max-wall-s", "0", "budget: wall-clock seconds (0: none)");
     f.Add("checkpoint-every", "0", "checkpoint every N updates (0 = learner default)");
     f.Add("episode-steps", "0", "steps per training episode (0 = 1000)");
     f.Add("batch-size", "0", "SAC minibatch (0 = 256)");
@@ -254,10 +337,12 @@ int Submit(int argc, char** argv) {
   }
   f.Add("rules", "",
         "rule set: mtc (default: one speed mode, 7, for every vehicle; per-agent learning "
-        "signal) or paper (the authors' code); an eval job defaults to its policy's");
+        "signal) or paper (the authors' code); an eval job defaults to its policy's")
+      .Choices({"mtc", "paper"});
   f.Add("observation", "",
         "RV observation: paper (60 floats, default) or conflict (88: + ego and conflict "
-        "features); an eval job defaults to each policy's");
+        "features); an eval job defaults to each policy's")
+      .Choices({"paper", "conflict"});
   if (auto rc = f.Parse(argc, argv, 3)) return *rc;
 
   mtc::v1::SubmitJob submit;
@@ -378,14 +463,17 @@ int Results(Client& client, const std::string& job_id, const std::string& format
   auto st = client.Call(q, &reply, 30s);
   if (!st.ok()) return ExitFor(st);
   if (format == "csv") {
-    std::cout << mtc::FormatCsv(reply.report());
+    // --per-scenario: one line per episode instead of one per table row.
+    std::cout << (per_scenario ? mtc::FormatEpisodesCsv(reply.report())
+                               : mtc::FormatCsv(reply.report()));
   } else if (format == "json") {
-    std::cout << mtc::ToJson(reply.report(), {.pretty = true, .proto_names = false}) << "\n";
-  } else if (format == "md") {
-    std::cout << mtc::FormatMarkdown(reply.report(), per_scenario);
+    // The proto's field names (snake_case, as mtc-worker rollout), every field.
+    mtc::v1::EvalReport report = reply.report();
+    if (!per_scenario) report.clear_episodes();
+    std::cout << mtc::ToJson(report, {.pretty = true, .proto_names = true, .all_fields = true})
+              << "\n";
   } else {
-    std::cerr << "mtc: --format must be md, csv or json, got '" << format << "'\n";
-    return kExitUsage;
+    std::cout << mtc::FormatMarkdown(reply.report(), per_scenario);
   }
   return 0;
 }
@@ -447,13 +535,9 @@ int Keygen(int argc, char** argv) {
                "Writes a CURVE key pair: BASE.key (the secret, mode 0600: give it to the process "
                "with --curve-secret) and BASE.pub (the public key and name: append it to the "
                "server's allow-list, or pass it as --curve-server-key). Prints the public key.");
-  f.Add("out", "", "path of the key pair without extension, e.g. keys/alice");
+  f.Add("out", "", "path of the key pair without extension, e.g. keys/alice").Required();
   f.AddBool("force", false, "replace existing files");
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
-  if (f.Get("out").empty()) {
-    std::cerr << "mtc keygen: --out BASE is required\n";
-    return kExitUsage;
-  }
   auto keys = mtc::transport::GenerateCurveKeyPair();
   if (!keys.ok()) return ExitFor(keys.status());
   if (auto st = mtc::transport::WriteKeyFiles(f.Get("out"), *keys, f.GetBool("force")); !st.ok()) {
@@ -464,18 +548,34 @@ int Keygen(int argc, char** argv) {
   return 0;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  if (argc < 2) {
-    std::cerr << "usage: " << kUsage << "\n";
-    return kExitUsage;
+// `mtc --server URL list` -> `mtc list --server URL`: options before the
+// command are moved after it (the ones that take a value keep it).
+std::vector<char*> CommandFirst(int argc, char** argv) {
+  std::vector<char*> out{argv[0]};
+  std::vector<char*> leading;
+  int i = 1;
+  for (; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind("--", 0) != 0 || a == "--help" || a == "--version") break;
+    leading.push_back(argv[i]);
+    const bool takes_value = a.find('=') == std::string::npos &&
+                             (a == "--server" || a == "--curve-secret" ||
+                              a == "--curve-server-key" || a == "--log");
+    if (takes_value && i + 1 < argc) leading.push_back(argv[++i]);
   }
+  if (i < argc) out.push_back(argv[i++]);  // the command
+  // A subcommand word stays second ("submit train").
+  if (out.size() == 2 && std::string(out[1]) == "submit" && i < argc) out.push_back(argv[i++]);
+  out.insert(out.end(), leading.begin(), leading.end());
+  for (; i < argc; ++i) out.push_back(argv[i]);
+  return out;
+}
+
+int Command(int argc, char** argv) {
   std::string cmd = argv[1];
   if (cmd == "--help" || cmd == "-h" || cmd == "help") {
-    mtc::Flags f("mtc", kUsage, "Thin client of mtc-server.");
-    f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
-    AddClientCurveFlags(f);
+    mtc::Flags f("mtc", kUsage, "Thin client of mtc-server. 'mtc COMMAND --help' shows a command's options.");
+    AddGlobalFlags(f);
     std::cout << f.HelpText();
     return 0;
   }
@@ -486,24 +586,61 @@ int main(int argc, char** argv) {
   }
   if (cmd == "submit") return Submit(argc, argv);
   if (cmd == "keygen") return Keygen(argc, argv);
-  mtc::Flags f("mtc", "mtc " + cmd + " [JOB] [options]", "See 'mtc --help'.");
-  f.Add("server", DefaultServer(), "client API endpoint of mtc-server (or $MTC_SERVER)");
-  AddClientCurveFlags(f);
-  f.Add("format", "md", "results: md, csv or json");
-  f.AddBool("per-scenario", false, "results: add the per-scenario table (md)");
-  f.Add("out", "", "download: output file");
-  f.Add("limit", "50", "list: at most N jobs");
+  struct Spec {
+    const char* args;     // positional arguments
+    size_t needs;         // how many
+    const char* summary;
+  };
+  static const std::map<std::string, Spec> kCommands = {
+      {"list", {"", 0, "Lists jobs, newest first."}},
+      {"status", {"JOB", 1, "Shows one job: kind, state, progress, reason."}},
+      {"cancel", {"JOB", 1, "Cancels a queued or running job."}},
+      {"watch", {"JOB", 1, "Follows a job until it ends: one progress line on a terminal, a line "
+                           "every --interval seconds otherwise; exit 0 when it succeeded, 1 when "
+                           "it failed or was cancelled."}},
+      {"results", {"JOB", 1, "Prints a job's evaluation tables (an eval job's Table III, a train "
+                             "job's periodic evaluations)."}},
+      {"events", {"JOB", 1, "Prints a job's progress events as CSV."}},
+      {"download", {"JOB NAME", 2, "Fetches an artifact: policy, best, checkpoint (train jobs), "
+                                   "report (eval jobs)."}},
+  };
+  auto it = kCommands.find(cmd);
+  if (it == kCommands.end()) {
+    std::vector<std::string> names{"submit", "keygen"};
+    for (const auto& [n, _] : kCommands) names.push_back(n);
+    const std::string near = mtc::ClosestSpelling(cmd, names);
+    std::cerr << "mtc: unknown command '" << Safe(cmd) << "'"
+              << (near.empty() ? "" : " (did you mean '" + near + "'?)") << "\n\nusage: " << kUsage
+              << "\n";
+    return kExitUsage;
+  }
+  mtc::Flags f("mtc " + cmd,
+               "mtc " + cmd + (it->second.args[0] ? std::string(" ") + it->second.args : "") +
+                   " [options]",
+               it->second.summary);
+  AddGlobalFlags(f);
+  if (cmd == "list") f.Add("limit", "50", "at most N jobs");
+  if (cmd == "watch") {
+    f.AddBool("verbose", false, "print every event (each episode, learner report, lease refusal)");
+    f.Add("interval", "10", "not a terminal: seconds between progress lines");
+  }
+  if (cmd == "results") {
+    f.Add("format", "md", "output format").Choices({"md", "csv", "json"});
+    f.AddBool("per-scenario", false, "add the per-scenario table");
+  }
+  if (cmd == "download") f.Add("out", "", "output file (default: JOB-NAME.pb, .md for report)");
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   const auto& pos = f.positional();
+  if (pos.size() != it->second.needs) {
+    std::cerr << "mtc " << cmd << ": "
+              << (pos.size() < it->second.needs
+                      ? std::string("needs ") + it->second.args
+                      : "takes " + std::to_string(it->second.needs) + " argument(s), got " +
+                            std::to_string(pos.size()))
+              << "\n(usage: mtc " << cmd << " " << it->second.args << " [options])\n";
+    return kExitUsage;
+  }
   Client client(f.Get("server"), CurveOrExit(f));
-  auto need_job = [&](size_t n) {
-    if (pos.size() < n) {
-      std::cerr << "mtc: " << cmd << " needs " << (n == 1 ? "a job id" : "a job id and a name")
-                << "\n";
-      return false;
-    }
-    return true;
-  };
   if (cmd == "list") {
     mtc::v1::ListJobs q;
     q.set_limit(static_cast<uint32_t>(f.GetInt("limit")));
@@ -513,7 +650,6 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (cmd == "status" || cmd == "cancel") {
-    if (!need_job(1)) return kExitUsage;
     mtc::v1::JobStatus reply;
     mtc::Status st;
     if (cmd == "status") {
@@ -530,21 +666,27 @@ int main(int argc, char** argv) {
     return 0;
   }
   if (cmd == "watch") {
-    if (!need_job(1)) return kExitUsage;
-    return Watch(client, pos[0]);
+    WatchOptions opt;
+    opt.verbose = f.GetBool("verbose");
+    opt.interval_s = f.GetDouble("interval");
+    return Watch(client, pos[0], opt);
   }
-  if (cmd == "results") {
-    if (!need_job(1)) return kExitUsage;
-    return Results(client, pos[0], f.Get("format"), f.GetBool("per-scenario"));
+  if (cmd == "results") return Results(client, pos[0], f.Get("format"), f.GetBool("per-scenario"));
+  if (cmd == "events") return Events(client, pos[0]);
+  return Download(client, pos[0], pos[1], f.Get("out"));
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::cerr << "usage: " << kUsage << "\n";
+    return kExitUsage;
   }
-  if (cmd == "events") {
-    if (!need_job(1)) return kExitUsage;
-    return Events(client, pos[0]);
+  std::vector<char*> args = CommandFirst(argc, argv);
+  if (args.size() < 2) {
+    std::cerr << "mtc: no command\n\nusage: " << kUsage << "\n";
+    return kExitUsage;
   }
-  if (cmd == "download") {
-    if (!need_job(2)) return kExitUsage;
-    return Download(client, pos[0], pos[1], f.Get("out"));
-  }
-  std::cerr << "mtc: unknown command '" << cmd << "'\n\nusage: " << kUsage << "\n";
-  return kExitUsage;
+  return Command(static_cast<int>(args.size()), args.data());
 }

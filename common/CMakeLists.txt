@@ -6,5 +6,5 @@ add_library(mtc_common STATIC
 target_include_directories(mtc_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(mtc_common
   PUBLIC mtc_proto spdlog::spdlog PkgConfig::ZMQ PkgConfig::SODIUM Threads::Threads
-  PRIVATE mtc_warnings)
+  PRIVATE CLI11::CLI11 mtc_warnings)
 target_include_directories(mtc_common PUBLIC ${CPPZMQ_INCLUDE_DIR})

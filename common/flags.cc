@@ -1,7 +1,9 @@
 #include "common/flags.h"
 
-#include <cerrno>
+#include <CLI/CLI.hpp>
 
+#include <algorithm>
+#include <cerrno>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
@@ -21,99 +23,245 @@ std::vector<std::string> SplitList(const std::string& s) {
   return out;
 }
 
+namespace {
+
+// Optimal string alignment distance: insertions, deletions, substitutions
+// and swaps of neighbours ("lsit" is one from "list").
+size_t EditDistance(const std::string& a, const std::string& b) {
+  std::vector<std::vector<size_t>> d(a.size() + 1, std::vector<size_t>(b.size() + 1));
+  for (size_t i = 0; i <= a.size(); ++i) d[i][0] = i;
+  for (size_t j = 0; j <= b.size(); ++j) d[0][j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    for (size_t j = 1; j <= b.size(); ++j) {
+      d[i][j] = std::min({d[i - 1][j] + 1, d[i][j - 1] + 1,
+                          d[i - 1][j - 1] + (a[i - 1] != b[j - 1])});
+      if (i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1]) {
+        d[i][j] = std::min(d[i][j], d[i - 2][j - 2] + 1);
+      }
+    }
+  }
+  return d[a.size()][b.size()];
+}
+
+std::string Join(const std::vector<std::string>& v, const char* sep) {
+  std::string out;
+  for (const auto& s : v) out += (out.empty() ? "" : sep) + s;
+  return out;
+}
+
+}  // namespace
+
+std::string ClosestSpelling(const std::string& word, const std::vector<std::string>& candidates) {
+  std::string best;
+  size_t best_d = std::max<size_t>(1, word.size() / 4) + 1;
+  for (const auto& c : candidates) {
+    size_t d = EditDistance(word, c);
+    // A prefix of a longer option ("--scen" for "--scenario") counts as close.
+    if (c.size() > word.size() && word.size() >= 3 && c.compare(0, word.size(), word) == 0) d = 1;
+    if (d < best_d) {
+      best_d = d;
+      best = c;
+    }
+  }
+  return best;
+}
+
 Flags::Flags(std::string program, std::string usage, std::string summary)
     : program_(std::move(program)), usage_(std::move(usage)), summary_(std::move(summary)) {
   Add("log", "", "log level: trace|debug|info|warn|error|off (default: $MTC_LOG or info)");
 }
 
-void Flags::Add(const std::string& name, const std::string& default_value,
-                const std::string& help) {
-  if (!specs_.count(name)) order_.push_back(name);
-  specs_[name] = Spec{default_value, help, false, false};
+Flags::~Flags() = default;
+
+Flags::Spec& Flags::Named(const std::string& name) {
+  const std::string& n = name.empty() ? order_.back() : name;
+  auto it = specs_.find(n);
+  if (it == specs_.end()) {
+    std::fprintf(stderr, "%s: internal error: undeclared flag --%s\n", program_.c_str(),
+                 n.c_str());
+    std::exit(2);
+  }
+  return it->second;
 }
 
-void Flags::AddBool(const std::string& name, bool default_value, const std::string& help) {
+Flags& Flags::Add(const std::string& name, const std::string& default_value,
+                  const std::string& help) {
   if (!specs_.count(name)) order_.push_back(name);
-  specs_[name] = Spec{default_value ? "true" : "false", help, true, false};
+  Spec s;
+  s.value = s.default_value = default_value;
+  s.help = help;
+  specs_[name] = std::move(s);
+  return *this;
+}
+
+Flags& Flags::AddBool(const std::string& name, bool default_value, const std::string& help) {
+  Add(name, default_value ? "true" : "false", help);
+  specs_[name].is_bool = true;
+  return *this;
+}
+
+Flags& Flags::AddList(const std::string& name, const std::string& default_value,
+                      const std::string& help) {
+  Add(name, default_value, help);
+  Spec& s = specs_[name];
+  s.is_list = true;
+  s.items = SplitList(default_value);
+  return *this;
+}
+
+Flags& Flags::Required(const std::string& name) {
+  Named(name).required = true;
+  return *this;
+}
+
+Flags& Flags::Choices(const std::vector<std::string>& choices, const std::string& name) {
+  Named(name).choices = choices;
+  return *this;
+}
+
+Flags& Flags::Env(const std::string& var, const std::string& name) {
+  Named(name).env = var;
+  return *this;
+}
+
+Flags& Flags::EnableConfig() {
+  config_ = true;
+  return *this;
 }
 
 std::string Flags::HelpText() const {
   std::ostringstream os;
   os << "usage: " << usage_ << "\n\n" << summary_ << "\n\noptions:\n";
-  for (const auto& name : order_) {
-    const Spec& s = specs_.at(name);
-    std::string lhs = "  --" + name + (s.is_bool ? "" : " VALUE");
+  auto line = [&os](const std::string& lhs, const std::string& rhs) {
     os << lhs;
     if (lhs.size() < 28)
       os << std::string(28 - lhs.size(), ' ');
     else
       os << "\n" << std::string(28, ' ');
-    os << s.help;
-    if (!s.is_bool && !s.value.empty()) os << " (default: " << s.value << ")";
-    os << "\n";
+    os << rhs << "\n";
+  };
+  for (const auto& name : order_) {
+    const Spec& s = specs_.at(name);
+    std::string lhs = "  --" + name;
+    if (s.is_bool) {
+      lhs += ", --no-" + name;
+    } else if (!s.choices.empty() && s.choices.size() <= 6) {
+      lhs += " " + Join(s.choices, "|");
+    } else {
+      lhs += s.is_list ? " LIST" : " VALUE";
+    }
+    std::string rhs = s.help;
+    if (!s.choices.empty() && s.choices.size() > 6) rhs += " (one of " + Join(s.choices, ", ") + ")";
+    if (s.is_list) rhs += " (comma list, or repeat the option)";
+    if (!s.env.empty() && rhs.find("$" + s.env) == std::string::npos) rhs += " (or $" + s.env + ")";
+    if (s.required) {
+      rhs += " (required)";
+    } else if (s.is_bool) {
+      rhs += std::string(" (default: ") + (s.default_value == "true" ? "on" : "off") + ")";
+    } else if (!s.default_value.empty()) {
+      rhs += " (default: " + s.default_value + ")";
+    }
+    line(lhs, rhs);
   }
-  os << "  --help                    print this help and exit\n";
-  os << "  --version                 print the version and exit\n";
+  if (config_) line("  --config FILE", "read options from FILE: `name = value` lines, the long names");
+  line("  --help", "print this help and exit");
+  line("  --version", "print the version and exit");
   return os.str();
+}
+
+int Flags::UsageError(const std::string& message) const {
+  std::cerr << program_ << ": " << message << "\n(usage: " << usage_ << "; --help lists the options)\n";
+  return 2;
 }
 
 std::optional<int> Flags::Parse(int argc, char** argv, int first) {
   for (int i = first; i < argc; ++i) {
-    std::string arg = argv[i];
-    if (arg == "--help" || arg == "-h") {
+    const std::string a = argv[i];
+    if (a == "--") break;
+    if (a == "--help" || a == "-h") {
       std::cout << HelpText();
       return 0;
     }
-    if (arg == "--version") {
+    if (a == "--version") {
       std::cout << program_ << " " << kVersion << " (protocol v" << kProtocolVersion << ")\n";
       return 0;
     }
-    if (arg == "--") {
-      for (++i; i < argc; ++i) positional_.push_back(argv[i]);
-      break;
-    }
-    if (arg.rfind("--", 0) != 0 || arg.size() == 2) {
-      positional_.push_back(arg);
-      continue;
-    }
-    std::string name = arg.substr(2), value;
-    bool has_value = false;
-    if (auto eq = name.find('='); eq != std::string::npos) {
-      value = name.substr(eq + 1);
-      name = name.substr(0, eq);
-      has_value = true;
-    }
-    auto it = specs_.find(name);
-    if (it == specs_.end() && name.rfind("no-", 0) == 0) {
-      auto neg = specs_.find(name.substr(3));
-      if (neg != specs_.end() && neg->second.is_bool && !has_value) {
-        neg->second.value = "false";
-        neg->second.set = true;
-        continue;
-      }
-    }
-    if (it == specs_.end()) {
-      std::cerr << program_ << ": unknown flag --" << name << "\n\n" << HelpText();
-      return 2;
-    }
-    Spec& s = it->second;
+  }
+  CLI::App app{summary_, program_};
+  app.set_help_flag();  // ours, above
+  app.allow_extras(false);
+  std::map<std::string, CLI::Option*> options;
+  std::map<std::string, bool> flag_values;
+  for (const auto& name : order_) {
+    Spec& s = specs_[name];
+    CLI::Option* o = nullptr;
     if (s.is_bool) {
-      if (has_value && value != "true" && value != "false" && value != "1" && value != "0") {
-        std::cerr << program_ << ": --" << name << " takes true or false, got '" << value << "'\n";
-        return 2;
-      }
-      s.value = has_value ? ((value == "true" || value == "1") ? "true" : "false") : "true";
+      s.flag_value = s.default_value == "true";
+      o = app.add_flag("--" + name + ",!--no-" + name, s.flag_value, s.help);
+    } else if (s.is_list) {
+      s.items.clear();
+      o = app.add_option("--" + name, s.items, s.help)->delimiter(',')->allow_extra_args(false);
     } else {
-      if (!has_value) {
-        if (i + 1 >= argc) {
-          std::cerr << program_ << ": --" << name << " needs a value\n";
-          return 2;
-        }
-        value = argv[++i];
-      }
-      s.value = value;
+      o = app.add_option("--" + name, s.value, s.help);
     }
-    s.set = true;
+    if (!s.env.empty()) o->envname(s.env);
+    if (s.required) o->required();
+    options[name] = o;
+  }
+  std::vector<std::string> positional;
+  app.add_option("mtc-positional-arguments", positional);
+  if (config_) {
+    app.set_config("--config", "", "options from FILE");
+    app.allow_config_extras(CLI::config_extras_mode::error);
+  }
+  std::vector<const char*> args{program_.c_str()};
+  for (int i = first; i < argc; ++i) args.push_back(argv[i]);
+  try {
+    app.parse(static_cast<int>(args.size()), args.data());
+  } catch (const CLI::ExtrasError&) {
+    const std::vector<std::string> extras = app.remaining();
+    std::string bad = extras.empty() ? "?" : extras.front();
+    std::string word = bad.substr(0, bad.find('='));
+    while (!word.empty() && word[0] == '-') word.erase(0, 1);
+    std::vector<std::string> known{"help", "version"};
+    for (const auto& name : order_) {
+      known.push_back(name);
+      if (specs_[name].is_bool) known.push_back("no-" + name);
+    }
+    if (config_) known.push_back("config");
+    const std::string near = ClosestSpelling(word, known);
+    return UsageError("unknown option " + bad + (near.empty() ? "" : " (did you mean --" + near + "?)"));
+  } catch (const CLI::ArgumentMismatch& e) {
+    const std::string what = e.what();
+    return UsageError(what.substr(0, what.find(':')) + " needs a value");
+  } catch (const CLI::RequiredError& e) {
+    return UsageError(std::string("missing a required option: ") + e.what());
+  } catch (const CLI::ParseError& e) {
+    return UsageError(e.what());
+  }
+  positional_ = positional;
+  for (const auto& name : order_) {
+    Spec& s = specs_[name];
+    s.set = options[name]->count() > 0;
+    if (s.is_bool) {
+      s.value = s.flag_value ? "true" : "false";
+    } else if (s.is_list) {
+      std::vector<std::string> items;
+      for (const auto& it : s.items) {
+        for (auto& part : SplitList(it)) items.push_back(part);
+      }
+      s.items = s.set ? items : SplitList(s.default_value);
+      s.value = Join(s.items, ",");
+    }
+    if (!s.choices.empty() && (s.set || !s.value.empty())) {
+      const std::vector<std::string> values = s.is_list ? s.items : std::vector<std::string>{s.value};
+      for (const auto& v : values) {
+        if (std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end()) continue;
+        const std::string near = ClosestSpelling(v, s.choices);
+        return UsageError("--" + name + ": '" + v + "' is not one of " + Join(s.choices, "|") +
+                          (near.empty() ? "" : " (did you mean '" + near + "'?)"));
+      }
+    }
   }
   InitLogging(Get("log"));
   return std::nullopt;
@@ -155,6 +303,27 @@ int64_t Flags::GetInt(const std::string& name) const {
 }
 
 bool Flags::GetBool(const std::string& name) const { return Get(name) == "true"; }
+
+std::vector<std::string> Flags::GetList(const std::string& name) const {
+  auto it = specs_.find(name);
+  if (it != specs_.end() && it->second.is_list) return it->second.items;
+  return SplitList(Get(name));
+}
+
+std::vector<double> Flags::GetNumbers(const std::string& name) const {
+  std::vector<double> out;
+  for (const auto& item : GetList(name)) {
+    char* end = nullptr;
+    const double v = std::strtod(item.c_str(), &end);
+    if (item.empty() || *end != '\0') {
+      std::fprintf(stderr, "%s: --%s expects numbers, got '%s'\n", program_.c_str(), name.c_str(),
+                   item.c_str());
+      std::exit(2);
+    }
+    out.push_back(v);
+  }
+  return out;
+}
 
 bool Flags::IsSet(const std::string& name) const {
   auto it = specs_.find(name);

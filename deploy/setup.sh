@@ -23,7 +23,7 @@ packages=(
   build-essential cmake ninja-build pkg-config ccache git
   libprotobuf-dev protobuf-compiler
   libzmq3-dev cppzmq-dev libsodium-dev
-  libeigen3-dev libspdlog-dev libfmt-dev libsqlite3-dev libgtest-dev libgmock-dev
+  libeigen3-dev libspdlog-dev libfmt-dev libsqlite3-dev libgtest-dev libgmock-dev libcli11-dev
   libpugixml-dev libcurl4-openssl-dev
   sumo sumo-tools python3 python3-yaml curl
   gnuplot-nox

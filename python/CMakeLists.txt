@@ -34,7 +34,7 @@ set(MTC_PYTHON_EXECUTABLE ${Python_EXECUTABLE} CACHE INTERNAL "the interpreter o
 set_property(TARGET mtc_worker mtc_common mtc_cluster mtc_catalog mtc_nn mtc_proto
              PROPERTY POSITION_INDEPENDENT_CODE ON)
 
-pybind11_add_module(_mtc MODULE src/bindings.cc)
+pybind11_add_module(_mtc MODULE NO_EXTRAS src/bindings.cc)
 target_link_libraries(_mtc PRIVATE mtc_worker mtc_nn mtc_common mtc_warnings)
 set_target_properties(_mtc PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${MTC_PY_DIR}/mtc)
 

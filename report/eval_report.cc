@@ -1,6 +1,7 @@
 #include "report/eval_report.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cstdint>
 #include <cstdio>
 #include <map>
@@ -129,6 +130,49 @@ std::string FormatMarkdown(const mtc::v1::EvalReport& report, bool per_scenario)
          << Fmt(e->mean_trip_wait_s(), 1) << " | " << e->teleports() << " | " << e->not_inserted()
          << " | " << (e->failed() ? "failed: " + e->error() : "ok") << " |\n";
     }
+  }
+  return os.str();
+}
+
+namespace {
+std::vector<const mtc::v1::EpisodeMetrics*> SortedEpisodes(const mtc::v1::EvalReport& report) {
+  std::vector<const mtc::v1::EpisodeMetrics*> eps;
+  for (const auto& e : report.episodes()) eps.push_back(&e);
+  std::sort(eps.begin(), eps.end(), [](auto* a, auto* b) {
+    return std::make_tuple(a->scenario_id(), a->method(), a->penetration(), a->seed()) <
+           std::make_tuple(b->scenario_id(), b->method(), b->penetration(), b->seed());
+  });
+  return eps;
+}
+
+// A CSV field: quoted when it holds a comma, a quote or a line break.
+std::string CsvField(const std::string& s) {
+  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"') out += '"';
+    out += (c == '\n' || c == '\r') ? ' ' : c;
+  }
+  return out + "\"";
+}
+}  // namespace
+
+std::string FormatEpisodesCsv(const mtc::v1::EvalReport& report) {
+  std::ostringstream os;
+  os << "scenario_id,category,method,penetration,seed,steps,throughput_e3,avg_wait_s,collisions,"
+        "collisions_per_1000,departed,arrived,arrivals_per_hour,mean_trip_wait_s,teleports,"
+        "not_inserted,failed,error\n";
+  for (const auto* e : SortedEpisodes(report)) {
+    std::string category = mtc::v1::TopologyCategory_Name(e->category());
+    if (category.rfind("TOPOLOGY_CATEGORY_", 0) == 0) category = category.substr(18);
+    for (auto& c : category) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    os << CsvField(e->scenario_id()) << "," << category << "," << CsvField(e->method()) << ","
+       << Fmt(e->penetration(), 2) << "," << e->seed() << "," << e->steps() << ","
+       << Fmt(e->throughput_rate() * 1e3, 4) << "," << Fmt(e->avg_wait_s(), 3) << ","
+       << e->collisions() << "," << Fmt(e->collisions_per_1000(), 3) << "," << e->departed() << ","
+       << e->arrived() << "," << Fmt(e->arrivals_per_hour(), 1) << ","
+       << Fmt(e->mean_trip_wait_s(), 2) << "," << e->teleports() << "," << e->not_inserted() << ","
+       << (e->failed() ? 1 : 0) << "," << CsvField(e->error()) << "\n";
   }
   return os.str();
 }

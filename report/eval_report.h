@@ -23,5 +23,10 @@ void FillRows(mtc::v1::EvalReport* report);
 std::string FormatMarkdown(const mtc::v1::EvalReport& report, bool per_scenario);
 // One line per row: method,penetration,subset,throughput_e3,avg_wait_s,collisions_per_1000,episodes
 std::string FormatCsv(const mtc::v1::EvalReport& report);
+// One line per episode, ordered as the Markdown per-scenario table:
+// scenario_id,category,method,penetration,seed,steps,throughput_e3,avg_wait_s,
+// collisions,collisions_per_1000,departed,arrived,arrivals_per_hour,
+// mean_trip_wait_s,teleports,not_inserted,failed,error
+std::string FormatEpisodesCsv(const mtc::v1::EvalReport& report);
 
 }  // namespace mtc

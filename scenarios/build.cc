@@ -477,6 +477,57 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   return summary;
 }
 
+namespace {
+
+// --limit N over sorted ids: every split present gets a share of N in
+// proportion to its size (at least one), spread evenly over its ids, so that
+// a small build has train and test maps of both kinds, not the first N ids
+// (which are all test-*). With N below the number of splits: the first N ids.
+std::vector<TopologyInput> SpreadLimit(std::vector<TopologyInput> inputs, size_t limit) {
+  std::map<int, std::vector<TopologyInput>> by_split;
+  for (auto& in : inputs) by_split[static_cast<int>(in.split)].push_back(std::move(in));
+  if (limit < by_split.size()) {
+    std::vector<TopologyInput> all;
+    for (auto& [_, v] : by_split) all.insert(all.end(), v.begin(), v.end());
+    std::sort(all.begin(), all.end(),
+              [](const TopologyInput& a, const TopologyInput& b) { return a.id < b.id; });
+    all.resize(limit);
+    return all;
+  }
+  const size_t total = inputs.size();
+  std::map<int, size_t> quota;
+  size_t given = 0;
+  for (auto& [split, v] : by_split) {
+    quota[split] = std::max<size_t>(1, limit * v.size() / total);
+    given += quota[split];
+  }
+  // Round to exactly `limit`: add to (or take from) the largest splits first.
+  while (given != limit) {
+    int pick = -1;
+    for (auto& [split, v] : by_split) {
+      const bool room = given < limit ? quota[split] < v.size() : quota[split] > 1;
+      if (room && (pick < 0 || v.size() > by_split[pick].size())) pick = split;
+    }
+    if (given < limit) {
+      ++quota[pick];
+      ++given;
+    } else {
+      --quota[pick];
+      --given;
+    }
+  }
+  std::vector<TopologyInput> out;
+  for (auto& [split, v] : by_split) {
+    const size_t q = quota[split];
+    for (size_t j = 0; j < q; ++j) out.push_back(std::move(v[(2 * j + 1) * v.size() / (2 * q)]));
+  }
+  std::sort(out.begin(), out.end(),
+            [](const TopologyInput& a, const TopologyInput& b) { return a.id < b.id; });
+  return out;
+}
+
+}  // namespace
+
 StatusOr<std::vector<TopologyInput>> BenchmarkInputs(const BenchmarkOptions& options) {
   std::vector<TopologyInput> inputs;
   std::error_code ec;
@@ -537,7 +588,7 @@ StatusOr<std::vector<TopologyInput>> BenchmarkInputs(const BenchmarkOptions& opt
     }
     std::erase_if(inputs, [&](const TopologyInput& in) { return !std::regex_search(in.id, re); });
   }
-  if (options.limit > 0 && inputs.size() > options.limit) inputs.resize(options.limit);
+  if (options.limit > 0 && inputs.size() > options.limit) inputs = SpreadLimit(std::move(inputs), options.limit);
   if (inputs.empty())
     return InvalidArgument("no map selected (check --manifest, --osm-dir and --only)");
   return inputs;

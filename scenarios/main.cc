@@ -55,7 +55,7 @@ bool ParseDemands(const std::string& text, std::vector<uint32_t>* out) {
 }
 
 void AddBuildFlags(mtc::Flags& flags, const std::string& demands) {
-  flags.Add("out", "", "catalog directory to build into (required)");
+  flags.Add("out", "", "catalog directory to build into").Required();
   flags.Add("demands", demands, "demand levels, veh/h, comma-separated");
   flags.Add("jobs", "0", "topologies built in parallel (0 = number of cores)");
   flags.AddBool("force", false, "rebuild even unchanged topologies");
@@ -65,10 +65,6 @@ void AddBuildFlags(mtc::Flags& flags, const std::string& demands) {
 
 std::optional<int> ReadBuildFlags(const mtc::Flags& flags, BuildOptions* o) {
   o->out_dir = flags.Get("out");
-  if (o->out_dir.empty()) {
-    std::cerr << kProgram << ": --out is required\n";
-    return 2;
-  }
   if (!ParseDemands(flags.Get("demands"), &o->demands)) {
     std::cerr << kProgram << ": --demands expects positive integers like 400,1000, got '"
               << flags.Get("demands") << "'\n";
@@ -98,9 +94,11 @@ int Build(int argc, char** argv) {
   flags.Add("manifest", bench + "/MANIFEST.csv", "benchmark manifest (empty: no manifest)");
   flags.Add("osm-dir", bench + "/osm", "directory of the map files");
   flags.Add("only", "", "build only topology ids matching this regular expression");
-  flags.Add("limit", "0", "build only the first N topologies (by id), 0 = all");
+  flags.Add("limit", "0",
+            "build only N topologies, 0 = all (each split gets a share, spread over its ids)");
   flags.Add("split", "manifest",
-            "train/test split: manifest (the manifest's) or hash (stratified, deterministic)");
+            "train/test split: manifest (the manifest's) or hash (stratified, deterministic)")
+      .Choices({"manifest", "hash"});
   flags.Add("test-fraction", "0.16", "share of topologies per category in test, for --split hash");
   AddBuildFlags(flags, "400,1000,3000,5000");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
@@ -108,6 +106,15 @@ int Build(int argc, char** argv) {
   if (auto rc = ReadBuildFlags(flags, &o.build)) return *rc;
   o.manifest_path = flags.Get("manifest");
   o.osm_dir = flags.Get("osm-dir");
+  {
+    std::error_code ec;
+    if (!fs::is_directory(o.osm_dir, ec)) {
+      std::cerr << kProgram << ": --osm-dir " << o.osm_dir
+                << ": no such directory (the benchmark's maps: pass --osm-dir DIR and --manifest "
+                   "CSV, set $MTC_BENCHMARK_DIR, or fetch them with `mtc-scenarios download`)\n";
+      return 2;
+    }
+  }
   o.only_regex = flags.Get("only");
   o.limit = static_cast<size_t>(flags.GetInt("limit"));
   o.build.split_policy = flags.Get("split");
@@ -118,17 +125,13 @@ int Build(int argc, char** argv) {
 int Import(int argc, char** argv) {
   mtc::Flags flags(kProgram, "mtc-scenarios import --map FILE --out DIR [options]",
                    "Builds one map (.osm or .net.xml) into a catalog directory, as build does.");
-  flags.Add("map", "", "the map file (required)");
-  flags.Add("split", "train", "split of its scenarios: train or test");
+  flags.Add("map", "", "the map file").Required();
+  flags.Add("split", "train", "split of its scenarios").Choices({"train", "test"});
   AddBuildFlags(flags, "400,1000,3000,5000");
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
   BuildOptions o;
   if (auto rc = ReadBuildFlags(flags, &o)) return *rc;
   std::string map = flags.Get("map");
-  if (map.empty()) {
-    std::cerr << kProgram << ": --map is required\n";
-    return 2;
-  }
   {
     std::error_code ec;
     const auto st = fs::status(map, ec);
@@ -190,7 +193,7 @@ int Stats(int argc, char** argv) {
       kProgram, "mtc-scenarios stats --catalog DIR [--png FILE] [--markdown FILE]",
       "Prints the paper's Table I row and the Fig. 4 distribution (category, legs, lanes) "
       "of a catalog as Markdown, and plots the distribution with gnuplot.");
-  flags.Add("catalog", "", "catalog directory (required)");
+  flags.Add("catalog", "", "catalog directory").Required();
   flags.Add("png", "", "plot file (default: <catalog>/report/distribution.png)");
   flags.Add("markdown", "",
             "also write the Markdown here (default: <catalog>/report/benchmark.md)");
@@ -257,7 +260,7 @@ int Check(int argc, char** argv) {
       "Loads every selected scenario in the sumo binary and runs it for --steps steps; "
       "each must have vehicles entering and leaving, and its route file must hold its demand "
       "level within --demand-tolerance. Exit 3 when any fails.");
-  flags.Add("catalog", "", "catalog directory (required)");
+  flags.Add("catalog", "", "catalog directory").Required();
   flags.Add("steps", "300", "simulation steps (1 s)");
   flags.Add("split", "", "train, test or empty (all)");
   flags.Add("category", "", "intersection, roundabout or empty (all)");
@@ -321,7 +324,7 @@ int Remove(int argc, char** argv) {
                    "Removes topologies (by topology id, or the id of one of their scenarios) "
                    "from the catalog and deletes their directories. Builds never remove "
                    "anything: this is the only way entries leave a catalog.");
-  flags.Add("catalog", "", "catalog directory (required)");
+  flags.Add("catalog", "", "catalog directory").Required();
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
   const std::string dir = flags.Get("catalog");
   if (dir.empty() || flags.positional().empty()) {
@@ -339,10 +342,10 @@ int List(int argc, char** argv) {
                    "mtc-scenarios list --catalog DIR [--split S] [--category C] [--format F]",
                    "Lists the scenarios of a catalog: id, topology, category, demand, split, "
                    "legs, incoming lanes.");
-  flags.Add("catalog", "", "catalog directory (required)");
+  flags.Add("catalog", "", "catalog directory").Required();
   flags.Add("split", "", "train, test or empty (all)");
   flags.Add("category", "", "intersection, roundabout or empty (all)");
-  flags.Add("format", "md", "md, csv or json");
+  flags.Add("format", "md", "output format").Choices({"md", "csv", "json"});
   if (auto rc = flags.Parse(argc, argv, 2)) return *rc;
   const std::string dir = flags.Get("catalog"), format = flags.Get("format");
   if (dir.empty()) {

@@ -244,7 +244,7 @@ bool Server::RefuseStale(const transport::Request& req, const Member& m, const s
     Refuse(req, m.id, InvalidArgument(check.message));
     return true;
   }
-  spdlog::warn("{}", check.message);
+  spdlog::debug("{}", check.message);  // routine after a reassignment
   // Only the member's own job hears of it (a foreign job id is not believed).
   // Bounded: the first 20 per job, then every 100th, so that a member cannot
   // grow the job's event log without limit.
@@ -1128,8 +1128,11 @@ void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
     pending_final_[job_id] = *job;
     StoreFailed("the final state of " + job_id, st);
   }
-  Event(job_id, std::string("job ") + mtc::v1::JobState_Name(state) +
-                    (reason.empty() ? "" : ": " + reason));
+  // "job succeeded", not the enum's name.
+  std::string state_name = mtc::v1::JobState_Name(state);
+  if (state_name.rfind("JOB_STATE_", 0) == 0) state_name = state_name.substr(10);
+  for (auto& c : state_name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  Event(job_id, "job " + state_name + (reason.empty() ? "" : ": " + reason));
 }
 
 Status Server::StartJob(mtc::v1::JobStatus& job) {

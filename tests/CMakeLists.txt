@@ -67,3 +67,10 @@ if(TARGET mtc-scenarios)
   set_tests_properties(cli.mtc-scenarios.directory_as_map PROPERTIES
     PASS_REGULAR_EXPRESSION "x.osm: is a directory, not a map file")
 endif()
+
+# Usage errors and per-command help of every executable (common/flags on CLI11).
+if(TARGET mtc AND TARGET mtc-worker AND TARGET mtc-scenarios)
+  add_test(NAME cli.usage COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli_usage_test.sh
+                                  ${CMAKE_BINARY_DIR}/bin)
+  set_tests_properties(cli.usage PROPERTIES TIMEOUT 60)
+endif()

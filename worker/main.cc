@@ -32,16 +32,18 @@ void AddEnvFlags(Flags* f) {
   f->Add("rules", "",
          "rule set: mtc (one speed mode, 7, for every vehicle of every method; per-agent "
          "learning signal) or paper (the authors' code: speed mode 39 for RVs and HVs, human "
-         "noise, global reward). Default: mtc, or the rules a --policy file records");
+         "noise, global reward). Default: mtc, or the rules a --policy file records")
+      .Choices({"mtc", "paper"});
   f->Add("observation", "",
          "paper (60 floats) or conflict (88: + ego and conflict features). Default: paper, or "
-         "what a --policy file records");
+         "what a --policy file records")
+      .Choices({"paper", "conflict"});
   f->Add("speed-mode", "", "override the rule set's speed mode of every vehicle (0..127)");
   f->Add("human-noise", "", "1: upstream's +/-10 m/s^2 human noise each step (paper: on)");
   f->Add("step-length", "1", "simulation step length (s)");
   f->Add("collision-stoptime", "10", "collided vehicles stand still this long before removal (s)");
-  f->Add("collision-action", "remove",
-         "SUMO --collision.action after the stop: remove|teleport|warn|none");
+  f->Add("collision-action", "remove", "SUMO --collision.action after the stop")
+      .Choices({"remove", "teleport", "warn", "none"});
   f->Add("time-to-teleport", "300", "SUMO --time-to-teleport (s; <0 disables)");
   f->Add("car-follow-model", "IDM", "car-following model of all vehicles (the paper: IDM)");
   f->Add("alpha", "1", "reward weight of throughput");
@@ -87,7 +89,8 @@ int Rollout(int argc, char** argv) {
   Flags f("mtc-worker rollout",
           "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random|full-throttle [options]",
           "Runs one evaluation episode and prints its mtc.v1.EpisodeMetrics as JSON.");
-  f.Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)");
+  f.Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)")
+      .Required();
   f.Add("policy", "notl",
         "policy file (binary mtc.v1.PolicyWeights) or a baseline: notl|tl|random|full-throttle");
   f.Add("penetration", "1", "RV share P_rv for policy/random");
@@ -96,10 +99,6 @@ int Rollout(int argc, char** argv) {
   f.AddBool("stochastic", false, "sample policy actions instead of the deterministic mean");
   AddEnvFlags(&f);
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
-  if (f.Get("scenario").empty()) {
-    std::cerr << "mtc-worker rollout: --scenario is required\n";
-    return 2;
-  }
   const mtc::v1::EnvConfig env_proto = EnvProtoFromFlags(f);
   if (auto checked = mtc::worker::EnvConfigFromProto(env_proto); !checked.ok()) {
     std::cerr << "mtc-worker rollout: " << checked.status().ToString() << "\n";  // usage first

@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -107,7 +110,7 @@ TEST(Flags, UnknownFlagAndMissingValueExitTwo) {
   testing::internal::CaptureStderr();
   EXPECT_EQ(ParseArgs(a, {"prog", "--nope"}), 2);
   std::string err = testing::internal::GetCapturedStderr();
-  EXPECT_NE(err.find("unknown flag --nope"), std::string::npos);
+  EXPECT_NE(err.find("unknown option --nope"), std::string::npos);
   mtc::Flags b("prog", "prog", "t");
   b.Add("steps", "1", "s");
   testing::internal::CaptureStderr();
@@ -127,6 +130,98 @@ TEST(Flags, HelpAndVersionExitZero) {
   testing::internal::CaptureStdout();
   EXPECT_EQ(ParseArgs(b, {"prog", "--version"}), 0);
   EXPECT_NE(testing::internal::GetCapturedStdout().find("prog 0."), std::string::npos);
+}
+
+TEST(Flags, UnknownOptionNamesTheClosestSpelling) {
+  mtc::Flags a("prog", "prog", "t");
+  a.Add("scenario", "", "dir");
+  a.AddBool("progress", true, "bar");
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(ParseArgs(a, {"prog", "--scenarion", "x"}), 2);
+  std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("unknown option --scenarion (did you mean --scenario?)"), std::string::npos)
+      << err;
+  mtc::Flags b("prog", "prog", "t");
+  b.AddBool("progress", true, "bar");
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(ParseArgs(b, {"prog", "--no-progres"}), 2);
+  err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("did you mean --no-progress?"), std::string::npos) << err;
+  EXPECT_EQ(mtc::ClosestSpelling("zzzzzz", {"scenario", "progress"}), "");
+}
+
+TEST(Flags, RequiredChoicesAndListsAreChecked) {
+  mtc::Flags a("prog", "prog", "t");
+  a.Add("scenario", "", "dir").Required();
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(ParseArgs(a, {"prog"}), 2);
+  std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("--scenario"), std::string::npos) << err;
+  EXPECT_NE(err.find("required"), std::string::npos) << err;
+
+  mtc::Flags b("prog", "prog", "t");
+  b.Add("rules", "mtc", "rule set").Choices({"mtc", "paper"});
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(ParseArgs(b, {"prog", "--rules", "papr"}), 2);
+  err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("--rules: 'papr' is not one of mtc|paper (did you mean 'paper'?)"),
+            std::string::npos)
+      << err;
+
+  mtc::Flags c("prog", "prog", "t");
+  c.AddList("methods", "notl,tl", "methods").Choices({"notl", "tl", "random"});
+  c.AddList("pens", "", "penetrations");
+  EXPECT_FALSE(ParseArgs(c, {"prog", "--pens", "0.4,0.5", "--pens", "1", "job"}).has_value());
+  EXPECT_EQ(c.GetList("methods"), (std::vector<std::string>{"notl", "tl"}));  // the default
+  EXPECT_EQ(c.GetNumbers("pens"), (std::vector<double>{0.4, 0.5, 1.0}));
+  ASSERT_EQ(c.positional().size(), 1u);
+  EXPECT_EQ(c.positional()[0], "job");
+  mtc::Flags d("prog", "prog", "t");
+  d.AddList("methods", "", "methods").Choices({"notl", "tl"});
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(ParseArgs(d, {"prog", "--methods", "notl,tll"}), 2);
+  EXPECT_NE(testing::internal::GetCapturedStderr().find("'tll' is not one of notl|tl"),
+            std::string::npos);
+}
+
+TEST(Flags, HelpMarksRequiredChoicesAndNegations) {
+  mtc::Flags a("prog", "prog", "t");
+  a.Add("scenario", "", "dir").Required();
+  a.Add("rules", "mtc", "rule set").Choices({"mtc", "paper"});
+  a.AddBool("progress", true, "bar");
+  const std::string help = a.HelpText();
+  EXPECT_NE(help.find("--scenario VALUE"), std::string::npos) << help;
+  EXPECT_NE(help.find("dir (required)"), std::string::npos) << help;
+  EXPECT_NE(help.find("--rules mtc|paper"), std::string::npos) << help;
+  EXPECT_NE(help.find("--progress, --no-progress"), std::string::npos) << help;
+  EXPECT_NE(help.find("bar (default: on)"), std::string::npos) << help;
+}
+
+TEST(Flags, EnvironmentAndConfigFileFillUnsetOptions) {
+  const auto dir = std::filesystem::temp_directory_path() / ("mtc-flags-" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string cfg = (dir / "opts.ini").string();
+  { std::ofstream(cfg) << "steps = 7\nname = from-file\n"; }
+  setenv("MTC_TEST_FLAGS_SEED", "42", 1);
+  mtc::Flags a("prog", "prog", "t");
+  a.Add("steps", "1", "s");
+  a.Add("name", "x", "n");
+  a.Add("seed", "0", "seed").Env("MTC_TEST_FLAGS_SEED");
+  a.EnableConfig();
+  EXPECT_FALSE(ParseArgs(a, {"prog", "--config", cfg, "--name", "given"}).has_value());
+  EXPECT_EQ(a.GetInt("steps"), 7);
+  EXPECT_EQ(a.Get("name"), "given");  // the command line wins over the file
+  EXPECT_EQ(a.GetInt("seed"), 42);
+  EXPECT_TRUE(a.IsSet("seed"));
+  { std::ofstream(cfg) << "stepz = 7\n"; }
+  mtc::Flags b("prog", "prog", "t");
+  b.Add("steps", "1", "s");
+  b.EnableConfig();
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(ParseArgs(b, {"prog", "--config", cfg}), 2);
+  EXPECT_NE(testing::internal::GetCapturedStderr().find("stepz"), std::string::npos);
+  unsetenv("MTC_TEST_FLAGS_SEED");
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

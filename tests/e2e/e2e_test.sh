@@ -57,7 +57,7 @@ qa=$("$bin/mtc" submit eval --split test --methods notl --repeats 1 --horizon 60
 qb=$("$bin/mtc" submit eval --split test --methods tl --repeats 1 --horizon 60)
 "$bin/mtc" watch "$qb" > /dev/null || fail "second queued job did not succeed"
 "$bin/mtc" status "$qa" | grep -q succeeded || fail "first queued job did not succeed"
-a_end=$("$bin/mtc" events "$qa" | grep -m1 'job JOB_STATE_SUCCEEDED' | cut -d, -f2)
+a_end=$("$bin/mtc" events "$qa" | grep -m1 'job succeeded' | cut -d, -f2)
 b_start=$("$bin/mtc" events "$qb" | grep -m1 ',"job started"' | cut -d, -f2)
 [ -n "$a_end" ] && [ -n "$b_start" ] || fail "queued jobs: missing start/end events"
 [ "$a_end" -le "$b_start" ] || fail "queued jobs overlapped: $qa ended $a_end, $qb started $b_start"

@@ -443,13 +443,19 @@ TEST(Build, RealMapsFromTheManifest) {
     EXPECT_NEAR(s.realized_veh_h(), s.demand_veh_h(), 0.05 * s.demand_veh_h()) << s.id();
     EXPECT_GE(s.stats().legs(), 3u);
   }
-  // A subset selection keeps ids stable: --limit 1 builds the first by id.
+  // A subset selection keeps ids stable: --limit 1 (below the number of
+  // splits) builds the first by id; --limit 2 one map of each split.
   o.only_regex = "";
   o.limit = 1;
   auto inputs = BenchmarkInputs(o);
   ASSERT_TRUE(inputs.ok());
   ASSERT_EQ(inputs->size(), 1u);
   EXPECT_EQ((*inputs)[0].id, "test-intersection-map-10");
+  o.limit = 2;
+  inputs = BenchmarkInputs(o);
+  ASSERT_TRUE(inputs.ok());
+  ASSERT_EQ(inputs->size(), 2u);
+  EXPECT_NE((*inputs)[0].split, (*inputs)[1].split);
   o.only_regex = "(";
   EXPECT_NE(BenchmarkInputs(o).status().message().find("--only"), std::string::npos);
   // --only restricts what is built, never what the catalog keeps: rebuilding
