@@ -72,10 +72,47 @@ std::string Artifacts::Dir(const std::string& job_id) const {
   return (fs::path(home_) / "artifacts" / job_id).string();
 }
 
+const char* const Artifacts::kMetricsHeader =
+    "kind,unix_ms,wall_s,updates,env_steps,updates_per_s,critic_loss,actor_loss,alpha,mean_q,"
+    "policy_lag,replay_size,dropped,worker,scenario_id,category,demand_veh_h,penetration,steps,"
+    "return_per_step,return,throughput_e3,avg_wait_s,collisions,collisions_per_1000,arrivals,"
+    "method";
+
+Status Artifacts::AppendMetrics(const std::string& job_id, const std::string& row) const {
+  const fs::path dir = Dir(job_id);
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  const std::string path = (dir / "metrics.csv").string();
+  const int fd = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
+  if (fd < 0) return Unavailable(path + ": " + std::strerror(errno));
+  struct stat st {};
+  std::string text;
+  if (::fstat(fd, &st) == 0 && st.st_size == 0) text = std::string(kMetricsHeader) + "\n";
+  text += row + "\n";
+  const int rc = WriteAll(fd, text.data(), text.size());
+  const int err = errno;
+  ::close(fd);
+  if (rc != 0) return Unavailable(path + ": " + std::strerror(err));
+  return Status::Ok();
+}
+
+std::vector<std::string> Artifacts::Known(const std::string& job_id) const {
+  std::vector<std::string> out;
+  for (const char* name : {"policy", "best", "checkpoint", "report", "metrics"}) {
+    if (Path(job_id, name)) out.push_back(name);
+  }
+  return out;
+}
+
 std::optional<std::string> Artifacts::Path(const std::string& job_id,
                                            const std::string& name) const {
-  auto path = store_ ? store_->GetArtifact(job_id, name) : std::nullopt;
   const fs::path own = Dir(job_id);
+  if (name == "metrics") {
+    const fs::path m = own / "metrics.csv";
+    if (RegularFileIn(own, m)) return m.string();
+    return std::nullopt;
+  }
+  auto path = store_ ? store_->GetArtifact(job_id, name) : std::nullopt;
   if (path && RegularFileIn(own, *path)) return path;
   if (name != "checkpoint") return std::nullopt;
   // The learner keeps its newest few checkpoints and deletes older ones, so

@@ -82,6 +82,18 @@ class Artifacts {
   StatusOr<mtc::v1::UploadReply> Receive(const std::string& job_id,
                                          const mtc::v1::UploadArtifact& chunk,
                                          std::string* kept_sha256 = nullptr) const;
+  // Training metrics as data: one CSV per job (Dir/metrics.csv, the
+  // artifact "metrics"), rows of three kinds in one schema (kMetricsHeader):
+  // `learner` (each learner report), `episode` (each finished training
+  // episode: worker, scenario, demand, penetration, return, the paper's
+  // metrics) and `eval` (each periodic evaluation, the policy and TL).
+  static const char* const kMetricsHeader;
+  // Appends `row` (no trailing newline) to the job's metrics.csv, writing the
+  // header first when the file is new. Unavailable naming the file when the
+  // disk refuses it (the caller logs; nothing else of the job depends on it).
+  Status AppendMetrics(const std::string& job_id, const std::string& row) const;
+  // The artifact names a job has now (for "known: ..." in refusals).
+  std::vector<std::string> Known(const std::string& job_id) const;
   // policy.pb of a job when the learner wrote it.
   std::optional<std::string> FinalPolicy(const std::string& job_id) const;
   // Copies a periodic snapshot of the job to best_policy.pb; its path.

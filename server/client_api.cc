@@ -127,8 +127,12 @@ StatusOr<mtc::v1::DownloadArtifactReply> Server::OnDownloadArtifact(
   if (!job.ok()) return job.status();
   auto path = artifacts_.Path(q.job_id(), q.name());
   if (!path) {
-    return NotFound("job " + q.job_id() + " has no artifact '" + q.name() +
-                    "' (known: policy, best, checkpoint, report)");
+    std::string has;
+    for (const auto& n : artifacts_.Known(q.job_id())) has += (has.empty() ? "" : ", ") + n;
+    return NotFound("job " + q.job_id() + " (" + job->kind() + ") has no artifact '" + q.name() +
+                    "' (it has: " + (has.empty() ? "none yet" : has) +
+                    "; names: policy, best, checkpoint, metrics for train jobs, report for "
+                    "eval jobs)");
   }
   auto data = ReadFile(*path);
   if (!data.ok()) return data.status();

@@ -1,5 +1,7 @@
 #include "server/server.h"
 
+#include "common/flags.h"
+
 #include "common/observation_layout.h"
 #include "server/model_selection.h"
 
@@ -30,6 +32,30 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 
 namespace {
+
+std::string Num(double v) {
+  char b[40];
+  std::snprintf(b, sizeof(b), "%.6g", v);
+  return b;
+}
+
+// A CSV field from a peer's text: no quotes, commas or line breaks kept.
+std::string CsvText(const std::string& s) {
+  std::string out;
+  for (char c : s) out += (c == ',' || c == '"' || c == '\n' || c == '\r') ? ' ' : c;
+  return out;
+}
+
+std::string CategoryName(mtc::v1::TopologyCategory c) {
+  switch (c) {
+    case mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION:
+      return "intersection";
+    case mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT:
+      return "roundabout";
+    default:
+      return "";
+  }
+}
 
 // The "all" row of TL's periodic episodes, if any.
 std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMetrics>& results) {
@@ -755,6 +781,20 @@ void Server::HandleCluster(const transport::Request& req) {
                       p.metrics().mean_policy_lag(),
                       static_cast<unsigned long long>(p.metrics().stale_batches()));
         Event(p.job_id(), msg, e);
+        const auto& lm = p.metrics();
+        MetricsRow(p.job_id(), {{"kind", "learner"},
+                                {"unix_ms", std::to_string(transport::NowUnixMs())},
+                                {"wall_s", Num(elapsed)},
+                                {"updates", std::to_string(train->updates)},
+                                {"env_steps", std::to_string(JobEnvSteps())},
+                                {"updates_per_s", Num(train->updates_per_s)},
+                                {"critic_loss", Num(lm.critic_loss())},
+                                {"actor_loss", Num(lm.actor_loss())},
+                                {"alpha", Num(lm.alpha())},
+                                {"mean_q", Num(lm.mean_q())},
+                                {"policy_lag", Num(lm.mean_policy_lag())},
+                                {"replay_size", std::to_string(lm.replay_size())},
+                                {"dropped", std::to_string(lm.dropped())}});
       }
     }
     return cluster_->Reply(req, ack);
@@ -784,6 +824,30 @@ void Server::HandleCluster(const transport::Request& req) {
                     p.member_id().c_str(), static_cast<unsigned long long>(p.episodes()),
                     p.last_episode_return(), p.collisions());
       Event(p.job_id(), msg, e);
+      std::map<std::string, std::string> row{
+          {"kind", "episode"},
+          {"unix_ms", std::to_string(transport::NowUnixMs())},
+          {"wall_s", Num(std::chrono::duration<double>(now - train->started).count())},
+          {"updates", std::to_string(train->updates)},
+          {"env_steps", std::to_string(JobEnvSteps())},
+          {"worker", CsvText(p.member_id())},
+          {"return", Num(p.last_episode_return())},
+          {"collisions", std::to_string(p.collisions())},
+          {"method", "train"}};
+      if (p.has_last_episode()) {
+        const auto& em = p.last_episode();
+        row["scenario_id"] = CsvText(em.scenario_id());
+        row["category"] = CategoryName(em.category());
+        if (em.demand_veh_h() > 0) row["demand_veh_h"] = std::to_string(em.demand_veh_h());
+        row["penetration"] = Num(em.penetration());
+        row["steps"] = std::to_string(em.steps());
+        if (em.steps() > 0) row["return_per_step"] = Num(p.last_episode_return() / em.steps());
+        row["throughput_e3"] = Num(em.throughput_rate() * 1e3);
+        row["avg_wait_s"] = Num(em.avg_wait_s());
+        row["collisions_per_1000"] = Num(em.collisions_per_1000());
+        row["arrivals"] = std::to_string(em.arrived());
+      }
+      MetricsRow(p.job_id(), row);
     }
     return cluster_->Reply(req, ack);
   }
@@ -1047,6 +1111,22 @@ void Server::HandleContent(const transport::Request& req) {
 }
 
 // ------------------------------------------------------------------ scheduling
+
+void Server::MetricsRow(const std::string& job_id,
+                        const std::map<std::string, std::string>& fields) {
+  static const std::vector<std::string> kColumns = SplitList(Artifacts::kMetricsHeader);
+  std::string row;
+  for (size_t i = 0; i < kColumns.size(); ++i) {
+    if (i) row += ',';
+    auto it = fields.find(kColumns[i]);
+    if (it != fields.end()) row += it->second;
+  }
+  if (auto st = artifacts_.AppendMetrics(job_id, row); !st.ok() && !metrics_write_warned_) {
+    metrics_write_warned_ = true;
+    spdlog::warn("metrics.csv of {}: {} (training goes on; further errors not logged)", job_id,
+                 st.message());
+  }
+}
 
 uint64_t Server::JobEnvSteps() const {
   if (!train_) return 0;
@@ -1597,6 +1677,23 @@ void Server::CompletePeriodic() {
   mtc::v1::JobEvent e;
   e.set_updates(updates);
   Event(train_->job_id, msg2, e);
+  for (const auto* r : {all, tl ? &*tl : nullptr}) {
+    if (!r) continue;
+    MetricsRow(train_->job_id,
+               {{"kind", "eval"},
+                {"unix_ms", std::to_string(transport::NowUnixMs())},
+                {"wall_s", Num(std::chrono::duration<double>(std::chrono::steady_clock::now() -
+                                                             train_->started)
+                                   .count())},
+                {"updates", std::to_string(updates)},
+                {"env_steps", std::to_string(JobEnvSteps())},
+                {"scenario_id", "held-out"},
+                {"penetration", Num(r->penetration())},
+                {"throughput_e3", Num(r->throughput_rate_e3())},
+                {"avg_wait_s", Num(r->avg_wait_s())},
+                {"collisions_per_1000", Num(r->collisions_per_1000())},
+                {"method", r == all ? "policy" : "tl"}});
+  }
   if (better) {
     // The best snapshot is copied (snapshots are the learner's files) and
     // becomes the "best" artifact, resolvable as job:<id>:best.

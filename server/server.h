@@ -243,6 +243,10 @@ class Server {
   void MemberLost(Member& m, const std::string& why);
   void Event(const std::string& job_id, const std::string& message,
              std::optional<mtc::v1::JobEvent> base = std::nullopt);
+  // One row of the job's metrics.csv (Artifacts::kMetricsHeader's columns
+  // by name; those not given stay empty). A write error is logged once.
+  void MetricsRow(const std::string& job_id, const std::map<std::string, std::string>& fields);
+  bool metrics_write_warned_ = false;
   uint64_t JobEnvSteps() const;
   Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
   void CompleteEval();

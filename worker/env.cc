@@ -424,6 +424,7 @@ mtc::v1::EpisodeMetrics Env::Metrics() {
   mtc::v1::EpisodeMetrics m;
   m.set_scenario_id(scenario_.scenario.id());
   m.set_category(scenario_.scenario.stats().category());
+  m.set_demand_veh_h(scenario_.scenario.demand_veh_h());
   m.set_penetration(spec_.penetration);
   m.set_seed(spec_.seed);
   m.set_steps(static_cast<uint32_t>(sums_.steps));

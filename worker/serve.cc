@@ -51,6 +51,7 @@ mtc::v1::WorkerProgress Progress(const cluster::WorkContext& ctx, const std::str
   p.set_episodes(s.episodes);
   p.set_last_episode_return(s.last_episode_return);
   p.set_collisions(s.last_episode_collisions);
+  if (s.episodes > 0) *p.mutable_last_episode() = s.last_episode;
   return p;
 }
 

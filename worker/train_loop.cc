@@ -310,10 +310,18 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
       if (batch.reward_size() >= config_.batch_transitions) enqueue(&batch, episode_id, sid);
     }
     enqueue(&batch, episode_id, sid);
+    mtc::v1::EpisodeMetrics metrics;
+    if (st.ok()) {
+      metrics = env.Metrics();
+      metrics.set_method("train");
+      metrics.set_penetration(spec.penetration);
+      metrics.set_seed(spec.seed);
+    }
     {
       std::lock_guard<std::mutex> l(link.mu);
       link.stats.env_steps += env.steps();
       if (st.ok()) {
+        link.stats.last_episode = std::move(metrics);
         consecutive_failures = 0;
         ++link.stats.episodes;
         link.stats.last_episode_return = env.sums().return_sum;

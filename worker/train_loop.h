@@ -84,6 +84,7 @@ struct TrainStats {
   double last_episode_return = 0;
   uint32_t collisions = 0;               // all episodes so far
   uint32_t last_episode_collisions = 0;  // the last finished episode
+  mtc::v1::EpisodeMetrics last_episode;  // the last finished episode's metrics (method "train")
   std::string last_error;
 };
 

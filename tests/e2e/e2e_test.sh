@@ -40,6 +40,16 @@ grep -q "periodic evaluation at" "$tmp/train.watch" || fail "no periodic evaluat
 grep -q "^policy@[0-9]*,1.00,all," "$tmp/periodic.csv" || { cat "$tmp/periodic.csv"; fail "periodic rows"; }
 "$bin/mtc" download "$train" best --out "$tmp/best.pb" >/dev/null || fail "no best artifact"
 [ -s "$tmp/best.pb" ] || fail "empty best policy"
+# Training metrics as data (artifact "metrics": metrics.csv) and their plot.
+"$bin/mtc" download "$train" metrics --out "$tmp/metrics.csv" >/dev/null || fail "no metrics artifact"
+head -1 "$tmp/metrics.csv" | grep -q '^kind,unix_ms,wall_s,updates,env_steps,' || fail "metrics header"
+grep -q '^learner,' "$tmp/metrics.csv" || fail "no learner rows in metrics.csv"
+awk -F, '$1 == "episode" && $15 ~ /^synth-/ && $16 != "" && $22 != "" { n++ } END { exit !(n > 0) }' \
+  "$tmp/metrics.csv" || { head -5 "$tmp/metrics.csv"; fail "no episode rows with scenario ids"; }
+grep -q '^eval,.*,policy$' "$tmp/metrics.csv" || fail "no periodic evaluation rows in metrics.csv"
+"$bin/mtc" plot "$train" --out "$tmp/metrics.png" > /dev/null || fail "mtc plot"
+[ "$(head -c 8 "$tmp/metrics.png" | od -An -tx1 | tr -d ' \n')" = "89504e470d0a1a0a" ] || fail "mtc plot wrote no PNG"
+[ "$(stat -c %s "$tmp/metrics.png")" -gt 10000 ] || fail "mtc plot: PNG too small"
 
 # Evaluate the trained policy against the baselines.
 ev=$("$bin/mtc" submit eval --split test --methods "job:$train,job:$train:best,notl,tl" --penetrations 1.0 \
@@ -50,6 +60,10 @@ for m in "job:$train" "job:$train:best" notl tl; do
   grep -q "^$m,.*,all," "$tmp/results.csv" || { cat "$tmp/results.csv"; fail "no '$m' row"; }
 done
 "$bin/mtc" results "$ev" --format md | grep -q '| tl |' || fail "markdown table"
+rc=0; "$bin/mtc" plot "$ev" --out "$tmp/none.png" 2> "$tmp/plot.err" || rc=$?
+[ "$rc" = 4 ] && grep -q "has no metrics" "$tmp/plot.err" || fail "mtc plot of an eval job: rc $rc, $(cat "$tmp/plot.err")"
+"$bin/mtc" results "$ev" --format csv --per-scenario | head -1 | grep -q '^scenario_id,category,method,' ||
+  fail "per-scenario CSV"
 
 # Two jobs queued together run one after the other: the second starts only
 # after the first has ended (event timestamps from the store).
