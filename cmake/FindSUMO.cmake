@@ -15,4 +15,12 @@ if(SUMO_FOUND AND NOT TARGET SUMO::libsumocpp)
     IMPORTED_LOCATION "${SUMO_LIBRARY}"
     INTERFACE_INCLUDE_DIRECTORIES "${SUMO_INCLUDE_DIR}")
 endif()
-mark_as_advanced(SUMO_INCLUDE_DIR SUMO_LIBRARY)
+# libtracicpp: the same API over TraCI, for sumo-gui (mtc-worker-gui).
+find_library(SUMO_TRACI_LIBRARY NAMES tracicpp PATHS /usr/lib/x86_64-linux-gnu /usr/lib /usr/local/lib)
+if(SUMO_FOUND AND SUMO_TRACI_LIBRARY AND NOT TARGET SUMO::libtracicpp)
+  add_library(SUMO::libtracicpp UNKNOWN IMPORTED)
+  set_target_properties(SUMO::libtracicpp PROPERTIES
+    IMPORTED_LOCATION "${SUMO_TRACI_LIBRARY}"
+    INTERFACE_INCLUDE_DIRECTORIES "${SUMO_INCLUDE_DIR}")
+endif()
+mark_as_advanced(SUMO_INCLUDE_DIR SUMO_LIBRARY SUMO_TRACI_LIBRARY)

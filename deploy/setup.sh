@@ -35,9 +35,10 @@ packages=(
 if [ "$mode" = "test" ] && ! command -v kubectl >/dev/null; then
   packages+=(kubernetes-client)
 fi
-# `test` also runs the Python tests (pytest; load_policy and mtc-export need torch).
+# `test` also runs the Python tests (pytest; load_policy and mtc-export need torch)
+# and the sumo-gui screenshot test under a virtual X server (xvfb).
 if [ "$mode" = "test" ]; then
-  packages+=(python3-pytest python3-torch)
+  packages+=(python3-pytest python3-torch xvfb)
 fi
 # `test` also runs the short libFuzzer run (deploy/fuzz.sh): clang and its
 # runtime libraries (libFuzzer, ASan, UBSan).

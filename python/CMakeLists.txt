@@ -31,7 +31,7 @@ set(MTC_PY_DIR ${MTC_PY_DIR} PARENT_SCOPE)
 set(MTC_PYTHON_EXECUTABLE ${Python_EXECUTABLE} CACHE INTERNAL "the interpreter of the Python package")
 
 # The static libraries that go into the shared module need -fPIC.
-set_property(TARGET mtc_worker mtc_common mtc_cluster mtc_catalog mtc_nn mtc_proto
+set_property(TARGET mtc_worker mtc_worker_core mtc_common mtc_cluster mtc_catalog mtc_nn mtc_proto
              PROPERTY POSITION_INDEPENDENT_CODE ON)
 
 pybind11_add_module(_mtc MODULE NO_EXTRAS src/bindings.cc)

@@ -4,7 +4,12 @@
 #include "common/proto_json.h"
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -97,8 +102,39 @@ int Rollout(int argc, char** argv) {
   f.Add("steps", "3000", "horizon (steps)");
   f.Add("seed", "0", "seed (SUMO and RV assignment)");
   f.AddBool("stochastic", false, "sample policy actions instead of the deterministic mean");
+  f.AddBool("gui", false,
+            "watch the episode in sumo-gui (mtc-worker-gui over libtraci; needs a display): RVs "
+            "red, HVs grey");
+  f.Add("gui-delay", "100", "--gui: milliseconds between steps");
+  f.Add("screenshot", "", "--gui: write a PNG of the view at --screenshot-step");
+  f.Add("screenshot-step", "", "--gui: the step of the screenshot (default: the last)");
+  f.Add("fcd-output", "", "SUMO --fcd-output FILE: every vehicle's position each step");
+  f.Add("tripinfo-output", "", "SUMO --tripinfo-output FILE: one record per finished trip");
+  f.Add("summary-output", "", "SUMO --summary-output FILE: network totals each step");
   AddEnvFlags(&f);
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+#ifndef MTC_SUMO_GUI
+  if (f.GetBool("gui")) {
+    // The same command in mtc-worker-gui (next to this binary), which links
+    // libtraci and drives sumo-gui instead of in-process libsumo.
+    char self[4096];
+    const ssize_t n = readlink("/proc/self/exe", self, sizeof(self) - 1);
+    std::string gui = n > 0 ? std::string(self, static_cast<size_t>(n)) : std::string(argv[0]);
+    gui = gui.substr(0, gui.find_last_of('/') + 1) + "mtc-worker-gui";
+    std::vector<char*> args(argv, argv + argc);
+    args[0] = gui.data();
+    args.push_back(nullptr);
+    execv(gui.c_str(), args.data());
+    std::cerr << "mtc-worker rollout --gui: cannot run " << gui << ": " << std::strerror(errno)
+              << " (it is built where libtracicpp is installed: Debian's sumo package)\n";
+    return 1;
+  }
+#else
+  if (!f.GetBool("gui") && f.Get("screenshot").empty()) {
+    std::cerr << "mtc-worker-gui: runs `mtc-worker rollout --gui`; use mtc-worker otherwise\n";
+    return 2;
+  }
+#endif
   const mtc::v1::EnvConfig env_proto = EnvProtoFromFlags(f);
   if (auto checked = mtc::worker::EnvConfigFromProto(env_proto); !checked.ok()) {
     std::cerr << "mtc-worker rollout: " << checked.status().ToString() << "\n";  // usage first
@@ -131,11 +167,52 @@ int Rollout(int argc, char** argv) {
   std::unique_ptr<mtc::worker::ActionSource> actions = std::move(setup->actions);
   mtc::worker::EnvConfig env_config = setup->env;
   ApplySumoFlags(f, &env_config);
+  for (const char* out : {"fcd-output", "tripinfo-output", "summary-output"}) {
+    if (!f.Get(out).empty()) {
+      env_config.extra_sumo_args.push_back(std::string("--") + out);
+      env_config.extra_sumo_args.push_back(f.Get(out));
+    }
+  }
+#ifdef MTC_SUMO_GUI
+  env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
+                                    {"--delay", f.Get("gui-delay")});
+  std::string settings_path;
+  if (!f.Get("screenshot").empty()) {
+    // sumo-gui takes the snapshot itself: a view settings file naming it.
+    const int64_t step = f.Get("screenshot-step").empty() ? req.steps - 1
+                                                          : f.GetInt("screenshot-step");
+    if (step < 0 || step >= req.steps) {
+      std::cerr << "mtc-worker rollout: --screenshot-step " << step << " is outside the episode (0.."
+                << req.steps - 1 << ")\n";
+      return 2;
+    }
+    std::error_code ec;
+    const std::string png = std::filesystem::absolute(f.Get("screenshot"), ec).string();
+    settings_path = "/tmp/mtc-gui-" + std::to_string(getpid()) + ".xml";
+    // Centred on the control zone, zoomed so that it fills about a third of the view.
+    const double zoom = scenario->zone_radius_m > 0 ? std::clamp(45000.0 / scenario->zone_radius_m, 100.0, 2000.0)
+                                                    : 100.0;
+    std::ofstream(settings_path) << "<viewsettings>\n  <scheme name=\"real world\"/>\n"
+                                 << "  <delay value=\"" << f.Get("gui-delay") << "\"/>\n"
+                                 << "  <viewport zoom=\"" << zoom << "\" x=\"" << scenario->zone_x
+                                 << "\" y=\"" << scenario->zone_y << "\"/>\n"
+                                 << "  <snapshot file=\"" << png << "\" time=\""
+                                 << static_cast<double>(step) * env_config.step_length_s
+                                 << "\"/>\n</viewsettings>\n";
+    env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
+                                      {"--window-size", "1000,800"});
+    env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
+                                      {"--gui-settings-file", settings_path});
+  }
+#endif
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
       mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
   std::cout << mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true})
             << std::endl;
+#ifdef MTC_SUMO_GUI
+  if (!settings_path.empty()) std::remove(settings_path.c_str());
+#endif
   if (m.failed()) {
     std::cerr << "mtc-worker rollout: episode failed: " << m.error() << "\n";
     return 1;

@@ -1,8 +1,22 @@
+// The Simulator over libsumo (in-process SUMO), or -- compiled with
+// MTC_SUMO_GUI for mtc-worker-gui -- over libtraci driving a sumo-gui
+// process: the same calls, another namespace (the class keeps its name; one
+// of the two is linked into a binary).
 #include "worker/sumo_sim.h"
 
+#ifdef MTC_SUMO_GUI
+#include <libsumo/libtraci.h>
+namespace sumo_api = libtraci;
+#else
 #include <libsumo/libsumo.h>
+namespace sumo_api = libsumo;
+#endif
+
+#include <unistd.h>
 
 #include <algorithm>
+#include <cstdio>
+#include <iostream>
 #include <atomic>
 #include <cstdlib>
 #include <exception>
@@ -46,7 +60,13 @@ bool EnvFlag(const char* name) {
 LibsumoSimulator::~LibsumoSimulator() { Close(); }
 
 std::vector<std::string> LibsumoSimulator::CommandLine(const SimLaunch& launch) {
+#ifdef MTC_SUMO_GUI
+  // Runs at once, closes at the end (mtc-worker rollout --gui).
+  std::vector<std::string> cmd = {"sumo-gui", "--start", "true", "--quit-on-end", "true",
+                                  "--net-file", launch.net_path};
+#else
   std::vector<std::string> cmd = {"sumo", "--net-file", launch.net_path};
+#endif
   if (!launch.route_path.empty()) {
     cmd.insert(cmd.end(), {"--route-files", launch.route_path});
   }
@@ -85,24 +105,43 @@ Status LibsumoSimulator::Start(const SimLaunch& launch) {
             "a second LibsumoSimulator is loaded in this process");
   command_ = CommandLine(launch);
   try {
-    libsumo::Simulation::start(command_);
+#ifdef MTC_SUMO_GUI
+    // libtraci prints its connection retries on stdout, where the rollout's
+    // JSON goes: stderr takes them while sumo-gui starts.
+    std::cout.flush();
+    std::fflush(stdout);
+    const int saved = ::dup(STDOUT_FILENO);
+    ::dup2(STDERR_FILENO, STDOUT_FILENO);
+    struct Restore {
+      int fd;
+      ~Restore() {
+        std::cout.flush();
+        std::fflush(stdout);
+        if (fd >= 0) {
+          ::dup2(fd, STDOUT_FILENO);
+          ::close(fd);
+        }
+      }
+    } restore{saved};
+#endif
+    sumo_api::Simulation::start(command_);
   } catch (const std::exception& e) {
     g_libsumo_in_use = false;
     try {
-      libsumo::Simulation::close();
+      sumo_api::Simulation::close();
     } catch (...) {
     }
     return SumoError("start " + launch.net_path, e);
   }
   loaded_ = true;
-  time_s_ = libsumo::Simulation::getTime();
+  time_s_ = sumo_api::Simulation::getTime();
   if (EnvFlag("MTC_VERIFY_VEHICLE_LIST")) verify_ = true;
   return Resync();
 }
 
 Status LibsumoSimulator::Resync() {
   try {
-    present_ = libsumo::Vehicle::getIDList();
+    present_ = sumo_api::Vehicle::getIDList();
     std::sort(present_.begin(), present_.end());
     jumping_.clear();
   } catch (const std::exception& e) {
@@ -114,7 +153,7 @@ Status LibsumoSimulator::Resync() {
 void LibsumoSimulator::Close() {
   if (!loaded_) return;
   try {
-    libsumo::Simulation::close();
+    sumo_api::Simulation::close();
   } catch (...) {
     // Closing after a SUMO error may throw again; the simulation is gone.
   }
@@ -127,27 +166,27 @@ void LibsumoSimulator::Close() {
 Status LibsumoSimulator::Step(StepEvents* ev) {
   MTC_CHECK(loaded_, "Step without a loaded simulation");
   try {
-    libsumo::Simulation::step();
-    time_s_ = libsumo::Simulation::getTime();
-    ev->departed = libsumo::Simulation::getDepartedIDList();
-    ev->arrived = libsumo::Simulation::getArrivedIDList();
+    sumo_api::Simulation::step();
+    time_s_ = sumo_api::Simulation::getTime();
+    ev->departed = sumo_api::Simulation::getDepartedIDList();
+    ev->arrived = sumo_api::Simulation::getArrivedIDList();
     ev->collisions.clear();
-    if (libsumo::Simulation::getCollidingVehiclesNumber() > 0) {
-      for (const auto& c : libsumo::Simulation::getCollisions()) {
+    if (sumo_api::Simulation::getCollidingVehiclesNumber() > 0) {
+      for (const auto& c : sumo_api::Simulation::getCollisions()) {
         ev->collisions.push_back({c.collider, c.victim});
       }
     }
-    ev->teleports_started = libsumo::Simulation::getStartingTeleportNumber();
+    ev->teleports_started = sumo_api::Simulation::getStartingTeleportNumber();
     for (const std::string& id : ev->departed) InsertSorted(&present_, id);
     for (const std::string& id : ev->arrived) {
       EraseSorted(&present_, id);
       EraseSorted(&jumping_, id);
     }
     if (ev->teleports_started > 0 || !jumping_.empty()) {
-      for (const std::string& id : libsumo::Simulation::getStartingTeleportIDList()) {
+      for (const std::string& id : sumo_api::Simulation::getStartingTeleportIDList()) {
         InsertSorted(&jumping_, id);
       }
-      for (const std::string& id : libsumo::Simulation::getEndingTeleportIDList()) {
+      for (const std::string& id : sumo_api::Simulation::getEndingTeleportIDList()) {
         EraseSorted(&jumping_, id);
       }
     }
@@ -168,15 +207,15 @@ Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
         while (jump != jumping_.end() && *jump < id) ++jump;
         if (jump != jumping_.end() && *jump == id) continue;
         VehicleState& v = (*out)[n++];
-        const libsumo::TraCIPosition p = libsumo::Vehicle::getPosition(id);
+        const libsumo::TraCIPosition p = sumo_api::Vehicle::getPosition(id);
         v.x = p.x;
         v.y = p.y;
-        v.angle_deg = libsumo::Vehicle::getAngle(id);
-        v.speed = libsumo::Vehicle::getSpeed(id);
+        v.angle_deg = sumo_api::Vehicle::getAngle(id);
+        v.speed = sumo_api::Vehicle::getSpeed(id);
         // SUMO resets the waiting time in any step that ends above the halting
         // speed (0.1 m/s), so only slow vehicles can have one: one call less
         // for every moving vehicle.
-        v.waiting_s = v.speed > kHaltingSpeed ? 0.0 : libsumo::Vehicle::getWaitingTime(id);
+        v.waiting_s = v.speed > kHaltingSpeed ? 0.0 : sumo_api::Vehicle::getWaitingTime(id);
         v.id = id;
       }
       out->resize(n);
@@ -192,7 +231,7 @@ Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
   }
   if (verify_) {
     try {
-      const std::vector<std::string> ids = libsumo::Vehicle::getIDList();
+      const std::vector<std::string> ids = sumo_api::Vehicle::getIDList();
       bool same = ids.size() == out->size();
       for (size_t i = 0; same && i < ids.size(); ++i) same = ids[i] == (*out)[i].id;
       if (!same) {
@@ -211,7 +250,7 @@ Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
 
 int LibsumoSimulator::PendingCount() {
   try {
-    return static_cast<int>(libsumo::Simulation::getPendingVehicles().size());
+    return static_cast<int>(sumo_api::Simulation::getPendingVehicles().size());
   } catch (const std::exception&) {
     return 0;
   }
@@ -219,7 +258,13 @@ int LibsumoSimulator::PendingCount() {
 
 Status LibsumoSimulator::DefineVehicleType(const std::string& id) {
   try {
-    libsumo::VehicleType::copy("DEFAULT_VEHTYPE", id);
+    sumo_api::VehicleType::copy("DEFAULT_VEHTYPE", id);
+#ifdef MTC_SUMO_GUI
+    // RVs red, HVs light grey (the env's type ids end in _rv / _hv).
+    const bool rv = id.size() >= 3 && id.compare(id.size() - 3, 3, "_rv") == 0;
+    sumo_api::VehicleType::setColor(id, rv ? libsumo::TraCIColor(220, 30, 30, 255)
+                                           : libsumo::TraCIColor(200, 200, 200, 255));
+#endif
   } catch (const std::exception& e) {
     return SumoError("define vType " + id, e);
   }
@@ -228,7 +273,7 @@ Status LibsumoSimulator::DefineVehicleType(const std::string& id) {
 
 Status LibsumoSimulator::SetVehicleType(const std::string& veh, const std::string& type) {
   try {
-    libsumo::Vehicle::setType(veh, type);
+    sumo_api::Vehicle::setType(veh, type);
   } catch (const std::exception& e) {
     return SumoError("setType " + veh, e);
   }
@@ -237,7 +282,7 @@ Status LibsumoSimulator::SetVehicleType(const std::string& veh, const std::strin
 
 Status LibsumoSimulator::SetSpeedMode(const std::string& veh, int mode) {
   try {
-    libsumo::Vehicle::setSpeedMode(veh, mode);
+    sumo_api::Vehicle::setSpeedMode(veh, mode);
   } catch (const std::exception& e) {
     return SumoError("setSpeedMode " + veh, e);
   }
@@ -246,7 +291,7 @@ Status LibsumoSimulator::SetSpeedMode(const std::string& veh, int mode) {
 
 StatusOr<double> LibsumoSimulator::AllowedSpeed(const std::string& veh) {
   try {
-    return libsumo::Vehicle::getAllowedSpeed(veh);
+    return sumo_api::Vehicle::getAllowedSpeed(veh);
   } catch (const std::exception& e) {
     return SumoError("getAllowedSpeed " + veh, e);
   }
@@ -254,7 +299,7 @@ StatusOr<double> LibsumoSimulator::AllowedSpeed(const std::string& veh) {
 
 Status LibsumoSimulator::SetSpeed(const std::string& veh, double speed) {
   try {
-    libsumo::Vehicle::setSpeed(veh, speed);
+    sumo_api::Vehicle::setSpeed(veh, speed);
   } catch (const std::exception& e) {
     return SumoError("setSpeed " + veh, e);
   }
@@ -263,9 +308,9 @@ Status LibsumoSimulator::SetSpeed(const std::string& veh, double speed) {
 
 Status LibsumoSimulator::HoldLightsGreen() {
   try {
-    for (const std::string& tls : libsumo::TrafficLight::getIDList()) {
-      const std::string state = libsumo::TrafficLight::getRedYellowGreenState(tls);
-      libsumo::TrafficLight::setRedYellowGreenState(tls, std::string(state.size(), 'G'));
+    for (const std::string& tls : sumo_api::TrafficLight::getIDList()) {
+      const std::string state = sumo_api::TrafficLight::getRedYellowGreenState(tls);
+      sumo_api::TrafficLight::setRedYellowGreenState(tls, std::string(state.size(), 'G'));
     }
   } catch (const std::exception& e) {
     return SumoError("hold lights green", e);
