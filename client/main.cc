@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <ctime>
 #include <algorithm>
 #include <filesystem>
 #include <map>
@@ -344,12 +345,31 @@ int Submit(int argc, char** argv) {
         "RV observation: paper (60 floats, default) or conflict (88: + ego and conflict "
         "features); an eval job defaults to each policy's")
       .Choices({"paper", "conflict"});
+  // The paper's reward (reported always; the learning signal under rules paper).
+  f.Add("reward-alpha", "", "reward weight of throughput (default 1)");
+  f.Add("reward-beta", "", "reward weight of collisions (default 2)");
+  f.Add("reward-gamma", "", "reward weight of waiting (default 5)");
+  f.Add("wait-low", "", "waiting band W_l, s (default 20)");
+  f.Add("wait-high", "", "waiting band W_h, s (default 30)");
+  if (train) {
+    f.Add("discount", "", "SAC discount gamma (default 0.99)");
+    f.Add("lr", "", "SAC learning rate (default 3e-4)");
+    f.Add("tau", "", "SAC target smoothing tau (default 5e-3)");
+  }
+  f.AddBool("print-spec", false,
+            "print the spec these options make (JSON, every field; 0 or empty: the server's "
+            "default) and exit: a template for --spec");
   if (auto rc = f.Parse(argc, argv, 3)) return *rc;
 
   mtc::v1::SubmitJob submit;
   auto set_env = [&](mtc::v1::EnvConfig* env) {
     if (f.IsSet("rules")) env->set_rules(f.Get("rules"));
     if (f.IsSet("observation")) env->set_observation(f.Get("observation"));
+    if (f.IsSet("reward-alpha")) env->set_reward_alpha(f.GetDouble("reward-alpha"));
+    if (f.IsSet("reward-beta")) env->set_reward_beta(f.GetDouble("reward-beta"));
+    if (f.IsSet("reward-gamma")) env->set_reward_gamma(f.GetDouble("reward-gamma"));
+    if (f.IsSet("wait-low")) env->set_wait_low_s(f.GetDouble("wait-low"));
+    if (f.IsSet("wait-high")) env->set_wait_high_s(f.GetDouble("wait-high"));
   };
   std::string spec_json;
   if (!f.Get("spec").empty()) {
@@ -420,6 +440,9 @@ int Submit(int argc, char** argv) {
       for (double h : NumberList("hidden", f.Get("hidden")))
         t->mutable_sac()->add_hidden(static_cast<uint32_t>(h));
     }
+    if (f.IsSet("discount")) t->mutable_sac()->set_gamma(static_cast<float>(f.GetDouble("discount")));
+    if (f.IsSet("lr")) t->mutable_sac()->set_lr(static_cast<float>(f.GetDouble("lr")));
+    if (f.IsSet("tau")) t->mutable_sac()->set_tau(static_cast<float>(f.GetDouble("tau")));
     if (negative) return kExitUsage;
   } else {
     auto* e = submit.mutable_eval();
@@ -447,6 +470,22 @@ int Submit(int argc, char** argv) {
       e->set_workers(static_cast<uint32_t>(f.GetInt("workers")));
     if (spec_json.empty() || f.IsSet("seed")) e->set_seed(static_cast<uint64_t>(f.GetInt("seed")));
   }
+  if (f.GetBool("print-spec")) {
+    // Every field shown, the nested settings too.
+    google::protobuf::Message* spec = train ? static_cast<google::protobuf::Message*>(submit.mutable_train())
+                                            : submit.mutable_eval();
+    if (train) {
+      submit.mutable_train()->mutable_sac();
+      submit.mutable_train()->mutable_env();
+      submit.mutable_train()->mutable_eval_scenarios();
+    } else {
+      submit.mutable_eval()->mutable_env();
+    }
+    std::cout << mtc::ToJson(*spec, {.pretty = true, .proto_names = true, .all_fields = true,
+                                     .int64_as_numbers = true})
+              << "\n";
+    return 0;
+  }
   Client client(f.Get("server"), CurveOrExit(f));
   mtc::v1::SubmitJobReply reply;
   auto st = client.Call(submit, &reply);
@@ -454,6 +493,62 @@ int Submit(int argc, char** argv) {
   std::cout << reply.job_id() << "\n";
   if (f.GetBool("wait")) return Watch(client, reply.job_id());
   return 0;
+}
+
+std::string Time(int64_t unix_ms) {
+  if (unix_ms <= 0) return "-";
+  const std::time_t t = static_cast<std::time_t>(unix_ms / 1000);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof(buf), "%Y-%m-%d %H:%M:%S UTC", &tm);
+  return buf;
+}
+
+// `mtc status JOB`: the job line, then its times, spec, artifacts (name and
+// size, asked with an offset past the end: no bytes are sent) and its last
+// periodic evaluation.
+void PrintJobDetails(Client& client, const mtc::v1::JobStatus& j) {
+  std::cout << "  created   " << Time(j.created_unix_ms()) << "\n"
+            << "  started   " << Time(j.started_unix_ms()) << "\n"
+            << "  finished  " << Time(j.finished_unix_ms()) << "\n";
+  if (j.started_unix_ms() > 0) {
+    const int64_t end = j.finished_unix_ms() > 0 ? j.finished_unix_ms() : mtc::transport::NowUnixMs();
+    std::cout << "  ran       " << Duration(static_cast<double>(end - j.started_unix_ms()) / 1000.0)
+              << (j.finished_unix_ms() > 0 ? "" : " so far") << "\n";
+  }
+  std::string spec = j.has_train() ? mtc::ToJson(j.train(), {.pretty = false, .proto_names = true})
+                                   : mtc::ToJson(j.eval(), {.pretty = false, .proto_names = true});
+  if (spec.size() > 600) spec = spec.substr(0, 600) + "...";
+  std::cout << "  spec      " << Safe(spec) << "\n";
+  std::string have;
+  for (const char* name : {"policy", "best", "checkpoint", "metrics", "report"}) {
+    mtc::v1::DownloadArtifact q;
+    q.set_job_id(j.job_id());
+    q.set_name(name);
+    q.set_offset(uint64_t{1} << 62);
+    mtc::v1::DownloadArtifactReply reply;
+    if (client.Call(q, &reply, 5s).ok()) {
+      have += std::string(have.empty() ? "" : ", ") + name + " (" +
+              std::to_string(reply.total_size()) + " B)";
+    }
+  }
+  std::cout << "  artifacts " << (have.empty() ? "none yet" : have) << "\n";
+  if (!j.has_train()) return;
+  std::string last_eval;
+  uint64_t after = 0;
+  for (int page = 0; page < 10000; ++page) {
+    mtc::v1::WatchJob q;
+    q.set_job_id(j.job_id());
+    q.set_after_seq(after);
+    mtc::v1::WatchJobReply reply;
+    if (!client.Call(q, &reply, 10s).ok() || reply.events().empty()) break;
+    for (const auto& e : reply.events()) {
+      after = e.seq();
+      if (e.message().rfind("periodic evaluation at ", 0) == 0) last_eval = e.message();
+    }
+  }
+  std::cout << "  last eval " << (last_eval.empty() ? "none yet" : Safe(last_eval)) << "\n";
 }
 
 int Results(Client& client, const std::string& job_id, const std::string& format,
@@ -471,7 +566,8 @@ int Results(Client& client, const std::string& job_id, const std::string& format
     // The proto's field names (snake_case, as mtc-worker rollout), every field.
     mtc::v1::EvalReport report = reply.report();
     if (!per_scenario) report.clear_episodes();
-    std::cout << mtc::ToJson(report, {.pretty = true, .proto_names = true, .all_fields = true})
+    std::cout << mtc::ToJson(report, {.pretty = true, .proto_names = true, .all_fields = true,
+                                      .int64_as_numbers = true})
               << "\n";
   } else {
     std::cout << mtc::FormatMarkdown(reply.report(), per_scenario);
@@ -811,6 +907,7 @@ int Command(int argc, char** argv) {
     }
     if (!st.ok()) return ExitFor(st);
     PrintJob(reply);
+    if (cmd == "status") PrintJobDetails(client, reply);
     return 0;
   }
   if (cmd == "watch") {

@@ -14,6 +14,10 @@ struct JsonStyle {
   bool pretty = true;          // indented, one field per line
   bool proto_names = true;     // field names as in the .proto (else lowerCamelCase)
   bool all_fields = false;     // also fields at their default value
+  // 64-bit integers as JSON numbers ("seed": 3) instead of protobuf's strings
+  // ("seed": "3"); FromJson reads both. For output people and scripts read
+  // (rollout metrics, results); exact up to 2^53 in most JSON readers.
+  bool int64_as_numbers = false;
 };
 
 // The message as JSON (aborts only on a message protobuf cannot print).

@@ -87,7 +87,7 @@ services:
 
   server:
     <<: *mtc
-    # Starts with keygen; restarts until the key files are there.
+    # Starts with keygen; restarts until the key files and the catalog are there.
     depends_on: [keygen]
     command:
       - mtc-server

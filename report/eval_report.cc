@@ -1,6 +1,7 @@
 #include "report/eval_report.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cctype>
 #include <cstdint>
 #include <cstdio>
@@ -31,6 +32,27 @@ uint64_t MethodNumber(const std::string& m) {
   return n;
 }
 
+// Student's t, two-sided 95 %, for n-1 degrees of freedom (n seeds).
+double T975(size_t dof) {
+  static const double kT[] = {0,      12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306,
+                              2.262,  2.228,  2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110,
+                              2.101,  2.093,  2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+                              2.052,  2.048,  2.045, 2.042};
+  return dof < sizeof(kT) / sizeof(kT[0]) ? kT[dof] : 1.96;
+}
+
+// Half-width of the 95 % t-interval of the mean of `v` (0 when n < 2).
+double Ci95(const std::vector<double>& v) {
+  const size_t n = v.size();
+  if (n < 2) return 0;
+  double mean = 0;
+  for (double x : v) mean += x;
+  mean /= static_cast<double>(n);
+  double ss = 0;
+  for (double x : v) ss += (x - mean) * (x - mean);
+  return T975(n - 1) * std::sqrt(ss / static_cast<double>(n - 1)) / std::sqrt(static_cast<double>(n));
+}
+
 std::string Fmt(double v, int prec) {
   char buf[64];
   std::snprintf(buf, sizeof(buf), "%.*f", prec, v);
@@ -45,6 +67,8 @@ std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMe
   struct Acc {
     double thr = 0, wait = 0, col = 0;
     uint32_t n = 0;
+    // per seed: sums and counts, for the spread over seeds
+    std::map<uint64_t, std::tuple<double, double, double, uint32_t>> seed;
   };
   std::map<Key, Acc> acc;
   const char* subsets[] = {"all", "intersection", "roundabout"};
@@ -62,6 +86,11 @@ std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMe
       a.wait += e.avg_wait_s();
       a.col += e.collisions_per_1000();
       ++a.n;
+      auto& [st, sw, sc, sn] = a.seed[e.seed()];
+      st += e.throughput_rate() * 1e3;
+      sw += e.avg_wait_s();
+      sc += e.collisions_per_1000();
+      ++sn;
     }
   }
   std::vector<mtc::v1::EvalRow> rows;
@@ -74,6 +103,17 @@ std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMe
     r.set_avg_wait_s(a.wait / a.n);
     r.set_collisions_per_1000(a.col / a.n);
     r.set_episodes(a.n);
+    std::vector<double> thr, wait, col;
+    for (const auto& [seed, v] : a.seed) {
+      const auto& [st, sw, sc, sn] = v;
+      thr.push_back(st / sn);
+      wait.push_back(sw / sn);
+      col.push_back(sc / sn);
+    }
+    r.set_seeds(static_cast<uint32_t>(a.seed.size()));
+    r.set_throughput_rate_e3_ci95(Ci95(thr));
+    r.set_avg_wait_s_ci95(Ci95(wait));
+    r.set_collisions_per_1000_ci95(Ci95(col));
     rows.push_back(std::move(r));
   }
   return rows;
@@ -105,13 +145,22 @@ std::string FormatMarkdown(const mtc::v1::EvalReport& report, bool per_scenario)
       if (it == cells[k].end()) {
         os << " | – | – | –";
       } else {
-        os << " | " << Fmt(it->second->throughput_rate_e3(), 2) << " | "
-           << Fmt(it->second->avg_wait_s(), 2) << " | "
-           << Fmt(it->second->collisions_per_1000(), 1);
+        const auto& r = *it->second;
+        auto cell = [&](double v, double ci, int prec) {
+          return Fmt(v, prec) + (r.seeds() >= 2 ? " ± " + Fmt(ci, prec) : "");
+        };
+        os << " | " << cell(r.throughput_rate_e3(), r.throughput_rate_e3_ci95(), 2) << " | "
+           << cell(r.avg_wait_s(), r.avg_wait_s_ci95(), 2) << " | "
+           << cell(r.collisions_per_1000(), r.collisions_per_1000_ci95(), 1);
       }
     }
     os << " |\n";
   }
+  os << "\nthr: throughput rate (arrivals this step / vehicles in the network, mean over steps) "
+        "x 1e-3; wait: mean current waiting time of the vehicles in the network (s, mean over "
+        "steps); coll/1000: collisions per 1000 departed vehicles. Means over the episodes of "
+        "each cell; ± the 95 % t-interval over seeds (each seed's mean over the cell's "
+        "scenarios) where a cell has two seeds or more.\n";
   if (per_scenario && report.episodes_size() > 0) {
     os << "\n| Scenario | Method | RV % | Seed | thr (1e-3) | wait (s) | coll/1000 | arrivals/h "
           "| trip wait (s) | teleports | not inserted | status |\n";
@@ -179,11 +228,14 @@ std::string FormatEpisodesCsv(const mtc::v1::EvalReport& report) {
 
 std::string FormatCsv(const mtc::v1::EvalReport& report) {
   std::ostringstream os;
-  os << "method,penetration,subset,throughput_e3,avg_wait_s,collisions_per_1000,episodes\n";
+  os << "method,penetration,subset,throughput_e3,avg_wait_s,collisions_per_1000,episodes,seeds,"
+        "throughput_e3_ci95,avg_wait_s_ci95,collisions_per_1000_ci95\n";
   for (const auto& r : report.rows()) {
     os << r.method() << "," << Fmt(r.penetration(), 2) << "," << r.subset() << ","
        << Fmt(r.throughput_rate_e3(), 4) << "," << Fmt(r.avg_wait_s(), 3) << ","
-       << Fmt(r.collisions_per_1000(), 3) << "," << r.episodes() << "\n";
+       << Fmt(r.collisions_per_1000(), 3) << "," << r.episodes() << "," << r.seeds() << ","
+       << Fmt(r.throughput_rate_e3_ci95(), 4) << "," << Fmt(r.avg_wait_s_ci95(), 3) << ","
+       << Fmt(r.collisions_per_1000_ci95(), 3) << "\n";
   }
   return os.str();
 }

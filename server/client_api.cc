@@ -66,12 +66,27 @@ StatusOr<mtc::v1::ListJobsReply> Server::OnListJobs(const mtc::v1::ListJobs& q) 
     // A final state not yet stored (degraded store) is shown as it will be.
     auto pending = pending_final_.find(j.job_id());
     *reply.add_jobs() = pending == pending_final_.end() ? std::move(j) : pending->second;
+    ExplainQueued(reply.mutable_jobs(reply.jobs_size() - 1));
   }
   return reply;
 }
 
+// A queued job says what it waits for (not stored: it changes as jobs run).
+void Server::ExplainQueued(mtc::v1::JobStatus* j) const {
+  if (j->state() != mtc::v1::JOB_STATE_QUEUED || !j->reason().empty()) return;
+  if (const JobRun* r = running()) {
+    j->set_reason("waiting for " + r->job_id + " (running) to end: one job runs at a time");
+  } else {
+    j->set_reason(j->kind() == "train"
+                      ? "waiting for a learner and an idle worker to register"
+                      : "waiting for an idle worker to register");
+  }
+}
+
 StatusOr<mtc::v1::JobStatus> Server::OnGetJob(const mtc::v1::GetJob& q) {
-  return JobOf(q.job_id());
+  auto job = JobOf(q.job_id());
+  if (job.ok()) ExplainQueued(&*job);
+  return job;
 }
 
 StatusOr<mtc::v1::JobStatus> Server::OnCancelJob(const mtc::v1::CancelJob& q) {

@@ -9,6 +9,9 @@
 
 #include "common/flags.h"
 #include "common/security.h"
+#include <spdlog/spdlog.h>
+
+#include "scenarios/catalog.h"
 #include "server/catalog_resolver.h"
 #include "server/server.h"
 
@@ -98,7 +101,19 @@ int main(int argc, char** argv) {
   int64_t learners = flags.GetInt("local-learners");
   if (learners < 0) learners = workers > 0 ? 1 : 0;
   std::string catalog = flags.Get("catalog");
-  if (!catalog.empty()) catalog = std::filesystem::absolute(catalog).string();
+  if (!catalog.empty()) {
+    catalog = std::filesystem::absolute(catalog).string();
+    // Checked now, not at the first job: a typo is a usage error at start.
+    auto loaded = mtc::scenarios::LoadCatalog(catalog);
+    if (!loaded.ok()) {
+      std::cerr << "mtc-server: --catalog " << catalog << ": " << loaded.status().message()
+                << " (build one with `mtc-scenarios build --out DIR` or `mtc-scenarios synth`)\n";
+      return 2;
+    }
+    spdlog::info("catalog {}: {} scenarios", catalog, loaded->scenarios_size());
+  } else {
+    spdlog::warn("no --catalog: jobs are refused until the server is started with one");
+  }
   mtc::server::Server server(options, mtc::server::MakeCatalogResolver(catalog));
   // One server per home, before anything is written into it.
   if (auto st = server.LockHome(); !st.ok()) {

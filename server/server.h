@@ -246,6 +246,7 @@ class Server {
   // One row of the job's metrics.csv (Artifacts::kMetricsHeader's columns
   // by name; those not given stay empty). A write error is logged once.
   void MetricsRow(const std::string& job_id, const std::map<std::string, std::string>& fields);
+  void ExplainQueued(mtc::v1::JobStatus* job) const;
   bool metrics_write_warned_ = false;
   uint64_t JobEnvSteps() const;
   Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;

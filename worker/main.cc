@@ -208,7 +208,8 @@ int Rollout(int argc, char** argv) {
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
       mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
-  std::cout << mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true})
+  std::cout << mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
+                               .int64_as_numbers = true})
             << std::endl;
 #ifdef MTC_SUMO_GUI
   if (!settings_path.empty()) std::remove(settings_path.c_str());

@@ -82,7 +82,8 @@ Eigen::MatrixXf ActionsFrom(const Floats& a, size_t n) {
 
 py::object JsonToPython(const google::protobuf::Message& m) {
   return py::module_::import("json").attr("loads")(
-      mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true}));
+      mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
+                      .int64_as_numbers = true}));
 }
 
 const void* g_running_env = nullptr;  // the NativeEnv whose episode holds libsumo

@@ -1,6 +1,10 @@
 #include "report/eval_report.h"
 
+#include "common/proto_json.h"
+
 #include <gtest/gtest.h>
+
+#include <cmath>
 
 namespace {
 
@@ -56,6 +60,61 @@ TEST(EvalReport, MeansPerMethodPenetrationAndSubset) {
   EXPECT_NE(md.find("failed"), std::string::npos);
   std::string csv = mtc::FormatCsv(report);
   EXPECT_NE(csv.find("policy,1.00,intersection,4.0000,50.000,1.000,1"), std::string::npos) << csv;
+}
+
+TEST(EvalReport, NinetyFivePercentIntervalOverSeeds) {
+  using mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION;
+  std::vector<mtc::v1::EpisodeMetrics> eps;
+  // Three seeds, two scenarios each: the per-seed means are 10, 12, 14 (x1e-3).
+  const double thr[3][2] = {{0.009, 0.011}, {0.012, 0.012}, {0.013, 0.015}};
+  for (int seed = 0; seed < 3; ++seed) {
+    for (int s = 0; s < 2; ++s) {
+      auto e = Ep("i" + std::to_string(s), TOPOLOGY_CATEGORY_INTERSECTION, "policy", 1.0,
+                  thr[seed][s], 5.0, 1.0);
+      e.set_seed(static_cast<uint64_t>(seed + 1));
+      eps.push_back(e);
+    }
+  }
+  auto rows = mtc::AggregateRows(eps);
+  ASSERT_EQ(rows.size(), 2u);  // all, intersection
+  EXPECT_EQ(rows[0].seeds(), 3u);
+  EXPECT_NEAR(rows[0].throughput_rate_e3(), 12.0, 1e-9);
+  EXPECT_NEAR(rows[0].throughput_rate_e3_ci95(), 4.303 * 2.0 / std::sqrt(3.0), 1e-6);
+  EXPECT_NEAR(rows[0].avg_wait_s_ci95(), 0.0, 1e-12);  // the same wait every seed
+  mtc::v1::EvalReport report;
+  for (auto& e : eps) *report.add_episodes() = e;
+  mtc::FillRows(&report);
+  const std::string md = mtc::FormatMarkdown(report, false);
+  EXPECT_NE(md.find("| policy | 100 | 12.00 ± 4.97 | 5.00 ± 0.00 | 1.0 ± 0.0 |"), std::string::npos)
+      << md;
+  EXPECT_NE(md.find("collisions per 1000 departed vehicles"), std::string::npos);
+  EXPECT_NE(mtc::FormatCsv(report).find("policy,1.00,all,12.0000,5.000,1.000,6,3,4.9687,0.000,0.000"),
+            std::string::npos)
+      << mtc::FormatCsv(report);
+  // One seed: no interval.
+  eps.resize(2);
+  rows = mtc::AggregateRows(eps);
+  EXPECT_EQ(rows[0].seeds(), 1u);
+  EXPECT_EQ(rows[0].throughput_rate_e3_ci95(), 0.0);
+}
+
+TEST(EvalReport, ResultsJsonRoundTripsThroughTheProtobufType) {
+  mtc::v1::EvalReport report;
+  report.set_job_id("job-7");
+  auto e = Ep("i1", mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION, "tl", 0, 0.01, 3.5, 0);
+  e.set_seed(12345678901ull);
+  e.set_steps(3000);
+  *report.add_episodes() = e;
+  mtc::FillRows(&report);
+  // What `mtc results --format json` prints: proto names, every field, integers as numbers.
+  const std::string json = mtc::ToJson(
+      report, {.pretty = true, .proto_names = true, .all_fields = true, .int64_as_numbers = true});
+  EXPECT_NE(json.find("\"seed\": 12345678901"), std::string::npos) << json;
+  EXPECT_NE(json.find("\"avg_wait_s\": 3.5"), std::string::npos) << json;
+  EXPECT_NE(json.find("\"collisions\": 0"), std::string::npos) << json;  // zero fields kept
+  mtc::v1::EvalReport back;
+  ASSERT_TRUE(mtc::FromJson(json, &back, "results").ok());
+  EXPECT_EQ(back.SerializeAsString(), report.SerializeAsString());
 }
 
 }  // namespace
