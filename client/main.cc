@@ -84,7 +84,6 @@ void AddClientCurveFlags(mtc::Flags& f) {
   }
 }
 
-using mtc::SplitList;
 
 // The options every command takes (they may also come before the command).
 void AddGlobalFlags(mtc::Flags& f) {
@@ -92,21 +91,6 @@ void AddGlobalFlags(mtc::Flags& f) {
   AddClientCurveFlags(f);
 }
 
-
-// Parses a comma list of numbers; exits 2 naming the flag on bad text.
-std::vector<double> NumberList(const std::string& flag, const std::string& s) {
-  std::vector<double> out;
-  for (const auto& item : SplitList(s)) {
-    char* end = nullptr;
-    double v = std::strtod(item.c_str(), &end);
-    if (*end != '\0') {
-      std::cerr << "mtc: --" << flag << " expects numbers, got '" << item << "'\n";
-      std::exit(kExitUsage);
-    }
-    out.push_back(v);
-  }
-  return out;
-}
 
 int ExitFor(const mtc::Status& st) {
   // The server's error code is already in the status code: "INVALID_ARGUMENT:
@@ -284,8 +268,8 @@ int Watch(Client& client, const std::string& job_id, const WatchOptions& opt = {
 void FillSelector(const mtc::Flags& f, mtc::v1::ScenarioSelector* sel) {
   if (f.IsSet("split")) sel->set_split(f.Get("split"));
   if (f.IsSet("category")) sel->set_category(f.Get("category"));
-  for (const auto& id : SplitList(f.Get("ids"))) sel->add_ids(id);
-  for (double d : NumberList("demands", f.Get("demands")))
+  for (const auto& id : f.GetList("ids")) sel->add_ids(id);
+  for (double d : f.GetNumbers("demands"))
     sel->add_demands(static_cast<uint32_t>(d));
   if (f.IsSet("limit")) sel->set_limit(static_cast<uint32_t>(f.GetInt("limit")));
 }
@@ -305,14 +289,14 @@ int Submit(int argc, char** argv) {
   f.Add("split", train ? "train" : "test", "scenario split: train, test or '' for any");
   f.Add("category", "", "intersection or roundabout (default: both)")
       .Choices({"intersection", "roundabout"});
-  f.Add("ids", "", "comma list of scenario ids (overrides split/category)");
-  f.Add("demands", "", "comma list of demand levels, veh/h (default: all)");
+  f.AddList("ids", "", "scenario ids (override split/category)");
+  f.AddList("demands", "", "demand levels, veh/h (default: all)");
   f.Add("limit", "0", "use at most N scenarios (0 = all)");
   f.Add("workers", "0", "workers to use (0 = every idle worker)");
   f.Add("seed", "1", "seed");
   f.AddBool("wait", false, "watch the job until it ends; exit code tells how it ended");
   if (train) {
-    f.Add("penetration", "1.0", "RV penetration, or a comma list sampled per episode");
+    f.AddList("penetration", "1.0", "RV penetration; several: one drawn per episode");
     f.Add("max-updates", "0", "budget: SAC updates (0: none; at least one budget is required)");
     f.Add("max-env-steps", "0", "budget: environment steps, all workers (0: none)");
     f.Add("max-wall-s", "0", "budget: wall-clock seconds (0: none)");
@@ -320,20 +304,20 @@ int Submit(int argc, char** argv) {
     f.Add("episode-steps", "0", "steps per training episode (0 = 1000)");
     f.Add("batch-size", "0", "SAC minibatch (0 = 256)");
     f.Add("replay-capacity", "0", "replay capacity (0 = 1e6 for training jobs)");
-    f.Add("hidden", "", "hidden layer sizes, e.g. 256,256");
+    f.AddList("hidden", "", "hidden layer sizes, e.g. 256,256");
     f.Add("eval-every", "0",
           "evaluate a policy snapshot every N updates on held-out scenarios (0 = never); "
           "the best one becomes job:<id>:best");
     f.Add("eval-split", "test", "periodic evaluation: scenario split");
-    f.Add("eval-ids", "", "periodic evaluation: comma list of scenario ids (overrides split)");
-    f.Add("eval-demands", "", "periodic evaluation: comma list of demand levels, veh/h");
+    f.AddList("eval-ids", "", "periodic evaluation: scenario ids (override split)");
+    f.AddList("eval-demands", "", "periodic evaluation: demand levels, veh/h");
     f.Add("init-from", "",
           "fine-tune: start from the newest checkpoint of an earlier train job, job:<id> "
           "(its networks and SAC settings; same observation)");
   } else {
-    f.Add("methods", "notl,tl",
-          "comma list: notl, tl, full-throttle, random, job:<id>[:best], or a policy file");
-    f.Add("penetrations", "0.4,0.5,0.6,0.7,0.8,0.9,1.0", "RV penetrations for policies");
+    f.AddList("methods", "notl,tl",
+          "notl, tl, full-throttle, random, job:<id>[:best], or a policy file");
+    f.AddList("penetrations", "0.4,0.5,0.6,0.7,0.8,0.9,1.0", "RV penetrations for policies");
     f.Add("repeats", "5", "episodes per scenario and penetration (seeds seed..seed+n-1)");
     f.Add("horizon", "3000", "steps per evaluation episode");
   }
@@ -398,7 +382,7 @@ int Submit(int argc, char** argv) {
     }
     if (spec_json.empty() || f.IsSet("penetration")) {
       t->clear_penetrations();
-      for (double p : NumberList("penetration", f.Get("penetration"))) t->add_penetrations(p);
+      for (double p : f.GetNumbers("penetration")) t->add_penetrations(p);
     }
     bool negative = false;
     auto set_u64 = [&](const char* flag, auto setter) {
@@ -431,13 +415,13 @@ int Submit(int argc, char** argv) {
       auto* es = t->mutable_eval_scenarios();
       es->Clear();
       es->set_split(f.Get("eval-split"));
-      for (const auto& id : SplitList(f.Get("eval-ids"))) es->add_ids(id);
-      for (double d : NumberList("eval-demands", f.Get("eval-demands")))
+      for (const auto& id : f.GetList("eval-ids")) es->add_ids(id);
+      for (double d : f.GetNumbers("eval-demands"))
         es->add_demands(static_cast<uint32_t>(d));
     }
     if (!f.Get("hidden").empty()) {
       t->mutable_sac()->clear_hidden();
-      for (double h : NumberList("hidden", f.Get("hidden")))
+      for (double h : f.GetNumbers("hidden"))
         t->mutable_sac()->add_hidden(static_cast<uint32_t>(h));
     }
     if (f.IsSet("discount")) t->mutable_sac()->set_gamma(static_cast<float>(f.GetDouble("discount")));
@@ -456,11 +440,11 @@ int Submit(int argc, char** argv) {
     }
     if (spec_json.empty() || f.IsSet("methods")) {
       e->clear_methods();
-      for (const auto& m : SplitList(f.Get("methods"))) e->add_methods(m);
+      for (const auto& m : f.GetList("methods")) e->add_methods(m);
     }
     if (spec_json.empty() || f.IsSet("penetrations")) {
       e->clear_penetrations();
-      for (double p : NumberList("penetrations", f.Get("penetrations"))) e->add_penetrations(p);
+      for (double p : f.GetNumbers("penetrations")) e->add_penetrations(p);
     }
     if (spec_json.empty() || f.IsSet("repeats"))
       e->set_repeats(static_cast<uint32_t>(f.GetInt("repeats")));
