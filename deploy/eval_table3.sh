@@ -15,7 +15,9 @@
 # Knobs: MTC_HOME (default ./mtc-data/table3), MTC_BENCHMARK_DIR (default
 # ../shared/benchmark), MTC_EVAL_WORKERS (2), MTC_EVAL_REPEATS (3),
 # MTC_EVAL_HORIZON (3000), MTC_EVAL_LOW_PENS (0.4,0.5,0.6,0.7,0.8,0.9; empty:
-# skip job B), MTC_EVAL_SPLIT (test), MTC_CATALOG (an existing catalog dir).
+# skip job B), MTC_EVAL_SPLIT (test), MTC_CATALOG (an existing catalog dir),
+# MTC_EVAL_BASELINES (notl,tl,full-throttle; empty: the policy alone, e.g.
+# beside the baseline rows of an earlier table on the same seeds).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
@@ -28,6 +30,7 @@ repeats="${MTC_EVAL_REPEATS:-3}"
 horizon="${MTC_EVAL_HORIZON:-3000}"
 low="${MTC_EVAL_LOW_PENS-0.4,0.5,0.6,0.7,0.8,0.9}"
 split="${MTC_EVAL_SPLIT:-test}"
+baselines="${MTC_EVAL_BASELINES-notl,tl,full-throttle}"
 out="$here/docs/results/table3-$name.md"
 export SUMO_HOME="${SUMO_HOME:-/usr/share/sumo}"
 log() { printf '\033[1m[table3 %s]\033[0m %s\n' "$(date +%H:%M:%S)" "$*" >&2; }
@@ -45,15 +48,15 @@ fi
 start_local_server eval_table3 "$bin" "$MTC_HOME" "$catalog" "$workers" "$(dirname "$policy")"
 
 t0=$(date +%s)
-log "job A: $name, notl, tl, full-throttle at 100 % RV, $repeats seeds, $horizon steps ($split split)"
+log "job A: $name${baselines:+, $baselines} at 100 % RV, $repeats seeds, $horizon steps ($split split)"
 a=$("$bin/mtc" submit eval --name "table3-$name-100" --split "$split" \
-  --methods "$policy,notl,tl,full-throttle" --penetrations 1.0 --repeats "$repeats" \
+  --methods "$policy${baselines:+,$baselines}" --penetrations 1.0 --repeats "$repeats" \
   --horizon "$horizon" --workers "$workers")
 b=""
 if [ -n "$low" ]; then
   log "job B: $name and full-throttle at $low RV, 1 seed"
   b=$("$bin/mtc" submit eval --name "table3-$name-low" --split "$split" \
-    --methods "$policy,full-throttle" --penetrations "$low" --repeats 1 \
+    --methods "$policy${baselines:+,full-throttle}" --penetrations "$low" --repeats 1 \
     --horizon "$horizon" --workers "$workers")
 fi
 "$bin/mtc" watch "$a" | grep -v 'episodes:' || true
