@@ -83,7 +83,7 @@ t1=$(date +%s)
     "$bin/mtc" results "$b" --format md
   fi
 } > "$out"
-"$bin/mtc" results "$a" --format json | /usr/bin/python3 "$here/deploy/tools/by_demand.py" \
+"$bin/mtc" results "$a" --format json --per-scenario | /usr/bin/python3 "$here/deploy/tools/by_demand.py" \
   > "${out%.md}-100-by-demand.md"
 "$bin/mtc" results "$a" --format csv > "${out%.md}-100.csv"
 [ -z "$b" ] || "$bin/mtc" results "$b" --format csv > "${out%.md}-low.csv"

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Per-demand view of an eval job's episodes (`mtc results JOB --format json` on stdin):
+"""Per-demand view of an eval job's episodes (`mtc results JOB --format json --per-scenario` on stdin):
 mean throughput rate (1e-3), average wait (s) and collisions per 1000 per method,
 penetration and demand level (veh/h, the scenario id's last field), as Markdown."""
 import collections
@@ -9,14 +9,22 @@ import sys
 report = json.load(sys.stdin)
 report = report.get("report", report)
 acc = collections.defaultdict(lambda: [0.0, 0.0, 0.0, 0])
+
+
+def field(e, snake, camel):
+    """The results JSON is snake_case (mtc >= 0.1 with JSON in one convention); older camelCase."""
+    return e.get(snake, e.get(camel, 0))
+
+
 for e in report.get("episodes", []):
     if e.get("failed"):
         continue
-    demand = int(e["scenarioId"].rsplit("-", 1)[1])
+    sid = field(e, "scenario_id", "scenarioId")
+    demand = int(field(e, "demand_veh_h", "demandVehH") or sid.rsplit("-", 1)[1])
     a = acc[(e["method"], round(e.get("penetration", 0) * 100), demand)]
-    a[0] += e.get("throughputRate", 0) * 1e3
-    a[1] += e.get("avgWaitS", 0)
-    a[2] += e.get("collisionsPer1000", 0)
+    a[0] += field(e, "throughput_rate", "throughputRate") * 1e3
+    a[1] += field(e, "avg_wait_s", "avgWaitS")
+    a[2] += field(e, "collisions_per_1000", "collisionsPer1000")
     a[3] += 1
 print("| Method | RV % | veh/h | thr (1e-3) | wait (s) | coll/1000 | episodes |")
 print("|---|---:|---:|---:|---:|---:|---:|")
