@@ -110,7 +110,10 @@ def test_eval_job_results_events_and_artifacts(server, tmp_path):
     # Table III rows: each method on all / intersection / roundabout.
     table = c.results(job_id)
     assert list(table.columns) == ["method", "penetration", "subset", "throughput_rate_e3",
-                                   "avg_wait_s", "collisions_per_1000", "episodes"]
+                                   "avg_wait_s", "collisions_per_1000", "episodes", "seeds",
+                                   "throughput_rate_e3_ci95", "avg_wait_s_ci95",
+                                   "collisions_per_1000_ci95"]
+    assert set(table.seeds) == {1} and (table.throughput_rate_e3_ci95 == 0).all()  # one seed
     assert set(table.method) == {"notl", "tl"}
     for method in ("notl", "tl"):
         assert set(table[table.method == method].subset) == {"all", "intersection", "roundabout"}
