@@ -83,6 +83,7 @@ int main(int argc, char** argv) {
   flags.AddBool("allow-plain-remote", false,
                 "accept a --bind-host beyond loopback (standalone sockets are never CURVE; use "
                 "`serve` for authenticated remote workers)");
+  flags.EnableConfig();  // --config FILE: these options as `name = value` lines
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::learner::LearnerServiceOptions opt;

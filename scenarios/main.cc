@@ -41,22 +41,9 @@ std::string BenchmarkDir() {
   return env != nullptr && *env != '\0' ? env : "../shared/benchmark";
 }
 
-bool ParseDemands(const std::string& text, std::vector<uint32_t>* out) {
-  out->clear();
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    char* end = nullptr;
-    long v = std::strtol(item.c_str(), &end, 10);
-    if (item.empty() || *end != '\0' || v <= 0) return false;
-    out->push_back(static_cast<uint32_t>(v));
-  }
-  return !out->empty();
-}
-
 void AddBuildFlags(mtc::Flags& flags, const std::string& demands) {
   flags.Add("out", "", "catalog directory to build into").Required();
-  flags.Add("demands", demands, "demand levels, veh/h, comma-separated");
+  flags.AddList("demands", demands, "demand levels, veh/h");
   flags.Add("jobs", "0", "topologies built in parallel (0 = number of cores)");
   flags.AddBool("force", false, "rebuild even unchanged topologies");
   flags.AddBool("progress", true, "progress bar on stderr");
@@ -65,9 +52,17 @@ void AddBuildFlags(mtc::Flags& flags, const std::string& demands) {
 
 std::optional<int> ReadBuildFlags(const mtc::Flags& flags, BuildOptions* o) {
   o->out_dir = flags.Get("out");
-  if (!ParseDemands(flags.Get("demands"), &o->demands)) {
-    std::cerr << kProgram << ": --demands expects positive integers like 400,1000, got '"
-              << flags.Get("demands") << "'\n";
+  o->demands.clear();
+  for (const double d : flags.GetNumbers("demands")) {
+    if (d <= 0 || d != static_cast<double>(static_cast<uint32_t>(d))) {
+      std::cerr << kProgram << ": --demands expects positive integers like 400,1000, got " << d
+                << "\n";
+      return 2;
+    }
+    o->demands.push_back(static_cast<uint32_t>(d));
+  }
+  if (o->demands.empty()) {
+    std::cerr << kProgram << ": --demands: no demand level given\n";
     return 2;
   }
   o->jobs = static_cast<int>(flags.GetInt("jobs"));

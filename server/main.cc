@@ -53,12 +53,13 @@ int main(int argc, char** argv) {
             "($MTC_CURVE_ALLOW_MEMBERS)");
   flags.AddBool("allow-plain-remote", false,
                 "accept binds beyond loopback without CURVE (unauthenticated plain text)");
-  flags.Add("policy-dir", "",
+  flags.AddList("policy-dir", "",
             "comma-separated directories whose policy files evaluation jobs may name by path "
             "(default: MTC_HOME/policies; job:<id> references always work)");
   flags.AddBool("init", false,
                 "when MTC_HOME/jobs.sqlite is damaged (empty, corrupt), move it aside and start a "
                 "new store instead of refusing to start");
+  flags.EnableConfig();  // --config FILE: these options as `name = value` lines
   if (auto rc = flags.Parse(argc, argv)) return *rc;
 
   mtc::server::ServerOptions options;
@@ -94,7 +95,7 @@ int main(int argc, char** argv) {
                                                  : options.allowed_members) = *list;
   }
   options.init_store = flags.GetBool("init");
-  for (const auto& d : mtc::SplitList(flags.Get("policy-dir"))) {
+  for (const auto& d : flags.GetList("policy-dir")) {
     options.policy_dirs.push_back(std::filesystem::absolute(d).string());
   }
   int64_t workers = flags.GetInt("local-workers");

@@ -66,4 +66,14 @@ expect 2 "unknown command 'lsit' \(did you mean 'list'\?\)" "$bin/mtc" lsit
 expect 2 "needs JOB" "$bin/mtc" status
 expect 2 "unknown option --stepz \(did you mean --steps\?\)" "$bin/mtc-worker" rollout --scenario "$tmp" --stepz 3
 
+# --config FILE: the same options as `name = value` lines (here a missing
+# catalog, checked at start, shows the file was read).
+printf 'catalog = %s\nclient-bind = ipc://%s/c\n' "$tmp/no-catalog" "$tmp" > "$tmp/server.ini"
+expect 2 "--catalog $tmp/no-catalog" "$bin/mtc-server" --home "$tmp/home" --config "$tmp/server.ini"
+printf 'catalgo = x\n' > "$tmp/bad.ini"
+expect 2 "catalgo" "$bin/mtc-server" --home "$tmp/home" --config "$tmp/bad.ini"
+expect 0 "--config FILE" "$bin/mtc-server" --help
+lacks "--format|--methods" "$bin/mtc-server" --help
+expect 2 "--demands expects numbers, got 'x'" "$bin/mtc-scenarios" synth --out "$tmp/s" --demands 1000,x
+
 [ "$fails" -eq 0 ] && echo "cli usage: all checks passed" || { echo "cli usage: $fails failed"; exit 1; }

@@ -224,38 +224,17 @@ int Rollout(int argc, char** argv) {
 std::atomic<bool> g_stop{false};
 void OnSignal(int) { g_stop = true; }
 
-using mtc::SplitList;
-
-// Every value of a repeatable flag (--name V, --name=V; comma lists too).
-std::vector<std::string> AllValues(int argc, char** argv, const std::string& name) {
-  std::vector<std::string> out;
-  const std::string flag = "--" + name;
-  for (int i = 2; i < argc; ++i) {
-    const std::string a = argv[i];
-    std::string v;
-    if (a == flag && i + 1 < argc) {
-      v = argv[++i];
-    } else if (a.rfind(flag + "=", 0) == 0) {
-      v = a.substr(flag.size() + 1);
-    } else {
-      continue;
-    }
-    for (auto& item : SplitList(v)) out.push_back(item);
-  }
-  return out;
-}
-
 int Train(int argc, char** argv) {
   Flags f("mtc-worker train",
           "mtc-worker train --scenario DIR [--scenario DIR ...] --transitions EP --weights-pub EP "
           "--weights-snapshot EP [options]",
           "Runs training episodes with the learner's current policy (stochastic actions) and\n"
           "streams transitions to it. Prints its counters as JSON when done.");
-  f.Add("scenario", "", "scenario directory (repeatable, or a comma list); sampled per episode");
-  f.Add("transitions", "", "learner PULL endpoint");
-  f.Add("weights-pub", "", "learner PUB endpoint");
-  f.Add("weights-snapshot", "", "learner ROUTER snapshot endpoint");
-  f.Add("penetration", "1", "P_rv, or a comma list sampled per episode");
+  f.AddList("scenario", "", "scenario directories; one drawn per episode").Required();
+  f.Add("transitions", "", "learner PULL endpoint").Required();
+  f.Add("weights-pub", "", "learner PUB endpoint").Required();
+  f.Add("weights-snapshot", "", "learner ROUTER snapshot endpoint").Required();
+  f.AddList("penetration", "1", "P_rv; several: one drawn per episode");
   f.Add("episode-steps", "1000", "steps per episode");
   f.Add("episodes", "-1", "episodes to run (-1: no limit)");
   f.Add("max-wall-s", "-1", "stop after this many seconds (-1: no limit)");
@@ -267,7 +246,7 @@ int Train(int argc, char** argv) {
   AddEnvFlags(&f);
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   mtc::worker::TrainConfig c;
-  for (const std::string& dir : AllValues(argc, argv, "scenario")) {
+  for (const std::string& dir : f.GetList("scenario")) {
     auto s = mtc::worker::LoadScenarioDir(dir);
     if (!s.ok()) {
       std::cerr << "mtc-worker train: " << s.status().ToString() << "\n";
@@ -286,11 +265,9 @@ int Train(int argc, char** argv) {
     return 2;
   }
   c.penetrations.clear();
-  for (const std::string& p : SplitList(f.Get("penetration"))) {
-    char* end = nullptr;
-    const double v = std::strtod(p.c_str(), &end);
-    if (*end != '\0' || v < 0 || v > 1) {
-      std::cerr << "mtc-worker train: --penetration: '" << p << "' is not in [0, 1]\n";
+  for (const double v : f.GetNumbers("penetration")) {
+    if (v < 0 || v > 1) {
+      std::cerr << "mtc-worker train: --penetration: " << v << " is not in [0, 1]\n";
       return 2;
     }
     c.penetrations.push_back(v);

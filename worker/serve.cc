@@ -358,6 +358,7 @@ int ServeMain(int argc, char** argv) {
         "else ~/.cache/mtc)");
   f.Add("cache-max-mb", "4096", "soft cap of the content cache (MB; 0: none)");
   transport::AddCurveFlags(f, /*connects=*/true);
+  f.EnableConfig();  // --config FILE: these options as `name = value` lines
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   WorkerStorage storage;
   storage.home = f.Get("home");
