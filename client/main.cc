@@ -5,6 +5,7 @@
 // --wait); 2 usage error; 3 server unreachable; 4 request refused by the
 // server (invalid spec, unknown job, ...).
 #include "common/proto_json.h"
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -245,7 +246,7 @@ int Watch(Client& client, const std::string& job_id, const WatchOptions& opt = {
     }
     // Catching up on a long history (a full page of events): no progress
     // line until the figures are the newest.
-    if (reply.events_size() >= 200 && !Terminal(reply.status().state())) continue;
+    if (reply.events_size() >= 200) continue;
     const auto now = std::chrono::steady_clock::now();
     if (tty) {
       std::cout << "\r\033[K" << progress_line(reply.status()) << std::flush;
@@ -659,6 +660,13 @@ int Plot(Client& client, const std::string& job_id, std::string out) {
   }
   const std::string dir = tmpl, csv = dir + "/metrics.csv", gp = dir + "/plot.gp",
                     png = dir + "/plot.png";
+  struct Cleanup {
+    std::string dir;
+    ~Cleanup() {
+      std::error_code ec;
+      std::filesystem::remove_all(dir, ec);
+    }
+  } cleanup{dir};
   if (auto st = mtc::WriteFileAtomic(csv, *data); !st.ok()) return ExitFor(st);
   // Columns (server/artifacts.h kMetricsHeader): 1 kind, 3 wall_s, 4 updates,
   // 5 env_steps, 6 updates_per_s, 7 critic_loss, 9 alpha, 16 category,
@@ -702,10 +710,10 @@ int Plot(Client& client, const std::string& job_id, std::string out) {
          "set ylabel 'updates/s'\n"
          "plot f every ::1 using ($3/60):" << when(ln, "6") << " with lines lc rgb '#228833' notitle\n";
     g << "set title 'learner: critic loss and alpha'\nset xlabel 'updates'\n"
-         "set ylabel 'critic loss'\nset y2label 'alpha'\nset y2tics\nset logscale y\n"
+         "set ylabel 'critic loss'\nset y2label 'alpha'\nset y2tics\n"
          "plot f every ::1 using 4:" << when(ln, "7") << " with lines lc rgb '#aa3377' title 'critic loss', "
          "f every ::1 using 4:" << when(ln, "9") << " axes x1y2 with lines lc rgb '#66ccee' title 'alpha'\n"
-         "unset logscale y\nunset y2tics\nunset y2label\n";
+         "unset y2tics\nunset y2label\n";
   } else {
     g << "set label 1 'no learner reports' at graph 0.3,0.5\nplot 0 notitle\nplot 0 notitle\nunset label 1\n";
   }
@@ -737,15 +745,17 @@ int Plot(Client& client, const std::string& job_id, std::string out) {
   if (rc != 0 || !std::filesystem::is_regular_file(png, ec) ||
       std::filesystem::file_size(png, ec) == 0) {
     auto err = mtc::ReadFile(dir + "/gnuplot.err");
-    std::cerr << "mtc plot: gnuplot failed (" << (rc == -1 ? "not run" : "exit " + std::to_string(rc))
+    const int code = rc == -1 ? -1 : WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + WTERMSIG(rc);
+    std::cerr << "mtc plot: gnuplot failed ("
+              << (code == -1 ? std::string("not run")
+                             : code == 127 ? std::string("not installed: apt-get install gnuplot-nox")
+                                           : "exit " + std::to_string(code))
               << "): " << (err.ok() ? err->substr(0, 500) : "") << "\n";
-    std::filesystem::remove_all(dir, ec);
     return kExitRefused;
   }
   auto bytes = mtc::ReadFile(png);
   if (!bytes.ok()) return ExitFor(bytes.status());
   if (auto st = mtc::WriteFileAtomic(out, *bytes); !st.ok()) return ExitFor(st);
-  std::filesystem::remove_all(dir, ec);
   std::cout << out << " (" << bytes->size() << " bytes)\n";
   return 0;
 }

@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <iostream>
 #include <sstream>
 
@@ -202,7 +203,9 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
       s.items.clear();
       o = app.add_option("--" + name, s.items, s.help)->delimiter(',')->allow_extra_args(false);
     } else {
-      o = app.add_option("--" + name, s.value, s.help);
+      // Given twice, the last one counts (a wrapper's defaults, then the user's).
+      o = app.add_option("--" + name, s.value, s.help)
+              ->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
     }
     if (!s.env.empty()) o->envname(s.env);
     if (s.required) o->required();
@@ -210,12 +213,83 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
   }
   std::vector<std::string> positional;
   app.add_option("mtc-positional-arguments", positional);
+  // The arguments CLI11 sees: --config FILE's lines first (so that the
+  // command line, later, wins: scalars take the last value), and an empty
+  // value given as `--name=` (or a list of only commas) as its own argument
+  // (CLI11 would take the next argument as the value).
+  std::vector<std::string> words;
+  std::vector<std::string> given(argv + first, argv + argc);
   if (config_) {
-    app.set_config("--config", "", "options from FILE");
-    app.allow_config_extras(CLI::config_extras_mode::error);
+    for (size_t i = 0; i < given.size(); ++i) {
+      std::string file;
+      if (given[i] == "--") break;
+      if (given[i] == "--config" && i + 1 < given.size()) {
+        file = given[i + 1];
+        given.erase(given.begin() + static_cast<long>(i), given.begin() + static_cast<long>(i) + 2);
+      } else if (given[i].rfind("--config=", 0) == 0) {
+        file = given[i].substr(9);
+        given.erase(given.begin() + static_cast<long>(i));
+      } else {
+        continue;
+      }
+      --i;
+      std::ifstream in(file);
+      if (!in) return UsageError("--config " + file + ": cannot read it");
+      std::string line;
+      for (int n = 1; std::getline(in, line); ++n) {
+        auto trim = [](std::string t) {
+          const auto b = t.find_first_not_of(" \t\r"), e = t.find_last_not_of(" \t\r");
+          return b == std::string::npos ? std::string() : t.substr(b, e - b + 1);
+        };
+        line = trim(line);
+        if (line.empty() || line[0] == '#' || line[0] == ';' || line[0] == '[') continue;
+        const auto eq = line.find('=');
+        if (eq == std::string::npos) {
+          return UsageError("--config " + file + ":" + std::to_string(n) + ": want `name = value`");
+        }
+        const std::string key = trim(line.substr(0, eq));
+        std::string value = trim(line.substr(eq + 1));
+        if (value.size() >= 2 && (value.front() == '"' || value.front() == '\'') &&
+            value.back() == value.front()) {
+          value = value.substr(1, value.size() - 2);
+        }
+        auto it = specs_.find(key);
+        if (it == specs_.end()) {
+          std::vector<std::string> known(order_.begin(), order_.end());
+          const std::string near = ClosestSpelling(key, known);
+          return UsageError("--config " + file + ":" + std::to_string(n) + ": unknown option '" +
+                            key + "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"));
+        }
+        if (it->second.is_bool) {
+          words.push_back("--" + key + "=" + value);
+        } else {
+          words.push_back("--" + key);
+          words.push_back(value);
+        }
+      }
+    }
+  }
+  for (size_t i = 0; i < given.size(); ++i) {
+    const std::string& a = given[i];
+    if (a == "--") {
+      words.insert(words.end(), given.begin() + static_cast<long>(i), given.end());
+      break;
+    }
+    const auto eq = a.find('=');
+    if (a.rfind("--", 0) == 0 && eq != std::string::npos) {
+      auto it = specs_.find(a.substr(2, eq - 2));
+      const std::string value = a.substr(eq + 1);
+      if (it != specs_.end() && !it->second.is_bool &&
+          value.find_first_not_of(',') == std::string::npos) {
+        words.push_back(a.substr(0, eq));
+        words.push_back("");
+        continue;
+      }
+    }
+    words.push_back(a);
   }
   std::vector<const char*> args{program_.c_str()};
-  for (int i = first; i < argc; ++i) args.push_back(argv[i]);
+  for (const auto& w : words) args.push_back(w.c_str());
   try {
     app.parse(static_cast<int>(args.size()), args.data());
   } catch (const CLI::ExtrasError&) {
@@ -233,6 +307,7 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
     return UsageError("unknown option " + bad + (near.empty() ? "" : " (did you mean --" + near + "?)"));
   } catch (const CLI::ArgumentMismatch& e) {
     const std::string what = e.what();
+    if (what.find("missing") == std::string::npos) return UsageError(what);
     return UsageError(what.substr(0, what.find(':')) + " needs a value");
   } catch (const CLI::RequiredError& e) {
     return UsageError(std::string("missing a required option: ") + e.what());
@@ -253,10 +328,11 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
       s.items = s.set ? items : SplitList(s.default_value);
       s.value = Join(s.items, ",");
     }
-    if (!s.choices.empty() && (s.set || !s.value.empty())) {
+    if (!s.choices.empty()) {
       const std::vector<std::string> values = s.is_list ? s.items : std::vector<std::string>{s.value};
       for (const auto& v : values) {
-        if (std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end()) continue;
+        // Empty: "not set" (a spec's value or the server's default stands).
+        if (v.empty() || std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end()) continue;
         const std::string near = ClosestSpelling(v, s.choices);
         return UsageError("--" + name + ": '" + v + "' is not one of " + Join(s.choices, "|") +
                           (near.empty() ? "" : " (did you mean '" + near + "'?)"));

@@ -1,8 +1,12 @@
 // The common command-line style of every mtc executable, parsed by CLI11:
 //   prog [subcommand] [--name value | --name=value | --flag | --no-flag] [positional...]
 // Every program gets --help, --version and --log=LEVEL for free; --config
-// FILE (key = value lines, the long option names) where EnableConfig is
-// called.
+// FILE (`name = value` lines, the long option names; a value is taken as
+// text, quotes around it stripped, `#` only as a line's first character)
+// where EnableConfig is called. Precedence: the command line, then the
+// config file, then an option's environment variable, then its default. A
+// scalar option given twice takes the last value; `--name=` is the empty
+// value.
 //
 // Errors are usage errors (Parse returns 2, the message on stderr names the
 // option): an unknown option (with the closest valid spelling), a missing

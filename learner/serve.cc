@@ -272,6 +272,7 @@ int ServeMain(int argc, char** argv) {
         "file of worker public keys allowed on the data sockets, besides the server's list");
   f.AddBool("allow-plain-remote", false,
             "accept a --bind-host beyond loopback without CURVE (unauthenticated plain text)");
+  f.EnableConfig();  // --config FILE: these options as `name = value` lines
   if (auto rc = f.Parse(argc, argv, 2)) return *rc;
   auto curve = transport::CurveFromFlags(f, /*connects=*/true);
   if (!curve.ok()) {

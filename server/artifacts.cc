@@ -72,6 +72,10 @@ std::string Artifacts::Dir(const std::string& job_id) const {
   return (fs::path(home_) / "artifacts" / job_id).string();
 }
 
+namespace {
+bool RealDir(const fs::path& p);  // below
+}  // namespace
+
 const char* const Artifacts::kMetricsHeader =
     "kind,unix_ms,wall_s,updates,env_steps,updates_per_s,critic_loss,actor_loss,alpha,mean_q,"
     "policy_lag,replay_size,dropped,worker,scenario_id,category,demand_veh_h,penetration,steps,"
@@ -82,12 +86,24 @@ Status Artifacts::AppendMetrics(const std::string& job_id, const std::string& ro
   const fs::path dir = Dir(job_id);
   std::error_code ec;
   fs::create_directories(dir, ec);
+  // As Receive: the artifacts and the job's directory are real directories
+  // (a learner on this host can write there), metrics.csv a plain file with
+  // one link, opened without blocking (a FIFO planted there must not hang
+  // the server's loop).
   const std::string path = (dir / "metrics.csv").string();
-  const int fd = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
+  if (!RealDir(fs::path(home_) / "artifacts") || !RealDir(dir)) {
+    return Unavailable(path + ": its directory is not a plain directory of the server's");
+  }
+  const int fd = ::open(path.c_str(),
+                        O_WRONLY | O_APPEND | O_CREAT | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC, 0644);
   if (fd < 0) return Unavailable(path + ": " + std::strerror(errno));
   struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode) || st.st_nlink != 1) {
+    ::close(fd);
+    return Unavailable(path + ": not a plain file with one link");
+  }
   std::string text;
-  if (::fstat(fd, &st) == 0 && st.st_size == 0) text = std::string(kMetricsHeader) + "\n";
+  if (st.st_size == 0) text = std::string(kMetricsHeader) + "\n";
   text += row + "\n";
   const int rc = WriteAll(fd, text.data(), text.size());
   const int err = errno;

@@ -9,6 +9,8 @@
 #include "common/file_util.h"
 #include "server/server.h"
 
+#include <fstream>
+
 namespace mtc::server {
 
 namespace {
@@ -149,15 +151,24 @@ StatusOr<mtc::v1::DownloadArtifactReply> Server::OnDownloadArtifact(
                     "; names: policy, best, checkpoint, metrics for train jobs, report for "
                     "eval jobs)");
   }
-  auto data = ReadFile(*path);
-  if (!data.ok()) return data.status();
-  constexpr size_t kChunk = 1 << 20;
+  // Only the asked chunk is read (a size probe past the end reads nothing).
+  std::ifstream in(*path, std::ios::binary | std::ios::ate);
+  if (!in) return NotFound(*path + ": cannot read it");
+  const auto size = static_cast<uint64_t>(in.tellg());
+  constexpr uint64_t kChunk = 1 << 20;
   mtc::v1::DownloadArtifactReply reply;
-  size_t off = std::min<size_t>(q.offset(), data->size());
-  size_t n = std::min(kChunk, data->size() - off);
-  reply.set_data(data->substr(off, n));
-  reply.set_total_size(data->size());
-  reply.set_last(off + n >= data->size());
+  const uint64_t off = std::min<uint64_t>(q.offset(), size);
+  const uint64_t n = std::min(kChunk, size - off);
+  std::string chunk(n, '\0');
+  if (n > 0) {
+    in.seekg(static_cast<std::streamoff>(off));
+    if (!in.read(chunk.data(), static_cast<std::streamsize>(n))) {
+      return DataLoss(*path + ": short read at " + std::to_string(off));
+    }
+  }
+  reply.set_data(std::move(chunk));
+  reply.set_total_size(size);
+  reply.set_last(off + n >= size);
   return reply;
 }
 

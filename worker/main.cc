@@ -5,6 +5,8 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <fcntl.h>
+
 #include <atomic>
 #include <cerrno>
 #include <cstring>
@@ -19,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "common/file_util.h"
 #include "common/flags.h"
 #include "common/log.h"
 #include "nn/policy.h"
@@ -134,6 +137,20 @@ int Rollout(int argc, char** argv) {
     std::cerr << "mtc-worker-gui: runs `mtc-worker rollout --gui`; use mtc-worker otherwise\n";
     return 2;
   }
+  // libtraci copies what sumo-gui prints to stdout, where the metrics JSON
+  // goes: stdout is stderr for the run, the JSON goes to the saved stdout.
+  std::cout.flush();
+  const int json_fd = fcntl(STDOUT_FILENO, F_DUPFD_CLOEXEC, 3);
+  if (json_fd < 0 || dup2(STDERR_FILENO, STDOUT_FILENO) < 0) {
+    std::cerr << "mtc-worker-gui: cannot set up stdout: " << std::strerror(errno) << "\n";
+    return 1;
+  }
+#endif
+#ifndef MTC_SUMO_GUI
+  if (!f.Get("screenshot").empty() || f.IsSet("gui-delay") || !f.Get("screenshot-step").empty()) {
+    std::cerr << "mtc-worker rollout: --screenshot, --screenshot-step and --gui-delay need --gui\n";
+    return 2;
+  }
 #endif
   const mtc::v1::EnvConfig env_proto = EnvProtoFromFlags(f);
   if (auto checked = mtc::worker::EnvConfigFromProto(env_proto); !checked.ok()) {
@@ -175,7 +192,7 @@ int Rollout(int argc, char** argv) {
   }
 #ifdef MTC_SUMO_GUI
   env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
-                                    {"--delay", f.Get("gui-delay")});
+                                    {"--delay", std::to_string(static_cast<int64_t>(f.GetDouble("gui-delay")))});
   std::string settings_path;
   if (!f.Get("screenshot").empty()) {
     // sumo-gui takes the snapshot itself: a view settings file naming it.
@@ -187,18 +204,37 @@ int Rollout(int argc, char** argv) {
       return 2;
     }
     std::error_code ec;
-    const std::string png = std::filesystem::absolute(f.Get("screenshot"), ec).string();
-    settings_path = "/tmp/mtc-gui-" + std::to_string(getpid()) + ".xml";
+    std::string png;
+    for (char c : std::filesystem::absolute(f.Get("screenshot"), ec).string()) {
+      png += c == '&' ? "&amp;" : c == '"' ? "&quot;" : c == '<' ? "&lt;" : std::string(1, c);
+    }
+    const char* tmpdir = std::getenv("TMPDIR");
+    std::string tmpl = std::string(tmpdir && *tmpdir ? tmpdir : "/tmp") + "/mtc-gui-XXXXXX.xml";
+    const int sfd = mkstemps(tmpl.data(), 4);  // O_EXCL, mode 0600
+    if (sfd < 0) {
+      std::cerr << "mtc-worker rollout: " << tmpl << ": " << std::strerror(errno) << "\n";
+      return 1;
+    }
+    settings_path = tmpl;
     // Centred on the control zone, zoomed so that it fills about a third of the view.
-    const double zoom = scenario->zone_radius_m > 0 ? std::clamp(45000.0 / scenario->zone_radius_m, 100.0, 2000.0)
-                                                    : 100.0;
-    std::ofstream(settings_path) << "<viewsettings>\n  <scheme name=\"real world\"/>\n"
-                                 << "  <delay value=\"" << f.Get("gui-delay") << "\"/>\n"
-                                 << "  <viewport zoom=\"" << zoom << "\" x=\"" << scenario->zone_x
-                                 << "\" y=\"" << scenario->zone_y << "\"/>\n"
-                                 << "  <snapshot file=\"" << png << "\" time=\""
-                                 << static_cast<double>(step) * env_config.step_length_s
-                                 << "\"/>\n</viewsettings>\n";
+    const double zoom = scenario->zone_radius_m > 0
+                            ? std::clamp(45000.0 / scenario->zone_radius_m, 100.0, 2000.0)
+                            : 100.0;
+    std::ostringstream xml;
+    xml << "<viewsettings>\n  <scheme name=\"real world\"/>\n"
+        << "  <delay value=\"" << f.GetDouble("gui-delay") << "\"/>\n"
+        << "  <viewport zoom=\"" << zoom << "\" x=\"" << scenario->zone_x << "\" y=\""
+        << scenario->zone_y << "\"/>\n"
+        << "  <snapshot file=\"" << png << "\" time=\""
+        << static_cast<double>(step) * env_config.step_length_s << "\"/>\n</viewsettings>\n";
+    const std::string text = xml.str();
+    const int wrc = mtc::WriteAll(sfd, text.data(), text.size());
+    ::close(sfd);
+    if (wrc != 0) {
+      std::cerr << "mtc-worker rollout: " << settings_path << ": " << std::strerror(errno) << "\n";
+      std::remove(settings_path.c_str());
+      return 1;
+    }
     env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
                                       {"--window-size", "1000,800"});
     env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
@@ -208,9 +244,17 @@ int Rollout(int argc, char** argv) {
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
       mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
-  std::cout << mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
-                               .int64_as_numbers = true})
-            << std::endl;
+  const std::string json = mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
+                                           .int64_as_numbers = true}) + "\n";
+#ifdef MTC_SUMO_GUI
+  if (mtc::WriteAll(json_fd, json.data(), json.size()) != 0) {
+    std::cerr << "mtc-worker rollout: stdout: " << std::strerror(errno) << "\n";
+    return 1;
+  }
+  ::close(json_fd);
+#else
+  std::cout << json << std::flush;
+#endif
 #ifdef MTC_SUMO_GUI
   if (!settings_path.empty()) std::remove(settings_path.c_str());
 #endif

@@ -95,6 +95,15 @@ std::vector<std::string> LibsumoSimulator::CommandLine(const SimLaunch& launch) 
   if (launch.collision_check_junctions)
     cmd.insert(cmd.end(), {"--collision.check-junctions", "true"});
   cmd.insert(cmd.end(), launch.extra_args.begin(), launch.extra_args.end());
+#ifdef MTC_SUMO_GUI
+  // libtraci joins the words with spaces and hands them to /bin/sh: each is
+  // quoted so that paths with spaces or shell characters stay one word.
+  for (size_t i = 1; i < cmd.size(); ++i) {
+    std::string q = "'";
+    for (char c : cmd[i]) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    cmd[i] = q + "'";
+  }
+#endif
   return cmd;
 }
 
@@ -105,25 +114,6 @@ Status LibsumoSimulator::Start(const SimLaunch& launch) {
             "a second LibsumoSimulator is loaded in this process");
   command_ = CommandLine(launch);
   try {
-#ifdef MTC_SUMO_GUI
-    // libtraci prints its connection retries on stdout, where the rollout's
-    // JSON goes: stderr takes them while sumo-gui starts.
-    std::cout.flush();
-    std::fflush(stdout);
-    const int saved = ::dup(STDOUT_FILENO);
-    ::dup2(STDERR_FILENO, STDOUT_FILENO);
-    struct Restore {
-      int fd;
-      ~Restore() {
-        std::cout.flush();
-        std::fflush(stdout);
-        if (fd >= 0) {
-          ::dup2(fd, STDOUT_FILENO);
-          ::close(fd);
-        }
-      }
-    } restore{saved};
-#endif
     sumo_api::Simulation::start(command_);
   } catch (const std::exception& e) {
     g_libsumo_in_use = false;
@@ -172,9 +162,17 @@ Status LibsumoSimulator::Step(StepEvents* ev) {
     ev->arrived = sumo_api::Simulation::getArrivedIDList();
     ev->collisions.clear();
     if (sumo_api::Simulation::getCollidingVehiclesNumber() > 0) {
+#ifdef MTC_SUMO_GUI
+      // libtraci (SUMO 1.15) answers getCollisions() with an empty list: the
+      // colliding vehicles, paired in order, stand in for the pairs.
+      const std::vector<std::string> ids = sumo_api::Simulation::getCollidingVehiclesIDList();
+      for (size_t i = 0; i + 1 < ids.size(); i += 2) ev->collisions.push_back({ids[i], ids[i + 1]});
+      if (ids.size() % 2 == 1) ev->collisions.push_back({ids.back(), ids.back()});
+#else
       for (const auto& c : sumo_api::Simulation::getCollisions()) {
         ev->collisions.push_back({c.collider, c.victim});
       }
+#endif
     }
     ev->teleports_started = sumo_api::Simulation::getStartingTeleportNumber();
     for (const std::string& id : ev->departed) InsertSorted(&present_, id);

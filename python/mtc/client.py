@@ -59,7 +59,7 @@ __all__ = [
 ]
 
 DEFAULT_SERVER = "tcp://127.0.0.1:7700"
-ARTIFACTS = ("policy", "best", "checkpoint", "report")  # what download() names; the server decides
+ARTIFACTS = ("policy", "best", "checkpoint", "metrics", "report")  # what download() names; the server decides
 TERMINAL_STATES = frozenset({"succeeded", "failed", "cancelled"})
 _PROTOCOL_VERSION = common_pb2.PROTOCOL_VERSION_CURRENT
 _SENDER_ID = "mtc-py"
@@ -493,7 +493,7 @@ class Client:
 
     def download(self, job_id: str, name: str,
                  out: Union[str, "os.PathLike[str]", None] = None) -> Path:
-        """Fetches artifact `name` of a job (policy, best, checkpoint, report; see ARTIFACTS)
+        """Fetches artifact `name` of a job (policy, best, checkpoint, metrics, report; see ARTIFACTS)
         in chunks of at most 1 MiB and writes it atomically to `out` (a file, or a directory
         for the default name), default ./<job_id>-<name>.pb (.md for report); returns the path.
         RequestRefused NOT_FOUND when the job has no such artifact (yet)."""
@@ -512,7 +512,8 @@ class Client:
             if not reply.data:
                 raise ProtocolError(f"download of {name} of {job_id} stalled at {len(data)} of "
                                     f"{reply.total_size} bytes")
-        default = f"{job_id}-{name}{'.md' if name == 'report' else '.pb'}"
+        ext = {"report": ".md", "metrics": ".csv"}.get(name, ".pb")
+        default = f"{job_id}-{name}{ext}"
         path = Path(default) if out is None else Path(out)
         if path.is_dir() or str(out).endswith(("/", os.sep)):
             path = path / default

@@ -376,7 +376,19 @@ class SubprocVecEnv:
             raise RuntimeError("SubprocVecEnv: closed")
         for c, a in zip(self._conns, args):
             c.send((cmd, a))
-        return [self._receive(c) for c in self._conns]
+        # Every env's reply is read before an error is raised, so that the
+        # next call does not read this one's answers.
+        replies = []
+        for i, c in enumerate(self._conns):
+            try:
+                status, value = c.recv()
+            except EOFError:
+                status, value = "error", RuntimeError(f"SubprocVecEnv: env {i}'s process died")
+            replies.append((status, value))
+        for status, value in replies:
+            if status == "error":
+                raise value
+        return [value for _, value in replies]
 
     def reset(self, seeds: Optional[Sequence[Optional[int]]] = None):
         """[(ids, obs (n_i, obs_dim))] per env."""

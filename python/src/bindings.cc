@@ -18,6 +18,7 @@
 
 #include <cmath>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -144,16 +145,18 @@ class NativeEnv {
     spec.rules = traffic_lights_ ? mtc::worker::TrafficRules::kSignals
                                  : mtc::worker::TrafficRules::kNoRightOfWay;
     spec.max_steps = horizon_;
+    // Claimed before the GIL is released: another thread's reset sees it.
+    g_running_env = this;
     mtc::Status st;
     {
       py::gil_scoped_release unlocked;
+      std::lock_guard<std::mutex> lock(mu_);
       st = env_->Reset(scenario_, spec);
     }
     if (!st.ok()) {
       g_running_env = nullptr;
       Raise(st, "reset (SUMO)");
     }
-    g_running_env = this;
     return py::make_tuple(env_->rv_ids(), RowsOf(env_->observations()));
   }
 
@@ -196,6 +199,7 @@ class NativeEnv {
     mtc::Status st;
     {
       py::gil_scoped_release unlocked;
+      std::lock_guard<std::mutex> lock(mu_);
       st = env_->Step(act, &batch);
     }
     if (!st.ok()) {
@@ -241,6 +245,7 @@ class NativeEnv {
   }
 
   void Close() {
+    std::lock_guard<std::mutex> lock(mu_);  // not while another thread steps
     if (env_) env_->Close();
     if (g_running_env == this) g_running_env = nullptr;
     closed_ = true;
@@ -272,6 +277,7 @@ class NativeEnv {
   bool traffic_lights_ = false;
   int horizon_ = 3000;
   bool closed_ = false;
+  std::mutex mu_;  // Reset/Step run without the GIL; Close waits for them
 };
 
 class NativePolicy {

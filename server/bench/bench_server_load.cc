@@ -377,7 +377,7 @@ int main(int argc, char** argv) {
         const std::string& m = e.message();
         submitted_ev |= m.rfind("submitted", 0) == 0;
         started_ev |= m == "job started";
-        finished_ev |= m.rfind("job JOB_STATE_SUCCEEDED", 0) == 0;
+        finished_ev |= m.rfind("job succeeded", 0) == 0;
         episode_events += m.find(" episodes: ") != std::string::npos;
       }
     }

@@ -184,6 +184,39 @@ TEST(Flags, RequiredChoicesAndListsAreChecked) {
             std::string::npos);
 }
 
+TEST(Flags, EmptyValuesRepeatsAndConfigText) {
+  mtc::Flags a("prog", "prog", "t");
+  a.Add("split", "train", "split");
+  a.Add("name", "x", "name");
+  a.Add("rules", "", "rules").Choices({"mtc", "paper"});
+  a.AddList("ids", "a,b", "ids");
+  EXPECT_FALSE(ParseArgs(a, {"prog", "--split=", "--name", "n1", "--name", "n2", "--rules", "",
+                             "--ids=,", "pos"})
+                   .has_value());
+  EXPECT_EQ(a.Get("split"), "");  // empty, not the next argument
+  EXPECT_TRUE(a.IsSet("split"));
+  EXPECT_EQ(a.Get("name"), "n2");  // the last one counts
+  EXPECT_EQ(a.Get("rules"), "");   // empty: allowed beside choices
+  EXPECT_TRUE(a.GetList("ids").empty());
+  ASSERT_EQ(a.positional().size(), 1u);
+  EXPECT_EQ(a.positional()[0], "pos");
+
+  const auto dir = std::filesystem::temp_directory_path() / ("mtc-flags-t-" + std::to_string(getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string cfg = (dir / "c.ini").string();
+  { std::ofstream(cfg) << "# a comment\nkey = \"Zx#[a b\"\npath = /a dir/with spaces\nfast = true\n"; }
+  mtc::Flags b("prog", "prog", "t");
+  b.Add("key", "", "k");
+  b.Add("path", "", "p");
+  b.AddBool("fast", false, "f");
+  b.EnableConfig();
+  EXPECT_FALSE(ParseArgs(b, {"prog", "--config", cfg}).has_value());
+  EXPECT_EQ(b.Get("key"), "Zx#[a b");  // text, not TOML
+  EXPECT_EQ(b.Get("path"), "/a dir/with spaces");
+  EXPECT_TRUE(b.GetBool("fast"));
+  std::filesystem::remove_all(dir);
+}
+
 TEST(Flags, HelpMarksRequiredChoicesAndNegations) {
   mtc::Flags a("prog", "prog", "t");
   a.Add("scenario", "", "dir").Required();

@@ -2,7 +2,8 @@
 # `mtc-worker rollout --gui` in sumo-gui under a virtual X server (Xvfb): the
 # shipped policy drives a synthetic roundabout, sumo-gui writes a screenshot
 # (a PNG with RVs red, HVs grey), the metrics JSON on stdout stays parseable
-# and equals the headless run's (same episode, same seed). Skipped (77)
+# and equals the headless run's (same episode, same seed; also with
+# collisions, which libtraci reports otherwise than libsumo). Skipped (77)
 # without xvfb-run or mtc-worker-gui.
 #   tests/worker/gui_test.sh BIN_DIR POLICY
 set -uo pipefail
@@ -33,5 +34,16 @@ assert a["departed"] > 10, a
 if diff:
     print("differ:", diff)
     sys.exit(1)
+PY
+# With collisions (speed mode 39, full throttle): counted as headless.
+crash=(rollout --scenario "$scen" --policy full-throttle --rules paper --penetration 1 --steps 200 --seed 2 --log error)
+timeout 120 xvfb-run -a "$bin/mtc-worker" "${crash[@]}" --gui --gui-delay 0 > "$tmp/gui2.json" 2> /dev/null ||
+  fail "rollout --gui (collisions)"
+"$bin/mtc-worker" "${crash[@]}" > "$tmp/headless2.json" || fail "headless rollout (collisions)"
+/usr/bin/python3 - "$tmp/gui2.json" "$tmp/headless2.json" <<'PY' || fail "gui and headless collisions differ"
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:3])
+assert b["collisions"] > 0, b
+assert (a["collisions"], a["arrived"]) == (b["collisions"], b["arrived"]), (a, b)
 PY
 echo "gui: screenshot $(stat -c %s "$tmp/view.png") bytes, metrics equal the headless run's"
