@@ -16,7 +16,7 @@
 # MTC_DEMO_REPEATS (default 2), MTC_DEMO_WORKERS (default 2),
 # MTC_BENCHMARK_DIR (default ../shared/benchmark), MTC_DEMO_MAPS (regular
 # expression of the topology ids to build), MTC_DEMO_SHIPPED (the pretrained
-# policy evaluated beside the fresh one; default models/mtc-conflict-v3.pb).
+# policy evaluated beside the fresh one; default models/mtc-conflict-v4.pb).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
@@ -49,7 +49,7 @@ fi
 
 # 2. server with local learner and workers; evaluations may name policy
 # files of the shipped policy's directory (--policy-dir), nothing else.
-shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v3.pb}"
+shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v4.pb}"
 . "$here/deploy/lib.sh"
 start_local_server demo "$bin" "$MTC_HOME" "$catalog" "$workers" "$(dirname "$shipped")"
 log "server up: $(cat "$MTC_HOME/server.json")"

@@ -1,7 +1,7 @@
 """Drive a trained policy on one scenario and print the paper's metrics.
 
   PYTHONPATH=build/python /usr/bin/python3 python/examples/drive_policy.py \
-      --scenario CATALOG/scenarios/test-roundabout-map-2-1000 [--policy models/mtc-conflict-v3.pb]
+      --scenario CATALOG/scenarios/test-roundabout-map-2-1000 [--policy models/mtc-conflict-v4.pb]
 
 Trains nothing: the robot vehicles follow the policy's deterministic action
 (the worker's C++ inference, or --torch for mtc.load_policy), the env runs
@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[2]
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", required=True, help="scenario directory")
-    ap.add_argument("--policy", default=str(REPO / "models" / "mtc-conflict-v3.pb"))
+    ap.add_argument("--policy", default=str(REPO / "models" / "mtc-conflict-v4.pb"))
     ap.add_argument("--penetration", type=float, default=1.0)
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
