@@ -855,6 +855,13 @@ int Command(int argc, char** argv) {
                it->second.summary);
   AddGlobalFlags(f);
   if (cmd == "list") f.Add("limit", "50", "at most N jobs");
+  if (cmd == "status") {
+    // Scripts read the one line (`mtc status JOB | awk '{print $3}'`): the
+    // details are shown on a terminal, or when asked for.
+    f.AddBool("details", isatty(STDOUT_FILENO) != 0,
+              "also times, spec, artifacts and the last periodic evaluation (default: on on a "
+              "terminal, off when piped)");
+  }
   if (cmd == "watch") {
     f.AddBool("verbose", false, "print every event (each episode, learner report, lease refusal)");
     f.Add("interval", "10", "not a terminal: seconds between progress lines");
@@ -901,7 +908,7 @@ int Command(int argc, char** argv) {
     }
     if (!st.ok()) return ExitFor(st);
     PrintJob(reply);
-    if (cmd == "status") PrintJobDetails(client, reply);
+    if (cmd == "status" && f.GetBool("details")) PrintJobDetails(client, reply);
     return 0;
   }
   if (cmd == "watch") {

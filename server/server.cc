@@ -270,7 +270,7 @@ bool Server::RefuseStale(const transport::Request& req, const Member& m, const s
     Refuse(req, m.id, InvalidArgument(check.message));
     return true;
   }
-  spdlog::debug("{}", check.message);  // routine after a reassignment
+  spdlog::info("{}", check.message);  // routine after a reassignment (was warn)
   // Only the member's own job hears of it (a foreign job id is not believed).
   // Bounded: the first 20 per job, then every 100th, so that a member cannot
   // grow the job's event log without limit.
