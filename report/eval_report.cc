@@ -61,6 +61,17 @@ std::string Fmt(double v, int prec) {
 
 }  // namespace
 
+std::string CategoryName(mtc::v1::TopologyCategory c) {
+  switch (c) {
+    case mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION:
+      return "intersection";
+    case mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT:
+      return "roundabout";
+    default:
+      return "";
+  }
+}
+
 std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMetrics>& episodes) {
   // rank, base name, number after '@', method, penetration, subset
   using Key = std::tuple<int, std::string, uint64_t, std::string, double, int>;
@@ -212,9 +223,7 @@ std::string FormatEpisodesCsv(const mtc::v1::EvalReport& report) {
         "collisions_per_1000,departed,arrived,arrivals_per_hour,mean_trip_wait_s,teleports,"
         "not_inserted,failed,error\n";
   for (const auto* e : SortedEpisodes(report)) {
-    std::string category = mtc::v1::TopologyCategory_Name(e->category());
-    if (category.rfind("TOPOLOGY_CATEGORY_", 0) == 0) category = category.substr(18);
-    for (auto& c : category) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    const std::string category = CategoryName(e->category());
     os << CsvField(e->scenario_id()) << "," << category << "," << CsvField(e->method()) << ","
        << Fmt(e->penetration(), 2) << "," << e->seed() << "," << e->steps() << ","
        << Fmt(e->throughput_rate() * 1e3, 4) << "," << Fmt(e->avg_wait_s(), 3) << ","

@@ -10,6 +10,10 @@
 
 namespace mtc {
 
+// "intersection", "roundabout", or "" (unspecified): the category's name in
+// tables, CSV and metrics.csv.
+std::string CategoryName(mtc::v1::TopologyCategory c);
+
 // Rows ordered by method (notl, tl, random, then policies by name; labels
 // "name@N" of periodic evaluations by N), then penetration, then subset. Failed episodes are left out of the means.
 std::vector<mtc::v1::EvalRow> AggregateRows(const std::vector<mtc::v1::EpisodeMetrics>& episodes);

@@ -46,17 +46,6 @@ std::string CsvText(const std::string& s) {
   return out;
 }
 
-std::string CategoryName(mtc::v1::TopologyCategory c) {
-  switch (c) {
-    case mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION:
-      return "intersection";
-    case mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT:
-      return "roundabout";
-    default:
-      return "";
-  }
-}
-
 // The "all" row of TL's periodic episodes, if any.
 std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMetrics>& results) {
   std::vector<mtc::v1::EpisodeMetrics> tl;
@@ -834,10 +823,22 @@ void Server::HandleCluster(const transport::Request& req) {
           {"return", Num(p.last_episode_return())},
           {"collisions", std::to_string(p.collisions())},
           {"method", "train"}};
+      // The episode's figures only for a scenario of this job (the id is the
+      // worker's word; the category is the server's own).
+      const ResolvedScenario* scen = nullptr;
       if (p.has_last_episode()) {
+        for (const auto& s : train->scenarios) {
+          if (s.id == p.last_episode().scenario_id()) scen = &s;
+        }
+        if (!scen) {
+          spdlog::debug("WorkerProgress from {}: scenario '{}' is not of {}: no episode figures",
+                        p.member_id(), Printable(p.last_episode().scenario_id()), p.job_id());
+        }
+      }
+      if (scen) {
         const auto& em = p.last_episode();
-        row["scenario_id"] = CsvText(em.scenario_id());
-        row["category"] = CategoryName(em.category());
+        row["scenario_id"] = CsvText(scen->id);
+        row["category"] = CategoryName(scen->category);
         if (em.demand_veh_h() > 0) row["demand_veh_h"] = std::to_string(em.demand_veh_h());
         row["penetration"] = Num(em.penetration());
         row["steps"] = std::to_string(em.steps());
