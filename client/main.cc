@@ -39,8 +39,10 @@ const char* kUsage =
     "  status JOB                 show one job\n"
     "  watch JOB                  follow a job's progress until it ends\n"
     "  cancel JOB                 cancel a queued or running job\n"
-    "  results JOB [--format md|csv|json] [--per-scenario]   evaluation tables\n"
-    "  download JOB NAME [--out FILE]   fetch an artifact: policy, best, checkpoint, metrics, report\n"
+    "  results JOB [--format md|csv|json] [--per-scenario] [--vs METHOD] [--with JOB,...]\n"
+    "                                       evaluation tables\n"
+    "  download JOB NAME [--out FILE]   fetch an artifact: policy, best, checkpoint, metrics, "
+    "report\n"
     "  plot JOB [--out PNG]       draw a train job's metrics (gnuplot)\n"
     "  events JOB                 a job's progress events as CSV (for learning curves)\n"
     "  keygen --out BASE [--force]   write a CURVE key pair: BASE.key (secret, 0600) and\n"
@@ -125,6 +127,9 @@ void PrintJob(const mtc::v1::JobStatus& j) {
   if (!j.name().empty()) std::cout << "  '" << Safe(j.name()) << "'";
   std::cout << "  " << static_cast<int>(j.progress() * 100) << "%";
   if (!j.reason().empty()) std::cout << "  (" << Safe(j.reason()) << ")";
+  if (j.metrics_rows_dropped() > 0) {
+    std::cout << "  metrics.csv: " << j.metrics_rows_dropped() << " rows not written";
+  }
   std::cout << "\n";
 }
 
@@ -317,7 +322,7 @@ int Submit(int argc, char** argv) {
           "(its networks and SAC settings; same observation)");
   } else {
     f.AddList("methods", "notl,tl",
-          "notl, tl, full-throttle, random, job:<id>[:best], or a policy file");
+          "notl, tl, full-throttle, shielded-full-throttle, random, job:<id>[:best], or a policy file");
     f.AddList("penetrations", "0.4,0.5,0.6,0.7,0.8,0.9,1.0", "RV penetrations for policies");
     f.Add("repeats", "5", "episodes per scenario and penetration (seeds seed..seed+n-1)");
     f.Add("horizon", "3000", "steps per evaluation episode");
@@ -330,6 +335,11 @@ int Submit(int argc, char** argv) {
         "RV observation: paper (60 floats, default) or conflict (88: + ego and conflict "
         "features); an eval job defaults to each policy's")
       .Choices({"paper", "conflict"});
+  f.Add("safety", "",
+        "safety layer of the RVs: off (default) or shield (worker/shield.h); an eval job "
+        "defaults to each policy's")
+      .Choices({"off", "shield"});
+  f.Add("shield-margin", "", "the shield's time gap at a conflict area, s (default 2; merges twice it)");
   // The paper's reward (reported always; the learning signal under rules paper).
   f.Add("reward-alpha", "", "reward weight of throughput (default 1)");
   f.Add("reward-beta", "", "reward weight of collisions (default 2)");
@@ -350,6 +360,8 @@ int Submit(int argc, char** argv) {
   auto set_env = [&](mtc::v1::EnvConfig* env) {
     if (f.IsSet("rules")) env->set_rules(f.Get("rules"));
     if (f.IsSet("observation")) env->set_observation(f.Get("observation"));
+    if (f.IsSet("safety")) env->set_safety(f.Get("safety"));
+    if (f.IsSet("shield-margin")) env->set_shield_margin_s(f.GetDouble("shield-margin"));
     if (f.IsSet("reward-alpha")) env->set_reward_alpha(f.GetDouble("reward-alpha"));
     if (f.IsSet("reward-beta")) env->set_reward_beta(f.GetDouble("reward-beta"));
     if (f.IsSet("reward-gamma")) env->set_reward_gamma(f.GetDouble("reward-gamma"));
@@ -536,13 +548,59 @@ void PrintJobDetails(Client& client, const mtc::v1::JobStatus& j) {
   std::cout << "  last eval " << (last_eval.empty() ? "none yet" : Safe(last_eval)) << "\n";
 }
 
-int Results(Client& client, const std::string& job_id, const std::string& format,
-            bool per_scenario) {
+int Results(Client& client, const std::string& job_id, const std::string& format, bool per_scenario,
+            const std::string& vs, const std::vector<std::string>& with) {
   mtc::v1::GetResults q;
   q.set_job_id(job_id);
   mtc::v1::GetResultsReply reply;
   auto st = client.Call(q, &reply, 30s);
   if (!st.ok()) return ExitFor(st);
+  // --with: the episodes of further eval jobs join this one's (e.g. the
+  // baselines run once, a policy later, on the same scenarios and seeds).
+  for (const std::string& other : with) {
+    mtc::v1::GetResults oq;
+    oq.set_job_id(other);
+    mtc::v1::GetResultsReply more;
+    if (auto ost = client.Call(oq, &more, 30s); !ost.ok()) {
+      std::cerr << "mtc: results --with " << Safe(other) << ": " << Safe(ost.message()) << "\n";
+      return ExitFor(ost);
+    }
+    for (const auto& e : more.report().episodes()) *reply.mutable_report()->add_episodes() = e;
+    if (more.report().partial()) {
+      reply.mutable_report()->set_partial(true);
+      reply.mutable_report()->set_partial_reason(
+          reply.report().partial_reason() + (reply.report().partial_reason().empty() ? "" : "; ") +
+          other + ": " + more.report().partial_reason());
+    }
+  }
+  if (!with.empty()) mtc::FillRows(reply.mutable_report());
+  // Not the final result: said on stderr whatever the format (the Markdown
+  // says it too, JSON carries `partial`), so that a script sees it.
+  if (reply.report().partial()) {
+    std::cerr << "mtc: partial result: " << Safe(reply.report().partial_reason()) << "\n";
+  }
+  if (!vs.empty()) {
+    const std::vector<mtc::v1::EpisodeMetrics> eps(reply.report().episodes().begin(),
+                                                   reply.report().episodes().end());
+    const auto metrics = mtc::TableMetrics();
+    auto cells = mtc::PairedComparison(eps, vs, metrics);
+    if (!cells.ok()) {
+      std::cerr << "mtc: results " << Safe(job_id) << ": " << Safe(cells.status().message())
+                << "\n";
+      return kExitRefused;
+    }
+    if (format == "csv") {
+      std::cout << mtc::FormatPairedCsv(*cells, vs, metrics);
+    } else if (format == "json") {
+      std::cout << mtc::FormatPairedJson(*cells, vs, metrics);
+    } else {
+      if (reply.report().partial()) {
+        std::cout << "**Partial result**: " << Safe(reply.report().partial_reason()) << "\n\n";
+      }
+      std::cout << mtc::FormatPairedMarkdown(*cells, vs, metrics);
+    }
+    return 0;
+  }
   if (format == "csv") {
     // --per-scenario: one line per episode instead of one per table row.
     std::cout << (per_scenario ? mtc::FormatEpisodesCsv(reply.report())
@@ -869,6 +927,12 @@ int Command(int argc, char** argv) {
   if (cmd == "results") {
     f.Add("format", "md", "output format").Choices({"md", "csv", "json"});
     f.AddBool("per-scenario", false, "add the per-scenario table");
+    f.Add("vs", "",
+          "instead: each cell's difference from METHOD (e.g. tl) over the same scenario x seed "
+          "episodes, with its paired 95 % interval; established only when it excludes zero");
+    f.AddList("with", "",
+              "JOB[,JOB]: add the episodes of these eval jobs (one table, e.g. baselines run "
+              "once and a policy later on the same scenarios and seeds)");
   }
   if (cmd == "download") {
     f.Add("out", "", "output file (default: JOB-NAME.pb; .md for report, .csv for metrics)");
@@ -917,7 +981,10 @@ int Command(int argc, char** argv) {
     opt.interval_s = f.GetDouble("interval");
     return Watch(client, pos[0], opt);
   }
-  if (cmd == "results") return Results(client, pos[0], f.Get("format"), f.GetBool("per-scenario"));
+  if (cmd == "results") {
+    return Results(client, pos[0], f.Get("format"), f.GetBool("per-scenario"), f.Get("vs"),
+                   f.GetList("with"));
+  }
   if (cmd == "events") return Events(client, pos[0]);
   if (cmd == "plot") return Plot(client, pos[0], f.Get("out"));
   return Download(client, pos[0], pos[1], f.Get("out"));

@@ -1,6 +1,8 @@
 #include "cluster/transfer.h"
 
+#include <algorithm>
 #include <chrono>
+#include <thread>
 
 #include "common/file_util.h"
 #include "common/sha256.h"
@@ -28,40 +30,56 @@ ChunkFetcher ServerFetcher(WorkContext& ctx, const std::string& job_id) {
 }
 
 Status UploadFile(WorkContext& ctx, const std::string& job_id, const std::string& name,
-                  const std::string& local_path, UploadStats* stats) {
+                  const std::string& local_path, UploadStats* stats, const UploadRetry& retry) {
   const auto t0 = std::chrono::steady_clock::now();
   auto data = ReadFile(local_path);
   if (!data.ok()) return data.status();
   const std::string sha = Sha256Hex(*data);
-  uint64_t offset = 0;
-  bool resumed = false;
-  for (;;) {
-    const uint64_t n = std::min<uint64_t>(ContentCache::kChunkBytes, data->size() - offset);
+  const std::string what = "uploading " + local_path + " as " + name;
+  auto message = [&](uint64_t offset) {
     mtc::v1::UploadArtifact u;
     u.set_job_id(job_id);
     u.set_name(name);
     u.set_offset(offset);
-    u.set_data(data->substr(offset, n));
     u.set_total_size(data->size());
     u.set_sha256(sha);
+    return u;
+  };
+  uint64_t offset = 0;
+  int failures = 0;
+  auto backoff = retry.first_backoff;
+  for (;;) {
+    const uint64_t n = std::min<uint64_t>(ContentCache::kChunkBytes, data->size() - offset);
+    mtc::v1::UploadArtifact u = message(offset);
+    u.set_data(data->substr(offset, n));
     mtc::v1::UploadReply reply;
     Status st = ctx.Call(u, &reply);
-    if (!st.ok()) {
-      // A lost reply leaves the server a chunk ahead: start over once.
-      if (!resumed && offset > 0) {
-        resumed = true;
-        offset = 0;
+    if (st.ok()) {
+      if (reply.complete()) break;
+      if (reply.received() == offset + n && offset + n < data->size()) {
+        offset += n;
         continue;
       }
-      return Status(st.code(), "uploading " + local_path + " as " + name + " at " +
-                                   std::to_string(offset) + ": " + st.message());
+      st = DataLoss("the server holds " + std::to_string(reply.received()) + " of " +
+                    std::to_string(data->size()) + " bytes after the chunk at " +
+                    std::to_string(offset) + " and did not keep the file");
     }
-    offset += n;
-    if (reply.complete()) break;
-    if (offset >= data->size()) {
-      return DataLoss("uploading " + local_path + " as " + name + ": the server holds " +
-                      std::to_string(reply.received()) + " of " + std::to_string(data->size()) +
-                      " bytes and did not keep the file");
+    if (++failures >= std::max(1, retry.attempts)) {
+      return Status(st.code(), what + ": failed " + std::to_string(failures) +
+                                   " times; last at offset " + std::to_string(offset) + ": " +
+                                   st.message());
+    }
+    std::this_thread::sleep_for(backoff);
+    backoff = std::min(backoff * 2, retry.max_backoff);
+    // Go on from what the server holds of this transfer (a lost reply
+    // leaves it a chunk ahead; a refused chunk where it was).
+    mtc::v1::UploadArtifact probe = message(0);
+    probe.set_probe(true);
+    mtc::v1::UploadReply held;
+    if (ctx.Call(probe, &held).ok() && held.received() < data->size()) {
+      offset = held.received();
+    } else {
+      offset = 0;
     }
   }
   if (stats) {

@@ -4,6 +4,7 @@
 // the assignment (they use WorkContext's socket).
 #pragma once
 
+#include <chrono>
 #include <string>
 
 #include "cluster/content_cache.h"
@@ -22,11 +23,25 @@ struct UploadStats {
   double seconds = 0;  // wall time spent uploading (the caller waits)
 };
 
+// How hard an upload tries: every failed chunk (no reply, a refusal, a
+// hash the server did not match) counts one attempt; after each the upload
+// waits (backoff doubling up to max_backoff) and asks the server what it
+// holds (UploadArtifact.probe) to go on from there.
+struct UploadRetry {
+  int attempts = 6;  // failed chunks before giving up
+  std::chrono::milliseconds first_backoff{200};
+  std::chrono::milliseconds max_backoff{3000};
+};
+
 // Uploads the file at local_path as artifact `name` of job_id (see
-// UploadArtifact), in chunks of ContentCache::kChunkBytes. A refused chunk
-// that names the server's offset is resumed from there once; anything else
-// is returned naming the file.
+// UploadArtifact), in chunks of ContentCache::kChunkBytes; blocks until the
+// server holds it complete and verified. A failed chunk, of a file of one
+// chunk or many, is retried with backoff and the transfer resumed from the
+// server's offset (from 0 when the server holds none of it); after
+// retry.attempts failures the last error is returned naming the file, the
+// artifact and the attempts.
 Status UploadFile(WorkContext& ctx, const std::string& job_id, const std::string& name,
-                  const std::string& local_path, UploadStats* stats = nullptr);
+                  const std::string& local_path, UploadStats* stats = nullptr,
+                  const UploadRetry& retry = UploadRetry());
 
 }  // namespace mtc::cluster

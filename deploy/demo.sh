@@ -6,9 +6,9 @@
 #      present (else synthetic 4-leg intersection + roundabout), at 1000 and
 #      3000 veh/h, built into $MTC_HOME/catalog
 #   2. mtc-server --local-workers 2 (plus one local learner)
-#   3. mtc submit train  (SAC, 100 % RV, wall-clock budget)
+#   3. mtc submit train  (SAC, 100 % RV, the safety layer on, wall-clock budget)
 #   4. mtc submit eval   (the trained policy and the shipped one in models/ at
-#      40/70/100 % RV vs NoTL, TL and full-throttle)
+#      40/70/100 % RV vs NoTL, TL, full-throttle and shielded-full-throttle)
 #   5. the comparison table (the paper's Table III layout)
 #
 # Knobs (environment): MTC_HOME (default ./mtc-data/demo), MTC_DEMO_TRAIN_S
@@ -16,7 +16,7 @@
 # MTC_DEMO_REPEATS (default 2), MTC_DEMO_WORKERS (default 2),
 # MTC_BENCHMARK_DIR (default ../shared/benchmark), MTC_DEMO_MAPS (regular
 # expression of the topology ids to build), MTC_DEMO_SHIPPED (the pretrained
-# policy evaluated beside the fresh one; default models/mtc-conflict-v4.pb).
+# policy evaluated beside the fresh one; default models/mtc-shield-v5.pb).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
@@ -49,7 +49,7 @@ fi
 
 # 2. server with local learner and workers; evaluations may name policy
 # files of the shipped policy's directory (--policy-dir), nothing else.
-shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-conflict-v4.pb}"
+shipped="${MTC_DEMO_SHIPPED:-$here/models/mtc-shield-v5.pb}"
 . "$here/deploy/lib.sh"
 start_local_server demo "$bin" "$MTC_HOME" "$catalog" "$workers" "$(dirname "$shipped")"
 log "server up: $(cat "$MTC_HOME/server.json")"
@@ -57,13 +57,13 @@ log "server up: $(cat "$MTC_HOME/server.json")"
 # 3. train
 log "training for ${train_s}s on the train split ($workers workers)"
 train_id=$("$bin/mtc" submit train --name demo-train --split train --penetration 1.0 \
-  --max-wall-s "$train_s" --episode-steps 500 --workers "$workers")
+  --safety shield --max-wall-s "$train_s" --episode-steps 500 --workers "$workers")
 "$bin/mtc" watch "$train_id"
 
 # 4. evaluate against the baselines, beside the shipped pretrained policy
-methods="job:$train_id,notl,tl,full-throttle"
+methods="job:$train_id,notl,tl,full-throttle,shielded-full-throttle"
 if [ -f "$shipped" ]; then
-  methods="job:$train_id,$shipped,notl,tl,full-throttle"
+  methods="job:$train_id,$shipped,notl,tl,full-throttle,shielded-full-throttle"
 else
   log "no shipped policy at $shipped: evaluating the fresh one alone"
 fi

@@ -23,3 +23,29 @@ start_local_server() {
   tail -5 "$home/server.log" >&2
   exit 1
 }
+
+# require_complete BIN JOB
+#   returns when JOB succeeded with every episode of every cell (the
+#   episodes and episodes_total columns of `mtc results --format csv` agree);
+#   otherwise names the job's state or the cells with failed episodes on
+#   stderr and exits 1, so that no table is built from a failed or partial
+#   job. MTC_ALLOW_PARTIAL=1 turns the stop into a warning (the tables then
+#   show episodes n/N where episodes failed).
+require_complete() {
+  local bin="$1" job="$2" state partial
+  state="$("$bin/mtc" status "$job" | awk '{print $3}')"
+  partial="$("$bin/mtc" results "$job" --format csv 2>/dev/null | awk -F, '
+    NR == 1 { for (i = 1; i <= NF; i++) col[$i] = i; next }
+    !("episodes_total" in col) { print "results without episodes_total (an older mtc?)"; exit }
+    $col["episodes"] != $col["episodes_total"] {
+      printf "%s at %s %s: %s/%s episodes; ", $col["method"], $col["penetration"], $col["subset"],
+        $col["episodes"], $col["episodes_total"] }')"
+  if [ "$state" = succeeded ] && [ -z "$partial" ]; then return 0; fi
+  local why="job $job is ${state:-unknown}${partial:+; failed episodes: $partial}"
+  if [ "${MTC_ALLOW_PARTIAL:-0}" = 1 ]; then
+    echo "warning: $why (going on: MTC_ALLOW_PARTIAL=1)" >&2
+    return 0
+  fi
+  echo "error: $why; no table written (set MTC_ALLOW_PARTIAL=1 to write it anyway, marked n/N)" >&2
+  exit 1
+}

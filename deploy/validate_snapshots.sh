@@ -11,7 +11,9 @@
 # Environment: MTC_HOME (default ./mtc-data/select), MTC_CATALOG (default
 # $MTC_HOME/catalog, built from ../shared/benchmark when missing),
 # MTC_EVAL_WORKERS (2), MTC_EVAL_HORIZON (1000), MTC_EVAL_SEED (21),
-# MTC_VALIDATION_TOPOLOGIES (space-separated topology ids).
+# MTC_VALIDATION_TOPOLOGIES (space-separated topology ids), MTC_ALLOW_PARTIAL
+# (0: stop, writing no select.csv, when the job failed or any episode failed;
+# 1: write it anyway; deploy/select_snapshot.py refuses its partial rows).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bin="${MTC_BUILD_DIR:-$here/build}/bin"
@@ -22,6 +24,7 @@ bench="${MTC_BENCHMARK_DIR:-$here/../shared/benchmark}"
 workers="${MTC_EVAL_WORKERS:-2}"
 horizon="${MTC_EVAL_HORIZON:-1000}"
 seed="${MTC_EVAL_SEED:-21}"
+repeats="${MTC_EVAL_REPEATS:-1}"
 topologies="${MTC_VALIDATION_TOPOLOGIES:-train-intersection-map_44 train-intersection-map_46 \
 train-intersection-map_87 train-roundabout-map_25 train-roundabout-map_3 train-roundabout-map_34 \
 train-roundabout-map_35 train-roundabout-map_98}"
@@ -49,8 +52,9 @@ methods="$(IFS=,; echo "${snapshots[*]}"),tl"
 . "$here/deploy/lib.sh"
 start_local_server validate_snapshots "$bin" "$MTC_HOME" "$catalog" "$workers" "$dir"
 job=$("$bin/mtc" submit eval --name select --ids "$ids" --methods "$methods" --penetrations 1.0 \
-  --repeats 1 --horizon "$horizon" --seed "$seed" --workers "$workers")
+  --repeats "$repeats" --horizon "$horizon" --seed "$seed" --workers "$workers")
 "$bin/mtc" watch "$job" > /dev/null 2>&1 || true
 "$bin/mtc" status "$job"
+require_complete "$bin" "$job"
 "$bin/mtc" results "$job" --format md
 "$bin/mtc" results "$job" --format csv > "$MTC_HOME/select.csv"

@@ -87,6 +87,7 @@ void LearnerService::PublishNow() {
   weights_.set_rules(options_.rules);
   weights_.set_observation(options_.observation);
   weights_.set_learning_reward(options_.learning_reward);
+  weights_.set_safety(options_.safety.empty() ? "off" : options_.safety);
   has_weights_ = true;
   if (pub_) pub_->Publish(weights_, options_.member_id);
 }

@@ -68,6 +68,7 @@ struct LearnerServiceOptions {
   // Recorded in every PolicyWeights published or written (what the policy
   // was trained under: TrainSpec.env's rules, observation, learning reward).
   std::string rules, observation, learning_reward;
+  std::string safety;  // the safety layer ("off" | "shield")
   std::set<std::string> allowed_workers;  // empty: any non-empty worker id
   // High-water mark (messages) of the three sockets. Kept small: under the
   // "block" flood policy, what waits in PULL's queue ages, and a 1000-message

@@ -75,6 +75,7 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // stands (the server refuses a mismatch with real workers at submission).
   opt.observation = env.observation().empty() ? "paper" : env.observation();
   const bool explicit_observation = !env.observation().empty();
+  opt.safety = env.safety().empty() ? "off" : env.safety();
   opt.learning_reward = env.learning_reward().empty()
                             ? (opt.rules == "paper" ? "global" : "local")
                             : env.learning_reward();
@@ -173,17 +174,28 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   auto first = (*svc)->WriteCheckpoint();
   if (!first.ok()) return first.status();
   // Uploads of what the service wrote, each file once; the report names
-  // what the server holds (a failed upload is retried with the next one).
+  // what the server holds. UploadFile retries each with backoff. The
+  // checkpoints and snapshots of the periodic reports try briefly (they run
+  // on the training thread, and one still refused is tried again with the
+  // next report: a restarting server must not stall training for long); the
+  // first checkpoint and the final policy get the full retries, and without
+  // them on the server the assignment fails.
   cluster::UploadStats uploads;
   std::string uploaded_checkpoint, uploaded_snapshot, uploaded_policy;
-  auto upload = [&](const std::string& path, const char* subdir, std::string* done) -> std::string {
+  const cluster::UploadRetry must_arrive;
+  const cluster::UploadRetry next_report_retries{2, std::chrono::milliseconds(200),
+                                                 std::chrono::milliseconds(200)};
+  auto upload = [&](const std::string& path, const char* subdir, std::string* done,
+                    Status* failed = nullptr,
+                    const cluster::UploadRetry& retry = cluster::UploadRetry()) -> std::string {
     if (path.empty()) return "";
     const std::string f = fs::path(path).filename().string();
     const std::string name = subdir[0] ? std::string(subdir) + "/" + f : f;
     if (*done == path) return name;
-    Status st = cluster::UploadFile(ctx, job, name, path, &uploads);
+    Status st = cluster::UploadFile(ctx, job, name, path, &uploads, retry);
     if (!st.ok()) {
       spdlog::warn("upload of {} failed: {}", name, st.ToString());
+      if (failed) *failed = st;
       return "";
     }
     *done = path;
@@ -206,21 +218,32 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   MTC_RETURN_IF_ERROR(ctx.Report(ready));
 
   LearnerService* service = svc->get();
-  auto report = [&](const mtc::v1::LearnerMetrics& m, bool final_report) {
+  // The final report returns whether the final policy reached the server.
+  auto report = [&](const mtc::v1::LearnerMetrics& m, bool final_report) -> Status {
+    Status policy_upload;
     mtc::v1::LearnerProgress p;
     p.set_member_id(ctx.member_id());
     p.set_job_id(a.job_id());
     *p.mutable_metrics() = m;
-    p.set_checkpoint_path(
-        upload(service->last_checkpoint_path(), "checkpoints", &uploaded_checkpoint));
-    if (final_report && fs::exists(opt.policy_out)) {
-      p.set_policy_path(upload(opt.policy_out, "", &uploaded_policy));
+    const cluster::UploadRetry& retry = final_report ? must_arrive : next_report_retries;
+    p.set_checkpoint_path(upload(service->last_checkpoint_path(), "checkpoints",
+                                 &uploaded_checkpoint, nullptr, retry));
+    if (final_report) {
+      if (!fs::exists(opt.policy_out)) {
+        policy_upload = Internal("the learner of " + job + " finished without its final policy " +
+                                 opt.policy_out);
+      } else {
+        p.set_policy_path(
+            upload(opt.policy_out, "", &uploaded_policy, &policy_upload, must_arrive));
+      }
     }
-    p.set_snapshot_path(upload(service->last_snapshot_path(), "snapshots", &uploaded_snapshot));
+    p.set_snapshot_path(
+        upload(service->last_snapshot_path(), "snapshots", &uploaded_snapshot, nullptr, retry));
     (void)ctx.Report(p);  // best effort: the server may be restarting
+    return policy_upload;
   };
   // Runs on this thread (inside Run), so the cluster socket keeps one owner.
-  service->on_metrics = [&](const mtc::v1::LearnerMetrics& m) { report(m, false); };
+  service->on_metrics = [&](const mtc::v1::LearnerMetrics& m) { (void)report(m, false); };
   // The service loop blocks this thread; a watcher turns a withdrawn
   // assignment (job cancelled, budget reached on the server) into a stop.
   std::atomic<bool> stop{false}, done{false};
@@ -244,7 +267,13 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   done = true;
   watcher.join();
   if (!st.ok()) return st;
-  report(service->TakeMetrics(), true);
+  // A job's result is its final policy: one the server does not hold fails
+  // the assignment, naming the artifact (the server retries the learner
+  // from its last checkpoint, then fails the job with this reason).
+  if (Status final_upload = report(service->TakeMetrics(), true); !final_upload.ok()) {
+    return Status(final_upload.code(), "the final policy (artifact policy.pb) of " + job +
+                                           " did not reach the server: " + final_upload.message());
+  }
   spdlog::info("learner for {} finished after {} updates; uploaded {} files, {} bytes in {:.2f} s",
                a.job_id(), service->trainer().sac().updates(), uploads.files, uploads.bytes,
                uploads.seconds);

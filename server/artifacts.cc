@@ -80,7 +80,7 @@ const char* const Artifacts::kMetricsHeader =
     "kind,unix_ms,wall_s,updates,env_steps,updates_per_s,critic_loss,actor_loss,alpha,mean_q,"
     "policy_lag,replay_size,dropped,worker,scenario_id,category,demand_veh_h,penetration,steps,"
     "return_per_step,return,throughput_e3,avg_wait_s,collisions,collisions_per_1000,arrivals,"
-    "method";
+    "method,rv_collisions_per_1000";
 
 Status Artifacts::AppendMetrics(const std::string& job_id, const std::string& row) const {
   const fs::path dir = Dir(job_id);
@@ -254,16 +254,42 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     return InvalidArgument(what + ": " + part + " is not a plain regular file");
   }
   const uint64_t held = exists ? static_cast<uint64_t>(st.st_size) : 0;
+  auto transfer = uploads_.find(part);
+  if (u.probe()) {
+    // What the server holds of this very transfer (same size and hash);
+    // a partial file the server cannot vouch for counts as none.
+    mtc::v1::UploadReply reply;
+    if (exists && transfer != uploads_.end() && transfer->second.total_size == u.total_size() &&
+        transfer->second.sha256 == u.sha256() && held <= u.total_size()) {
+      reply.set_received(held);
+    }
+    return reply;
+  }
+  if (u.offset() > 0 && transfer != uploads_.end() &&
+      (transfer->second.total_size != u.total_size() || transfer->second.sha256 != u.sha256())) {
+    return InvalidArgument(what + ": chunk at " + std::to_string(u.offset()) + " announces " +
+                           std::to_string(u.total_size()) + " bytes and sha256 " +
+                           Printable(u.sha256().substr(0, 12)) + "..., its transfer began with " +
+                           std::to_string(transfer->second.total_size) + " bytes and " +
+                           transfer->second.sha256.substr(0, 12) + "... (restart at offset 0)");
+  }
+  // The job's quota, on every chunk: what the directory holds (this
+  // transfer's partial file included, dropped at offset 0) plus what this
+  // transfer still announces.
+  {
+    const uint64_t used = BytesUnder(job_dir) - (u.offset() == 0 ? held : 0);
+    const uint64_t to_come = u.total_size() - u.offset();
+    if (used + to_come > job_quota_bytes_) {
+      return InvalidArgument(what + ": the job's artifacts would exceed their quota of " +
+                             std::to_string(job_quota_bytes_) + " bytes (" + std::to_string(used) +
+                             " held, " + std::to_string(to_come) + " more announced at offset " +
+                             std::to_string(u.offset()) + ")");
+    }
+  }
   int fd = -1;
   if (u.offset() == 0) {
-    // A new transfer: room for it in the job's quota, one partial file per
-    // directory (an earlier one is dropped), created afresh (O_EXCL).
-    const uint64_t used = BytesUnder(job_dir);
-    if (used + u.total_size() > kMaxJobArtifactBytes) {
-      return InvalidArgument(what + ": the job's artifacts would exceed " +
-                             std::to_string(kMaxJobArtifactBytes >> 20) + " MiB (" +
-                             std::to_string(used >> 20) + " MiB used)");
-    }
+    // A new transfer: one partial file per directory (an earlier one is
+    // dropped), created afresh (O_EXCL).
     for (const auto& e : fs::directory_iterator(parent, ec)) {
       const std::string f = e.path().filename().string();
       if (f.size() > 5 && f.compare(f.size() - 5, 5, ".part") == 0) {
@@ -273,7 +299,12 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     }
     uploads_.erase(part);
     fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
-    if (fd >= 0) uploads_[part] = {Sha256(), 0};
+    if (fd >= 0) {
+      Transfer t;
+      t.total_size = u.total_size();
+      t.sha256 = u.sha256();
+      uploads_[part] = std::move(t);
+    }
   } else {
     if (!exists) {
       return InvalidArgument(what + ": no transfer of it was started (a transfer begins at offset 0)");
@@ -283,6 +314,23 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
                              ", the server holds " + std::to_string(held) + " bytes");
     }
     fd = ::open(part.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC | O_NOFOLLOW);
+  }
+  if (fd >= 0) {
+    // What was opened is what was checked: a regular file with one link,
+    // and for a transfer going on the very file lstat saw, of the size the
+    // offset was checked against (nothing swapped in between).
+    struct stat opened {};
+    const bool same = ::fstat(fd, &opened) == 0 && S_ISREG(opened.st_mode) &&
+                      opened.st_nlink == 1 &&
+                      (u.offset() == 0 ? opened.st_size == 0
+                                       : opened.st_dev == st.st_dev && opened.st_ino == st.st_ino &&
+                                             static_cast<uint64_t>(opened.st_size) == held);
+    if (!same) {
+      ::close(fd);
+      uploads_.erase(part);
+      return InvalidArgument(what + ": " + part +
+                             " changed between its check and its opening (not the file checked)");
+    }
   }
   if (fd < 0) return Unavailable(what + ": cannot write " + part + ": " + std::strerror(errno));
   if (int err = WriteAll(fd, u.data().data(), u.data().size()); err != 0) {
@@ -294,9 +342,9 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
   // The hash as the bytes come (a server restarted mid-transfer hashes the
   // file at the end instead).
   auto hashing = uploads_.find(part);
-  if (hashing != uploads_.end() && hashing->second.second == u.offset()) {
-    hashing->second.first.Update(u.data());
-    hashing->second.second += u.data().size();
+  if (hashing != uploads_.end() && hashing->second.hashed == u.offset()) {
+    hashing->second.hash.Update(u.data());
+    hashing->second.hashed += u.data().size();
   } else if (hashing != uploads_.end()) {
     uploads_.erase(hashing);
     hashing = uploads_.end();
@@ -317,8 +365,8 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
   }
   ::close(fd);
   StatusOr<std::string> sha = std::string();
-  if (hashing != uploads_.end() && hashing->second.second == now) {
-    sha = Sha256Hex(hashing->second.first);
+  if (hashing != uploads_.end() && hashing->second.hashed == now) {
+    sha = Sha256Hex(hashing->second.hash);
   } else {
     sha = Sha256File(part);
   }
@@ -409,7 +457,7 @@ StatusOr<ResolvedPolicy> Artifacts::ResolvePolicy(const std::string& method) con
   }
   if (!inside) {
     return InvalidArgument("policy '" + Printable(method) +
-                           "' is neither a baseline (notl, tl, random, full-throttle), a job "
+                           "' is neither a baseline (notl, tl, random, full-throttle, shielded-full-throttle), a job "
                            "reference (job:<id>) nor a file in an allowed policy directory (" +
                            allowed + "; mtc-server --policy-dir)");
   }

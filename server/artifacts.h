@@ -78,6 +78,14 @@ class Artifacts {
   // its kind is refused (InvalidArgument, naming what the server holds);
   // Unavailable when the server's disk cannot take it. A kept artifact is
   // replaced only by a complete, verified one.
+  // The job's quota (job_quota_bytes) is checked on every chunk: the bytes
+  // the job's directory holds (partial files included) plus what this
+  // transfer still announces must fit. A chunk announcing another size or
+  // hash than its transfer's first chunk is refused. The partial file
+  // written is the one checked (fstat after open: same device and inode).
+  // A probe (UploadArtifact.probe) changes nothing and answers the bytes
+  // held of a transfer of this name, size and hash (0 when none, or after a
+  // server restart, when the server cannot tell whose bytes it holds).
   // `kept_sha256` (optional): the hash of the file kept by the last chunk.
   StatusOr<mtc::v1::UploadReply> Receive(const std::string& job_id,
                                          const mtc::v1::UploadArtifact& chunk,
@@ -88,6 +96,9 @@ class Artifacts {
   // episode: worker, scenario, demand, penetration, return, the paper's
   // metrics) and `eval` (each periodic evaluation, the policy and TL).
   static const char* const kMetricsHeader;
+  // All of a job's artifacts together (default kMaxJobArtifactBytes; tests
+  // set less).
+  void set_job_quota_bytes(uint64_t bytes) { job_quota_bytes_ = bytes; }
   // Appends `row` (no trailing newline) to the job's metrics.csv, writing the
   // header first when the file is new. Unavailable naming the file when the
   // disk refuses it (the caller logs; nothing else of the job depends on it).
@@ -117,9 +128,16 @@ class Artifacts {
   std::string home_;
   std::vector<std::string> policy_dirs_;
   JobStore* store_ = nullptr;
-  // Uploads in progress: their hash so far and the bytes it covers, by
-  // partial file.
-  mutable std::map<std::string, std::pair<Sha256, uint64_t>> uploads_;
+  uint64_t job_quota_bytes_ = kMaxJobArtifactBytes;
+  // An upload in progress, by partial file: what its first chunk announced,
+  // and its hash so far with the bytes that hash covers.
+  struct Transfer {
+    uint64_t total_size = 0;
+    std::string sha256;
+    Sha256 hash;
+    uint64_t hashed = 0;
+  };
+  mutable std::map<std::string, Transfer> uploads_;
 };
 
 }  // namespace mtc::server

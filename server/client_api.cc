@@ -4,12 +4,12 @@
 // and return the reply or a Status naming what was wrong; sockets stay in
 // Server::HandleClient. Same thread rules as the rest of Server.
 #include <algorithm>
-
-#include "report/eval_report.h"
-#include "common/file_util.h"
-#include "server/server.h"
-
+#include <cctype>
 #include <fstream>
+
+#include "common/file_util.h"
+#include "report/eval_report.h"
+#include "server/server.h"
 
 namespace mtc::server {
 
@@ -68,7 +68,11 @@ StatusOr<mtc::v1::ListJobsReply> Server::OnListJobs(const mtc::v1::ListJobs& q) 
     // A final state not yet stored (degraded store) is shown as it will be.
     auto pending = pending_final_.find(j.job_id());
     *reply.add_jobs() = pending == pending_final_.end() ? std::move(j) : pending->second;
-    ExplainQueued(reply.mutable_jobs(reply.jobs_size() - 1));
+    auto* shown = reply.mutable_jobs(reply.jobs_size() - 1);
+    if (auto d = metrics_rows_dropped_.find(shown->job_id()); d != metrics_rows_dropped_.end()) {
+      shown->set_metrics_rows_dropped(std::max(shown->metrics_rows_dropped(), d->second));
+    }
+    ExplainQueued(shown);
   }
   return reply;
 }
@@ -135,6 +139,25 @@ StatusOr<mtc::v1::GetResultsReply> Server::OnGetResults(const mtc::v1::GetResult
   report->set_job_id(q.job_id());
   for (auto& m : store_->Results(q.job_id())) *report->add_episodes() = std::move(m);
   FillRows(report);
+  // What is not the job's final result says so: a job still running (or
+  // queued) gives what is complete; one that ended otherwise than
+  // succeeded gives what it left.
+  if (job->state() != mtc::v1::JOB_STATE_SUCCEEDED) {
+    report->set_partial(true);
+    if (eval_ && eval_->job_id == q.job_id()) {
+      report->set_episodes_planned(static_cast<uint32_t>(eval_->tasks.size()));
+    }
+    std::string state = mtc::v1::JobState_Name(job->state());
+    if (state.rfind("JOB_STATE_", 0) == 0) state = state.substr(10);
+    for (auto& c : state) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    std::string done = std::to_string(report->episodes_size());
+    if (report->episodes_planned() > 0) done += " of " + std::to_string(report->episodes_planned());
+    const bool going =
+        job->state() == mtc::v1::JOB_STATE_RUNNING || job->state() == mtc::v1::JOB_STATE_QUEUED;
+    report->set_partial_reason("job " + q.job_id() + " is " + (going ? "still " : "") + state +
+                               (job->reason().empty() || going ? "" : " (" + job->reason() + ")") +
+                               ": " + done + " episodes complete; the rows hold only those");
+  }
   return reply;
 }
 

@@ -9,7 +9,8 @@
 namespace mtc::server {
 
 bool IsBaseline(const std::string& m) {
-  return m == "notl" || m == "tl" || m == "random" || m == "full-throttle";
+  return m == "notl" || m == "tl" || m == "random" || m == "full-throttle" ||
+         m == "shielded-full-throttle";
 }
 
 std::string PenetrationKey(double p) {

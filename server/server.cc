@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cctype>
 #include <cstring>
 #include <tuple>
@@ -53,7 +54,7 @@ std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMe
     if (m.method() == kPeriodicTlMethod) tl.push_back(m);
   }
   for (const auto& r : AggregateRows(tl)) {
-    if (r.subset() == "all") return r;
+    if (r.subset() == "all" && r.episodes() > 0) return r;
   }
   return std::nullopt;
 }
@@ -67,6 +68,15 @@ Status ValidateEnvNames(const mtc::v1::EnvConfig& env) {
   if (ObservationDimOf(env.observation()) < 0) {
     return InvalidArgument("env.observation: unknown observation '" + env.observation() +
                            "' (want paper|conflict)");
+  }
+  if (!env.safety().empty() && env.safety() != "off" && env.safety() != "shield") {
+    return InvalidArgument("env.safety: unknown safety layer '" + env.safety() +
+                           "' (want off|shield)");
+  }
+  if (env.has_shield_margin_s() &&
+      !(env.shield_margin_s() >= 0 && std::isfinite(env.shield_margin_s()))) {
+    return InvalidArgument("env.shield_margin_s must be a finite number >= 0 (got " +
+                           std::to_string(env.shield_margin_s()) + ")");
   }
   if (!env.learning_reward().empty() && env.learning_reward() != "global" &&
       env.learning_reward() != "local") {
@@ -369,8 +379,13 @@ bool Server::RetryStore() {
 
 StatusOr<mtc::v1::JobStatus> Server::JobOf(const std::string& job_id) const {
   auto it = pending_final_.find(job_id);
-  if (it != pending_final_.end()) return it->second;
-  return store_->GetJob(job_id);
+  StatusOr<mtc::v1::JobStatus> job = it != pending_final_.end()
+                                         ? StatusOr<mtc::v1::JobStatus>(it->second)
+                                         : store_->GetJob(job_id);
+  if (auto d = metrics_rows_dropped_.find(job_id); job.ok() && d != metrics_rows_dropped_.end()) {
+    job->set_metrics_rows_dropped(std::max(job->metrics_rows_dropped(), d->second));
+  }
+  return job;
 }
 
 // ------------------------------------------------------------------ client API
@@ -551,6 +566,12 @@ Status Server::ValidateSubmit(const mtc::v1::SubmitJob& submit) const {
         return InvalidArgument("methods[" + std::to_string(i) + "]: policy " + e.methods(i) +
                                " was trained with observation '" + obs +
                                "', env.observation asks for '" + e.env().observation() + "'");
+      }
+      const std::string safety = rec.safety().empty() ? "off" : rec.safety();
+      if (!e.env().safety().empty() && e.env().safety() != safety) {
+        return InvalidArgument("methods[" + std::to_string(i) + "]: policy " + e.methods(i) +
+                               " was trained with safety '" + safety +
+                               "', env.safety asks for '" + e.env().safety() + "'");
       }
       if (!e.env().rules().empty() && !rec.rules().empty() && rec.rules() != e.env().rules()) {
         return InvalidArgument("methods[" + std::to_string(i) + "]: policy " + e.methods(i) +
@@ -846,6 +867,7 @@ void Server::HandleCluster(const transport::Request& req) {
         row["throughput_e3"] = Num(em.throughput_rate() * 1e3);
         row["avg_wait_s"] = Num(em.avg_wait_s());
         row["collisions_per_1000"] = Num(em.collisions_per_1000());
+        row["rv_collisions_per_1000"] = Num(em.rv_collisions_per_1000());
         row["arrivals"] = std::to_string(em.arrived());
       }
       MetricsRow(p.job_id(), row);
@@ -1122,10 +1144,16 @@ void Server::MetricsRow(const std::string& job_id,
     auto it = fields.find(kColumns[i]);
     if (it != fields.end()) row += it->second;
   }
-  if (auto st = artifacts_.AppendMetrics(job_id, row); !st.ok() && !metrics_write_warned_) {
-    metrics_write_warned_ = true;
-    spdlog::warn("metrics.csv of {}: {} (training goes on; further errors not logged)", job_id,
-                 st.message());
+  if (auto st = artifacts_.AppendMetrics(job_id, row); !st.ok()) {
+    const uint64_t n = ++metrics_rows_dropped_[job_id];
+    uint64_t tell = 1;
+    while (tell * 10 <= n) tell *= 10;
+    if (n == tell) {
+      spdlog::warn("metrics.csv of {}: {} rows not written; last: {}", job_id, n, st.message());
+      Event(job_id, "metrics.csv: " + std::to_string(n) + (n == 1 ? " row" : " rows") +
+                        " not written (" + st.message() +
+                        "); the job goes on, the count is in `mtc status`");
+    }
   }
 }
 
@@ -1202,6 +1230,9 @@ void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
   job->set_state(state);
   job->set_reason(reason);
   job->set_finished_unix_ms(transport::NowUnixMs());
+  if (auto d = metrics_rows_dropped_.find(job_id); d != metrics_rows_dropped_.end()) {
+    job->set_metrics_rows_dropped(d->second);
+  }
   if (state == mtc::v1::JOB_STATE_SUCCEEDED) job->set_progress(1.0);
   if (auto st = store_->UpdateJob(*job); !st.ok()) {
     // Kept until the store takes writes: the job is not resumed meanwhile
@@ -1213,7 +1244,12 @@ void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
   std::string state_name = mtc::v1::JobState_Name(state);
   if (state_name.rfind("JOB_STATE_", 0) == 0) state_name = state_name.substr(10);
   for (auto& c : state_name) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  Event(job_id, "job " + state_name + (reason.empty() ? "" : ": " + reason));
+  std::string dropped;
+  if (job->metrics_rows_dropped() > 0) {
+    dropped =
+        " (metrics.csv: " + std::to_string(job->metrics_rows_dropped()) + " rows not written)";
+  }
+  Event(job_id, "job " + state_name + (reason.empty() ? "" : ": " + reason) + dropped);
 }
 
 Status Server::StartJob(mtc::v1::JobStatus& job) {
@@ -1265,7 +1301,7 @@ Status Server::StartTrain(const mtc::v1::JobStatus& job, JobRun base) {
     by_method.erase(kPeriodicTlMethod);
     for (const auto& [method, eps] : by_method) {
       for (const auto& row : AggregateRows(eps)) {
-        if (row.subset() != "all") continue;
+        if (row.subset() != "all" || row.episodes() == 0) continue;
         const auto at = method.rfind('@');
         if (at != std::string::npos) {
           run.evaluated_updates = std::max<uint64_t>(
@@ -1644,7 +1680,7 @@ void Server::CompletePeriodic() {
   const mtc::v1::EvalRow* all = nullptr;
   auto rows = AggregateRows(eps);
   for (const auto& r : rows) {
-    if (r.subset() == "all") all = &r;
+    if (r.subset() == "all" && r.episodes() > 0) all = &r;
   }
   char msg[300];
   if (!all) {
@@ -1693,6 +1729,7 @@ void Server::CompletePeriodic() {
                 {"throughput_e3", Num(r->throughput_rate_e3())},
                 {"avg_wait_s", Num(r->avg_wait_s())},
                 {"collisions_per_1000", Num(r->collisions_per_1000())},
+                {"rv_collisions_per_1000", Num(r->rv_collisions_per_1000())},
                 {"method", r == all ? "policy" : "tl"}});
   }
   if (better) {
@@ -1729,9 +1766,14 @@ void Server::TrainingDone() {
   }
   train_->learner.clear();
   train_->learner_ready = false;
-  if (!has_policy || train_->eval_scenarios.empty()) {
-    return FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+  // A train job's result is its final policy: training that ended without
+  // one stored (its upload refused or lost) is no success.
+  if (!has_policy) {
+    return FinishJob(mtc::v1::JOB_STATE_FAILED,
+                     "training ended but its final policy (artifact policy.pb) is not stored on "
+                     "the server");
   }
+  if (train_->eval_scenarios.empty()) return FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
   // Training workers stop; an evaluation episode in flight goes on.
   for (auto& [id, m] : members_.all()) {
     if (m.assignment && m.assignment->job_id() == train_->job_id && m.assignment->has_train()) {
@@ -1765,11 +1807,19 @@ void Server::CompleteEval() {
     StoreFailed("the report artifact of " + eval_->job_id, w);
   }
   size_t failed = 0;
-  std::string first_error;
+  std::string first_error, which;
   for (const auto& e : report.episodes()) {
-    if (e.failed() && first_error.empty()) first_error = e.scenario_id() + ": " + e.error();
-    failed += e.failed();
+    if (!e.failed()) continue;
+    if (first_error.empty()) first_error = e.scenario_id() + ": " + e.error();
+    // The missing episodes by name (the first few): scenario, method, RV share, seed.
+    if (++failed <= 5) {
+      char pen[16];
+      std::snprintf(pen, sizeof(pen), "%.0f", e.penetration() * 100);
+      which += std::string(which.empty() ? "" : ", ") + e.scenario_id() + " " + e.method() + " " +
+               pen + "% seed " + std::to_string(e.seed());
+    }
   }
+  if (failed > 5) which += ", ...";
   // An evaluation is a result only when most of its episodes ran: more than
   // half failed (all, when a worker cannot read its scenarios) is a failure.
   if (failed > 0 && 2 * failed > static_cast<size_t>(report.episodes_size())) {
@@ -1777,8 +1827,13 @@ void Server::CompleteEval() {
                      std::to_string(failed) + " of " + std::to_string(report.episodes_size()) +
                          " episodes failed (more than half); first: " + Printable(first_error));
   }
+  // Otherwise it succeeds saying which episodes are missing; every table
+  // of its results shows episodes n/N per cell.
   FinishJob(mtc::v1::JOB_STATE_SUCCEEDED,
-            failed ? std::to_string(failed) + " episodes failed (left out of the means)" : "");
+            failed ? std::to_string(failed) + " of " + std::to_string(report.episodes_size()) +
+                         " episodes failed, left out of the means (tables show episodes n/N): " +
+                         Printable(which) + "; first error: " + Printable(first_error)
+                   : "");
 }
 
 }  // namespace mtc::server

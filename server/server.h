@@ -244,10 +244,14 @@ class Server {
   void Event(const std::string& job_id, const std::string& message,
              std::optional<mtc::v1::JobEvent> base = std::nullopt);
   // One row of the job's metrics.csv (Artifacts::kMetricsHeader's columns
-  // by name; those not given stay empty). A write error is logged once.
+  // by name; those not given stay empty). A row not written is counted
+  // for its job (JobStatus.metrics_rows_dropped, stored when the job ends)
+  // and told in the job's events at the 1st, 10th, 100th, ... failure.
   void MetricsRow(const std::string& job_id, const std::map<std::string, std::string>& fields);
   void ExplainQueued(mtc::v1::JobStatus* job) const;
-  bool metrics_write_warned_ = false;
+  // Rows of metrics.csv not written, by job (since this server started;
+  // a finished job's count is in its stored JobStatus too).
+  std::map<std::string, uint64_t> metrics_rows_dropped_;
   uint64_t JobEnvSteps() const;
   Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
   void CompleteEval();

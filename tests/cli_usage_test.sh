@@ -31,6 +31,7 @@ lacks() {
 
 # Per-command help: its own options only.
 expect 0 "--format md\|csv\|json" "$bin/mtc" results --help
+expect 0 "--vs" "$bin/mtc" results --help
 lacks "--limit|--out |--methods" "$bin/mtc" results --help
 expect 0 "--limit" "$bin/mtc" list --help
 lacks "--format|--per-scenario|--out " "$bin/mtc" list --help

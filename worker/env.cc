@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
+#include <cstdlib>
 #include <cmath>
 #include <utility>
 #include <unordered_set>
@@ -11,6 +13,7 @@ namespace {
 constexpr const char* kHvType = "mtc_hv";
 constexpr const char* kRvType = "mtc_rv";
 constexpr int kDefaultSpeedMode = 31;  // SUMO's default: all checks on
+constexpr double kReleased = -2;       // Record.last_command: handed back to SUMO
 
 // Adds the time since the last call to *slot. Wall time from the vDSO clock
 // (tens of ns a read): a thread CPU clock is a system call (about 1.2 us a
@@ -38,6 +41,12 @@ class PhaseTimer {
 }  // namespace
 
 const char* RuleSetName(RuleSet r) { return r == RuleSet::kPaper ? "paper" : "mtc"; }
+const char* SafetyName(SafetyMode s) { return s == SafetyMode::kShield ? "shield" : "off"; }
+StatusOr<SafetyMode> ParseSafety(const std::string& s, const std::string& what) {
+  if (s.empty() || s == "off") return SafetyMode::kOff;
+  if (s == "shield") return SafetyMode::kShield;
+  return InvalidArgument(what + ": unknown safety layer '" + s + "' (want off|shield)");
+}
 const char* ObservationName(ObservationKind o) {
   return o == ObservationKind::kConflict ? "conflict" : "paper";
 }
@@ -122,6 +131,21 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   profile_ = StepProfile();
   last_reward_ = RewardTerms();
 
+  // The junction logic: collision kinds always, the shield when it is on (a
+  // net it cannot read is then an error; without the shield the junction
+  // collisions are "unplaced").
+  shield_.reset();
+  auto logic = JunctionLogic::ReadCached(scenario.net_path, JunctionLogicConfig());
+  logic_ = logic.ok() ? *logic : nullptr;
+  if (config_.safety == SafetyMode::kShield) {
+    if (!logic.ok()) {
+      return Status(logic.status().code(),
+                    "env.safety shield: cannot read the junction logic: " + logic.status().message());
+    }
+    shield_ = std::make_unique<Shield>(logic_, config_.shield);
+  }
+  applied_.resize(1, 0);
+
   SimLaunch launch;
   launch.net_path = scenario.net_path;
   launch.route_path = scenario.route_path;
@@ -136,6 +160,7 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
   Status st = sim_->DefineVehicleType(kHvType);
   if (st.ok()) st = sim_->DefineVehicleType(kRvType);
   if (st.ok() && spec.rules == TrafficRules::kNoRightOfWay) st = sim_->HoldLightsGreen();
+  sim_->SetReadLanes(shield_ != nullptr);
   if (!st.ok()) {
     sim_->Close();
     return st;
@@ -145,8 +170,54 @@ Status Env::Reset(const ScenarioInfo& scenario, const EpisodeSpec& spec) {
 }
 
 // Phase 1: speed commands clamp(v + a dt, 0, allowed) for the current RVs.
+// The shield's limits for the current RVs, from the state after the last step.
+void Env::PlanShield() {
+  const double max_speed = scenario_.max_lane_speed > 0 ? scenario_.max_lane_speed : 13.89;
+  shield_in_.resize(states_.size());
+  for (size_t i = 0; i < states_.size(); ++i) {
+    const VehicleState& v = states_[i];
+    ShieldVehicle& s = shield_in_[i];
+    s.lane = v.lane;
+    s.lane_pos = v.lane_pos;
+    s.speed = v.speed;
+    s.max_speed = max_speed;
+    s.waiting_s = v.waiting_s;
+    s.acting_rv = false;
+    auto it = records_.find(v.id);
+    s.route = it == records_.end() || it->second.route.empty() ? nullptr : &it->second.route;
+    s.route_hint = it == records_.end() ? nullptr : &it->second.route_hint;
+    s.held_steps = it == records_.end() ? nullptr : &it->second.held_steps;
+  }
+  for (int i : rv_index_) shield_in_[i].acting_rv = true;
+  shield_->Plan(shield_in_, config_.step_length_s, &shield_out_);
+  // MTC_SHIELD_TRACE=STEP: the shield's view of that step on stderr (debugging).
+  static const int trace = [] {
+    const char* t = std::getenv("MTC_SHIELD_TRACE");
+    return t != nullptr ? std::atoi(t) : -1;
+  }();
+  if (trace == sums_.steps) {
+    for (size_t i = 0; i < states_.size(); ++i) {
+      const ShieldDecision& d = shield_out_[i];
+      std::fprintf(stderr, "%s rv=%d lane=%s pos=%.1f v=%.2f wait=%.0f yield=%d cap=%.2f by=%s\n",
+                   states_[i].id.c_str(), shield_in_[i].acting_rv ? 1 : 0, states_[i].lane.c_str(),
+                   states_[i].lane_pos, states_[i].speed, states_[i].waiting_s, d.yielding ? 1 : 0,
+                   d.cap, d.blocker >= 0 ? states_[d.blocker].id.c_str()
+                                         : d.blocker == -2 ? "exit" : "-");
+    }
+  }
+}
+
 Status Env::ApplyActions(const Eigen::MatrixXf& actions) {
   const double dt = config_.step_length_s;
+  applied_ = actions;
+  released_.assign(rv_count(), 0);
+  prev_speed_.resize(rv_count());
+  for (int j = 0; j < rv_count(); ++j) prev_speed_[j] = states_[rv_index_[j]].speed;
+  if (shield_ != nullptr && rv_count() > 0) {
+    PhaseTimer t(config_.profile);
+    PlanShield();
+    t.Lap(&profile_.shield_s);
+  }
   for (int j = 0; j < rv_count(); ++j) {
     float a = actions(0, j);
     if (!std::isfinite(a)) a = 0.0f;
@@ -154,12 +225,35 @@ Status Env::ApplyActions(const Eigen::MatrixXf& actions) {
         std::clamp(static_cast<double>(a), -config_.action_limit, config_.action_limit);
     const VehicleState& v = states_[rv_index_[j]];
     double target = v.speed + acc * dt;
+    bool shielded = false;
+    if (shield_ != nullptr) {
+      const ShieldDecision& d = shield_out_[rv_index_[j]];
+      Record& rec = *rv_records_[j];
+      released_[j] = d.release ? 1 : 0;
+      if (d.release) {
+        // SUMO drives it through its lane change (shield.h); the applied
+        // action is read from its speed after the step (EmitTransitions).
+        if (rec.last_command != kReleased) {
+          MTC_RETURN_IF_ERROR(sim_->SetSpeed(v.id, -1));
+          rec.last_command = kReleased;
+        }
+        ++sums_.shield_interventions;
+        continue;
+      }
+      if (target > d.cap) target = std::max(0.0, d.cap), shielded = true;
+      if (target < d.floor) target = d.floor, shielded = true;
+    }
     if (target <= 0.0) {
       target = 0.0;  // the clamp's result whatever the allowed speed
     } else {
       StatusOr<double> allowed = sim_->AllowedSpeed(v.id);
       if (!allowed.ok()) return allowed.status();
       target = std::min(target, *allowed);
+    }
+    if (shielded) {
+      ++sums_.shield_interventions;
+      applied_(0, j) = static_cast<float>(
+          std::clamp((target - v.speed) / dt, -config_.action_limit, config_.action_limit));
     }
     // SUMO holds a speed command until it is changed: send only changes.
     Record& r = *rv_records_[j];
@@ -205,6 +299,11 @@ Status Env::AdmitDeparted() {
     MTC_RETURN_IF_ERROR(sim_->SetVehicleType(id, r.is_rv ? kRvType : kHvType));
     const int mode = SpeedModeOf(spec_.rules);
     if (mode != kDefaultSpeedMode) MTC_RETURN_IF_ERROR(sim_->SetSpeedMode(id, mode));
+    if (shield_ != nullptr) {
+      auto route = sim_->Route(id);
+      if (!route.ok()) return route.status();
+      r.route = std::move(*route);
+    }
   }
   return Status::Ok();
 }
@@ -227,11 +326,57 @@ int Env::CountCollisions() {
       fresh = true;
       ++collided_now;
     }
-    if (fresh) ++sums_.collisions;
+    if (fresh) {
+      ++sums_.collisions;
+      ClassifyCollision(c);
+    }
   }
   sums_.collided_vehicles += collided_now;
   sums_.teleports += events_.teleports_started;
   return collided_now;
+}
+
+// The kind of a (fresh) collision and who was in it.
+void Env::ClassifyCollision(const CollisionEvent& c) {
+  std::string lane_c, lane_v;
+  double pos = 0;
+  if (!sim_->VehicleLane(c.collider, &lane_c, &pos).ok()) lane_c.clear();
+  if (!sim_->VehicleLane(c.victim, &lane_v, &pos).ok()) lane_v.clear();
+  const CollisionKind kind = mtc::worker::ClassifyCollision(logic_.get(), lane_c, lane_v);
+  static const bool trace = std::getenv("MTC_SHIELD_TRACE_COLLISIONS") != nullptr;
+  if (trace) {
+    // The shield's decisions of the step before, for both (debugging).
+    for (const std::string* id : {&c.collider, &c.victim}) {
+      std::string before = "-";
+      for (size_t i = 0; i < states_.size() && i < shield_out_.size(); ++i) {
+        if (states_[i].id != *id) continue;
+        const ShieldDecision& d = shield_out_[i];
+        char buf[256];
+        std::snprintf(buf, sizeof(buf), "lane=%s pos=%.1f v=%.2f rv=%d yield=%d cap=%.2f rel=%d",
+                      states_[i].lane.c_str(), states_[i].lane_pos, states_[i].speed,
+                      shield_in_.size() > i && shield_in_[i].acting_rv ? 1 : 0, d.yielding ? 1 : 0,
+                      d.cap, d.release ? 1 : 0);
+        before = buf;
+      }
+      std::fprintf(stderr, "t=%d collision %s %s: now %s | before %s\n", sums_.steps, id->c_str(),
+                   CollisionKindName(kind), id == &c.collider ? lane_c.c_str() : lane_v.c_str(),
+                   before.c_str());
+    }
+  }
+  ++sums_.by_kind[static_cast<int>(kind)];
+  auto rv = [&](const std::string& id) {
+    auto it = records_.find(id);
+    return it != records_.end() && it->second.is_rv;
+  };
+  const bool rc = rv(c.collider), rvv = rv(c.victim);
+  if (rc && rvv) {
+    ++sums_.rv_rv;
+  } else if (rc || rvv) {
+    ++sums_.rv_hv;
+  } else {
+    ++sums_.hv_hv;
+  }
+  if (rc) ++sums_.rv_collider;
 }
 
 // Phase 5: arrivals (collision removals excluded) and zone exits of arriving
@@ -369,6 +514,11 @@ void Env::EmitTransitions(const Eigen::MatrixXf& actions, const Eigen::MatrixXf&
     const float* o = prev_obs.col(static_cast<Eigen::Index>(j)).data();
     out->mutable_obs()->Add(o, o + dim);
     float a = actions(0, static_cast<Eigen::Index>(j));
+    if (j < released_.size() && released_[j] && still) {
+      // Driven by SUMO this step: the acceleration it chose.
+      a = static_cast<float>((states_[rv_index_[it->second]].speed - prev_speed_[j]) /
+                             config_.step_length_s);
+    }
     if (!std::isfinite(a)) a = 0.0f;
     out->add_action(std::clamp(a, static_cast<float>(-config_.action_limit),
                                static_cast<float>(config_.action_limit)));
@@ -415,7 +565,7 @@ Status Env::Step(const Eigen::MatrixXf& actions, mtc::v1::TransitionBatch* out) 
   Observe(/*learning=*/out != nullptr);
   timer.Lap(&profile_.observe_s);
 
-  if (out != nullptr && !prev_ids.empty()) EmitTransitions(actions, prev_obs, prev_ids, out);
+  if (out != nullptr && !prev_ids.empty()) EmitTransitions(applied_, prev_obs, prev_ids, out);
   timer.Lap(&profile_.transitions_s);
   return Status::Ok();
 }
@@ -446,6 +596,21 @@ mtc::v1::EpisodeMetrics Env::Metrics() {
   m.set_rules(RuleSetName(config_.rules));
   m.set_observation(ObservationName(config_.observation_kind));
   m.set_speed_mode(SpeedModeOf(spec_.rules));
+  m.set_collisions_same_lane(static_cast<uint32_t>(sums_.by_kind[0]));
+  m.set_collisions_junction_foe(static_cast<uint32_t>(sums_.by_kind[1]));
+  m.set_collisions_junction_same_movement(static_cast<uint32_t>(sums_.by_kind[2]));
+  m.set_collisions_junction_non_foe(static_cast<uint32_t>(sums_.by_kind[3]));
+  m.set_collisions_unplaced(static_cast<uint32_t>(sums_.by_kind[4]));
+  m.set_collisions_rv_rv(static_cast<uint32_t>(sums_.rv_rv));
+  m.set_collisions_rv_hv(static_cast<uint32_t>(sums_.rv_hv));
+  m.set_collisions_hv_hv(static_cast<uint32_t>(sums_.hv_hv));
+  m.set_collisions_rv_collider(static_cast<uint32_t>(sums_.rv_collider));
+  if (sums_.departed > 0)
+    m.set_rv_collisions_per_1000(1000.0 * (sums_.rv_rv + sums_.rv_hv) / sums_.departed);
+  m.set_safety(SafetyName(config_.safety));
+  m.set_shield_interventions(sums_.shield_interventions);
+  if (shield_ != nullptr)
+    for (const std::string& u : shield_->logic().unguarded()) m.add_shield_unguarded(u);
   return m;
 }
 

@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <memory>
 #include <random>
 #include <string>
 #include <unordered_map>
@@ -26,9 +27,12 @@
 #include "common/status.h"
 #include "mtc/v1/eval.pb.h"
 #include "mtc/v1/rollout.pb.h"
+#include "worker/collision_kinds.h"
+#include "worker/junction_logic.h"
 #include "worker/observation.h"
 #include "worker/reward.h"
 #include "worker/scenario.h"
+#include "worker/shield.h"
 #include "worker/simulator.h"
 
 namespace mtc::worker {
@@ -55,7 +59,16 @@ enum class LearningReward {
   kLocal,   // per-agent terms, every step <= 0 (leaving is never a loss)
 };
 
+// The safety layer of RV actions (worker/shield.h), applied in training and
+// in evaluation; recorded with every result and in every policy file.
+enum class SafetyMode {
+  kOff,
+  kShield,
+};
+
 const char* RuleSetName(RuleSet r);
+const char* SafetyName(SafetyMode s);
+StatusOr<SafetyMode> ParseSafety(const std::string& s, const std::string& what);
 const char* ObservationName(ObservationKind o);
 const char* LearningRewardName(LearningReward l);
 // InvalidArgument naming `what` and the accepted values.
@@ -111,6 +124,11 @@ struct EnvConfig {
   // Fraction of the RVs whose (non-terminal) transition is emitted per step.
   double transition_fraction = 1.0;
   std::vector<std::string> extra_sumo_args;
+  // Safety layer: off, or the shield with these settings. With the shield the
+  // transitions carry the applied action (what the RV was commanded after
+  // the shield), not the policy's.
+  SafetyMode safety = SafetyMode::kOff;
+  ShieldConfig shield;
   // Fill Env::profile() (8 clock reads per step; for benchmarks).
   bool profile = false;
 };
@@ -133,6 +151,9 @@ struct MetricSums {
   double wait_mean_sum = 0;   // sum over counted steps of mean current waiting time
   double throughput_sum = 0;  // sum over counted steps of arrived / in-network
   uint64_t departed = 0, arrived = 0, collisions = 0, collided_vehicles = 0, teleports = 0;
+  uint64_t by_kind[5] = {0, 0, 0, 0, 0};  // indexed by CollisionKind
+  uint64_t rv_rv = 0, rv_hv = 0, hv_hv = 0, rv_collider = 0;
+  uint64_t shield_interventions = 0;  // RV-steps whose command the shield changed
   double trip_wait_sum = 0;  // accumulated waiting of arrived (non-collided) trips
   double return_sum = 0;     // sum of the global reward over steps
 };
@@ -141,6 +162,7 @@ struct MetricSums {
 // zero unless EnvConfig.profile (a steady-clock read per phase: tens of ns).
 struct StepProfile {
   double commands_s = 0;     // speed commands, vType/speed mode of new vehicles
+  double shield_s = 0;       // the safety layer's plan (a part of commands_s)
   double sim_step_s = 0;     // SUMO's step and its event lists
   double fetch_s = 0;        // vehicle state
   double bookkeeping_s = 0;  // records, metrics, reward
@@ -183,6 +205,12 @@ class Env {
   const MetricSums& sums() const { return sums_; }
   const EnvConfig& config() const { return config_; }
   const StepProfile& profile() const { return profile_; }
+  // The actions applied at the last Step (the shield's changes included;
+  // equal to the given ones without it), 1 x the RVs of that step.
+  const Eigen::MatrixXf& applied_actions() const { return applied_; }
+  // The net's junction logic (null when it could not be read and the shield
+  // is off).
+  const JunctionLogic* junction_logic() const { return logic_.get(); }
 
   // Metrics of the episode so far:
   //  avg_wait_s: mean over steps of the mean current waiting time of the
@@ -206,11 +234,16 @@ class Env {
     bool collided = false;
     double trip_wait_s = 0;
     double last_command = -1;  // last speed command sent (m/s); <0: none yet
+    std::vector<std::string> route;  // edges (read at departure with the shield on)
+    int route_hint = 0;
+    int held_steps = 0;  // the shield's count (ShieldVehicle.held_steps)
   };
   bool InZone(double x, double y) const;
   int SpeedModeOf(TrafficRules rules) const;
   // The phases of Step, in order.
   Status ApplyActions(const Eigen::MatrixXf& actions);
+  void PlanShield();
+  void ClassifyCollision(const CollisionEvent& c);
   Status ApplyHumanNoise();
   Status AdmitDeparted();
   int CountCollisions();
@@ -237,6 +270,13 @@ class Env {
   std::unordered_map<std::string, int> rv_col_;  // scratch: id -> column of obs_
   StepEvents events_;
   std::vector<float> danger_;  // per current RV: in a predicted conflict
+  std::shared_ptr<const JunctionLogic> logic_;
+  std::unique_ptr<Shield> shield_;  // env.safety = shield
+  std::vector<ShieldVehicle> shield_in_;
+  std::vector<ShieldDecision> shield_out_;
+  Eigen::MatrixXf applied_;
+  std::vector<char> released_;     // per RV of the last ApplyActions: handed to SUMO
+  std::vector<double> prev_speed_;  // per RV of the last ApplyActions: its speed then
   std::mt19937_64 noise_rng_, sample_rng_;
   std::unordered_set<std::string> collided_ids_;   // newly collided this step
   std::unordered_set<std::string> arrived_clean_;  // arrived this step, not collided

@@ -46,6 +46,12 @@ void AddEnvFlags(Flags* f) {
          "paper (60 floats) or conflict (88: + ego and conflict features). Default: paper, or "
          "what a --policy file records")
       .Choices({"paper", "conflict"});
+  f->Add("safety", "",
+         "safety layer of the RVs: off, or shield (stop before a junction movement a foe "
+         "reaches within the margin; worker/shield.h). Default: off, or what a --policy file "
+         "records")
+      .Choices({"off", "shield"});
+  f->Add("shield-margin", "", "the shield's time gap at a conflict area (s, >= 0; default 2; merges twice it)");
   f->Add("speed-mode", "", "override the rule set's speed mode of every vehicle (0..127)");
   f->Add("human-noise", "", "1: upstream's +/-10 m/s^2 human noise each step (paper: on)");
   f->Add("step-length", "1", "simulation step length (s)");
@@ -67,6 +73,8 @@ mtc::v1::EnvConfig EnvProtoFromFlags(const Flags& f) {
   mtc::v1::EnvConfig p;
   p.set_rules(f.Get("rules"));
   p.set_observation(f.Get("observation"));
+  p.set_safety(f.Get("safety"));
+  if (!f.Get("shield-margin").empty()) p.set_shield_margin_s(f.GetDouble("shield-margin"));
   if (!f.Get("speed-mode").empty()) {
     const int64_t v = f.GetInt("speed-mode");
     if (v < 0 || v > 127) {
@@ -95,12 +103,14 @@ void ApplySumoFlags(const Flags& f, mtc::worker::EnvConfig* c) {
 
 int Rollout(int argc, char** argv) {
   Flags f("mtc-worker rollout",
-          "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random|full-throttle [options]",
+          "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random|full-throttle|"
+          "shielded-full-throttle [options]",
           "Runs one evaluation episode and prints its mtc.v1.EpisodeMetrics as JSON.");
   f.Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)")
       .Required();
   f.Add("policy", "notl",
-        "policy file (binary mtc.v1.PolicyWeights) or a baseline: notl|tl|random|full-throttle");
+        "policy file (binary mtc.v1.PolicyWeights) or a baseline: "
+        "notl|tl|random|full-throttle|shielded-full-throttle");
   f.Add("penetration", "1", "RV share P_rv for policy/random");
   f.Add("steps", "3000", "horizon (steps)");
   f.Add("seed", "0", "seed (SUMO and RV assignment)");
@@ -111,6 +121,10 @@ int Rollout(int argc, char** argv) {
   f.Add("gui-delay", "100", "--gui: milliseconds between steps");
   f.Add("screenshot", "", "--gui: write a PNG of the view at --screenshot-step");
   f.Add("screenshot-step", "", "--gui: the step of the screenshot (default: the last)");
+  f.Add("force-safety", "",
+        "ablations only: run the --policy file under this safety layer whatever it was "
+        "trained with (a warning names both; the service never does this)")
+      .Choices({"off", "shield"});
   f.Add("fcd-output", "", "SUMO --fcd-output FILE: every vehicle's position each step");
   f.Add("tripinfo-output", "", "SUMO --tripinfo-output FILE: one record per finished trip");
   f.Add("summary-output", "", "SUMO --summary-output FILE: network totals each step");
@@ -168,10 +182,11 @@ int Rollout(int argc, char** argv) {
   req.penetration = f.GetDouble("penetration");
   const std::string policy = f.Get("policy");
   req.method = (policy == "notl" || policy == "tl" || policy == "random" ||
-                policy == "full-throttle")
+                policy == "full-throttle" || policy == "shielded-full-throttle")
                    ? policy
                    : "policy";
   if (req.method == "policy") req.policy_ref = policy;
+  req.force_safety = f.Get("force-safety");
   if (req.penetration < 0 || req.penetration > 1) {
     std::cerr << "mtc-worker rollout: --penetration must be in [0, 1]\n";
     return 2;

@@ -13,11 +13,11 @@ namespace mtc::worker {
 
 Status ValidateMethod(const std::string& method) {
   if (method == "notl" || method == "tl" || method == "random" || method == "full-throttle" ||
-      method == "policy") {
+      method == "shielded-full-throttle" || method == "policy") {
     return Status::Ok();
   }
   return InvalidArgument("unknown method '" + method +
-                         "' (want notl|tl|random|full-throttle|policy)");
+                         "' (want notl|tl|random|full-throttle|shielded-full-throttle|policy)");
 }
 
 mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
@@ -32,7 +32,9 @@ mtc::v1::EpisodeMetrics RunEvalEpisode(Simulator* sim, const EnvConfig& config,
   spec.penetration = baseline ? 0.0 : request.penetration;
   spec.rules = request.method == "tl" ? TrafficRules::kSignals : TrafficRules::kNoRightOfWay;
 
-  Env env(sim, config);
+  EnvConfig run_config = config;
+  if (request.method == "shielded-full-throttle") run_config.safety = SafetyMode::kShield;
+  Env env(sim, run_config);
   mtc::v1::EpisodeMetrics m;
   Status st = ValidateMethod(request.method);
   if (st.ok() && !baseline && actions == nullptr) {
@@ -73,7 +75,7 @@ StatusOr<std::unique_ptr<ActionSource>> MakeEvalActions(EvalRequest* request, in
     return std::unique_ptr<ActionSource>(
         std::make_unique<RandomActions>(request->seed ^ 0x72616e64ull));
   }
-  if (request->method == "full-throttle") {
+  if (request->method == "full-throttle" || request->method == "shielded-full-throttle") {
     return std::unique_ptr<ActionSource>(std::make_unique<ConstantActions>(10.0f));
   }
   if (request->method != "policy") return std::unique_ptr<ActionSource>();
@@ -126,9 +128,21 @@ StatusOr<EvalSetup> PrepareEval(EvalRequest* request, const mtc::v1::EnvConfig& 
     };
     std::string rules = resolved.rules(), observation = resolved.observation();
     std::string learning = resolved.learning_reward();
+    // The safety layer: a file that records none was trained without it.
+    std::string safety = resolved.safety();
+    std::string recorded_safety = weights->safety().empty() ? "off" : weights->safety();
+    if (!request->force_safety.empty()) {
+      if (request->force_safety != recorded_safety) {
+        spdlog::warn("{}: trained with safety '{}', run with '{}' (--force-safety: an ablation)",
+                     path, recorded_safety, request->force_safety);
+      }
+      recorded_safety = request->force_safety;
+      safety = request->force_safety;
+    }
     for (const Field& f : {Field{"rules", weights->rules(), &rules},
                            Field{"observation", weights->observation(), &observation},
-                           Field{"learning_reward", weights->learning_reward(), &learning}}) {
+                           Field{"learning_reward", weights->learning_reward(), &learning},
+                           Field{"safety", recorded_safety, &safety}}) {
       if (f.recorded.empty()) continue;
       if (f.wanted->empty()) {
         *f.wanted = f.recorded;
@@ -141,6 +155,9 @@ StatusOr<EvalSetup> PrepareEval(EvalRequest* request, const mtc::v1::EnvConfig& 
     resolved.set_rules(rules);
     resolved.set_observation(observation);
     resolved.set_learning_reward(learning);
+    resolved.set_safety(safety);
+  } else if (request->method == "shielded-full-throttle") {
+    resolved.set_safety("shield");
   }
   auto config = EnvConfigFromProto(resolved);
   if (!config.ok()) return config.status();

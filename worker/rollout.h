@@ -18,16 +18,22 @@ namespace mtc::worker {
 struct EvalRequest {
   // "notl" (0 % RV, lights off, no right of way), "tl" (0 % RV, static
   // signals, SUMO's default driving), "random", "full-throttle" (every RV
-  // at +action_limit: the sanity floor) or "policy" (P_rv RVs, lights off,
-  // no right of way).
+  // at +action_limit: the sanity floor), "shielded-full-throttle" (the same
+  // through the safety layer, env.safety shield: first come, first served)
+  // or "policy" (P_rv RVs, lights off, no right of way).
   std::string method = "notl";
   double penetration = 0;  // ignored (0) for notl and tl
   uint64_t seed = 0;
   int steps = 3000;
   std::string policy_ref;  // recorded in the metrics
+  // Ablations only (mtc-worker rollout --force-safety): run a policy under
+  // this safety layer whatever it was trained with (a warning names both).
+  // Empty: the policy's own layer, a mismatch refused.
+  std::string force_safety;
 };
 
-// Method name check: InvalidArgument unless notl|tl|random|full-throttle|policy.
+// Method name check: InvalidArgument unless
+// notl|tl|random|full-throttle|shielded-full-throttle|policy.
 Status ValidateMethod(const std::string& method);
 
 // The action source an evaluation request needs: nullptr for notl/tl, the

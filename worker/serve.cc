@@ -300,6 +300,17 @@ StatusOr<EnvConfig> EnvConfigFromProto(const mtc::v1::EnvConfig& p) {
     }
     if (p.transition_fraction() > 0) c.transition_fraction = p.transition_fraction();
   }
+  auto safety = ParseSafety(p.safety(), "env.safety");
+  if (!safety.ok()) return safety.status();
+  c.safety = *safety;
+  if (p.has_shield_margin_s()) {
+    if (!(p.shield_margin_s() >= 0) || !std::isfinite(p.shield_margin_s())) {
+      return InvalidArgument("env.shield_margin_s must be a finite number >= 0 (got " +
+                             std::to_string(p.shield_margin_s()) + ")");
+    }
+    c.shield.margin_s = p.shield_margin_s();
+    c.shield.merge_margin_s = 2 * p.shield_margin_s();
+  }
   if (p.human_speed_noise()) c.human_speed_noise = true;
   if (p.step_length_s() < 0 || p.step_length_s() > 60 || !std::isfinite(p.step_length_s())) {
     return InvalidArgument("env.step_length_s must be in (0, 60] (got " +

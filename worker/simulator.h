@@ -40,10 +40,16 @@ struct VehicleState {
   double angle_deg = 0;  // SUMO angle: degrees clockwise from north (+y)
   double speed = 0;      // m/s along the heading
   double waiting_s = 0;  // SUMO's current waiting time (speed < 0.1 m/s)
+  // Filled only after SetReadLanes(true): the lane under the front bumper
+  // (internal lanes start with ':') and the position along it (m).
+  std::string lane;
+  double lane_pos = 0;
 };
 
 struct CollisionEvent {
   std::string collider, victim;
+  std::string type;  // SUMO's: "collision" (rear-end), "frontal", "junction", ...
+  std::string lane;  // where SUMO placed it (may be empty)
 };
 
 // What happened during the last step.
@@ -72,6 +78,14 @@ class Simulator {
   virtual double time_s() const = 0;
   // State of every vehicle in the network, in SUMO's order.
   virtual Status GetVehicles(std::vector<VehicleState>* out) = 0;
+  // Whether GetVehicles fills VehicleState.lane/lane_pos (two more queries
+  // per vehicle); off after Start.
+  virtual void SetReadLanes(bool on) = 0;
+  // The lane and position of one vehicle now; NotFound when it is not in the
+  // network.
+  virtual Status VehicleLane(const std::string& veh, std::string* lane, double* pos) = 0;
+  // The edges of a vehicle's route.
+  virtual StatusOr<std::vector<std::string>> Route(const std::string& veh) = 0;
   // Vehicles whose departure time has passed but that are not inserted yet.
   virtual int PendingCount() = 0;
 

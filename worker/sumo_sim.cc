@@ -124,6 +124,7 @@ Status LibsumoSimulator::Start(const SimLaunch& launch) {
     return SumoError("start " + launch.net_path, e);
   }
   loaded_ = true;
+  read_lanes_ = false;
   time_s_ = sumo_api::Simulation::getTime();
   if (EnvFlag("MTC_VERIFY_VEHICLE_LIST")) verify_ = true;
   return Resync();
@@ -166,11 +167,12 @@ Status LibsumoSimulator::Step(StepEvents* ev) {
       // libtraci (SUMO 1.15) answers getCollisions() with an empty list: the
       // colliding vehicles, paired in order, stand in for the pairs.
       const std::vector<std::string> ids = sumo_api::Simulation::getCollidingVehiclesIDList();
-      for (size_t i = 0; i + 1 < ids.size(); i += 2) ev->collisions.push_back({ids[i], ids[i + 1]});
-      if (ids.size() % 2 == 1) ev->collisions.push_back({ids.back(), ids.back()});
+      for (size_t i = 0; i + 1 < ids.size(); i += 2)
+        ev->collisions.push_back({ids[i], ids[i + 1], "", ""});
+      if (ids.size() % 2 == 1) ev->collisions.push_back({ids.back(), ids.back(), "", ""});
 #else
       for (const auto& c : sumo_api::Simulation::getCollisions()) {
-        ev->collisions.push_back({c.collider, c.victim});
+        ev->collisions.push_back({c.collider, c.victim, c.type, c.lane});
       }
 #endif
     }
@@ -214,6 +216,10 @@ Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
         // speed (0.1 m/s), so only slow vehicles can have one: one call less
         // for every moving vehicle.
         v.waiting_s = v.speed > kHaltingSpeed ? 0.0 : sumo_api::Vehicle::getWaitingTime(id);
+        if (read_lanes_) {
+          v.lane = sumo_api::Vehicle::getLaneID(id);
+          v.lane_pos = sumo_api::Vehicle::getLanePosition(id);
+        }
         v.id = id;
       }
       out->resize(n);
@@ -244,6 +250,26 @@ Status LibsumoSimulator::GetVehicles(std::vector<VehicleState>* out) {
     }
   }
   return Status::Ok();
+}
+
+Status LibsumoSimulator::VehicleLane(const std::string& veh, std::string* lane, double* pos) {
+  if (!std::binary_search(present_.begin(), present_.end(), veh))
+    return NotFound("vehicle " + veh + " is not in the network");
+  try {
+    *lane = sumo_api::Vehicle::getLaneID(veh);
+    *pos = sumo_api::Vehicle::getLanePosition(veh);
+  } catch (const std::exception& e) {
+    return SumoError("lane of " + veh, e);
+  }
+  return Status::Ok();
+}
+
+StatusOr<std::vector<std::string>> LibsumoSimulator::Route(const std::string& veh) {
+  try {
+    return sumo_api::Vehicle::getRoute(veh);
+  } catch (const std::exception& e) {
+    return SumoError("route of " + veh, e);
+  }
 }
 
 int LibsumoSimulator::PendingCount() {

@@ -23,6 +23,9 @@ class LibsumoSimulator final : public Simulator {
   Status Step(StepEvents* events) override;
   double time_s() const override { return time_s_; }
   Status GetVehicles(std::vector<VehicleState>* out) override;
+  void SetReadLanes(bool on) override { read_lanes_ = on; }
+  Status VehicleLane(const std::string& veh, std::string* lane, double* pos) override;
+  StatusOr<std::vector<std::string>> Route(const std::string& veh) override;
   int PendingCount() override;
   Status DefineVehicleType(const std::string& id) override;
   Status SetVehicleType(const std::string& veh, const std::string& type) override;
@@ -58,6 +61,7 @@ class LibsumoSimulator final : public Simulator {
   std::vector<std::string> present_;
   std::vector<std::string> jumping_;  // sorted
   bool verify_ = false;
+  bool read_lanes_ = false;
   int resyncs_ = 0;
 };
 

@@ -29,5 +29,5 @@ for e in report.get("episodes", []):
 print("| Method | RV % | veh/h | thr (1e-3) | wait (s) | coll/1000 | episodes |")
 print("|---|---:|---:|---:|---:|---:|---:|")
 for (m, p, d), (t, w, c, n) in sorted(acc.items(), key=lambda kv: (kv[0][2], kv[0][0], kv[0][1])):
-    label = "policy" if m not in ("notl", "tl", "full-throttle", "random") else m
+    label = "policy" if m not in ("notl", "tl", "full-throttle", "shielded-full-throttle", "random") else m
     print(f"| {label} | {p} | {d} | {t / n:.2f} | {w / n:.2f} | {c / n:.1f} | {n} |")

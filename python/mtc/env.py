@@ -87,12 +87,15 @@ class ParallelEnv:
       rules: ``"mtc"`` (default: speed mode 7 for every vehicle, no noise,
         per-agent learning reward) or ``"paper"`` (the authors' code).
       observation: ``"paper"`` (60 floats, default) or ``"conflict"`` (88).
+      safety: ``"off"`` (default) or ``"shield"``: the safety layer between
+        the RVs' actions and SUMO (worker/shield.h); ``metrics()`` then counts
+        its interventions, and collisions by kind either way.
       seed: the seed of the first ``reset()`` without one; later resets
         without a seed take the next integers.
       horizon: steps per episode.
       traffic_lights: the TL baseline (static signals, penetration 0).
-      policy: a policy file; the rules, observation and learning reward it
-        records fill those not given, and one given differently is refused
+      policy: a policy file; the rules, observation, learning reward and
+        safety layer it records fill those not given, and one given differently is refused
         (ValueError naming both), as ``mtc-worker rollout --policy`` does.
       env: further ``mtc.v1.EnvConfig`` fields by their proto names, e.g.
         ``{"speed_mode": 39, "zone_halt_cost": 0.5, "reward_gamma": 5}``.
@@ -107,6 +110,7 @@ class ParallelEnv:
         penetration: float = 1.0,
         rules: Optional[str] = None,
         observation: Optional[str] = None,
+        safety: Optional[str] = None,
         seed: int = 0,
         horizon: int = 3000,
         traffic_lights: bool = False,
@@ -122,7 +126,7 @@ class ParallelEnv:
         if not os.path.isdir(scenario_dir):
             raise FileNotFoundError(f"scenario_dir: {scenario_dir}: no such directory")
         cfg = dict(env or {})
-        for name, value in (("rules", rules), ("observation", observation)):
+        for name, value in (("rules", rules), ("observation", observation), ("safety", safety)):
             if value is not None:
                 if not isinstance(value, str):
                     raise ValueError(f"{name}: want a string, got {type(value).__name__}")

@@ -112,7 +112,9 @@ def test_eval_job_results_events_and_artifacts(server, tmp_path):
     assert list(table.columns) == ["method", "penetration", "subset", "throughput_rate_e3",
                                    "avg_wait_s", "collisions_per_1000", "episodes", "seeds",
                                    "throughput_rate_e3_ci95", "avg_wait_s_ci95",
-                                   "collisions_per_1000_ci95"]
+                                   "collisions_per_1000_ci95", "episodes_failed",
+                                   "rv_collisions_per_1000", "rv_collisions_per_1000_ci95"]
+    assert (table.episodes_failed == 0).all() and (table.rv_collisions_per_1000 == 0).all()
     assert set(table.seeds) == {1} and (table.throughput_rate_e3_ci95 == 0).all()  # one seed
     assert set(table.method) == {"notl", "tl"}
     for method in ("notl", "tl"):

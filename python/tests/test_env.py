@@ -97,6 +97,27 @@ def test_conflict_observation_and_paper_rules(roundabout):
                 assert len(set(rew.values())) == 1
 
 
+def test_shield_and_collision_kinds_in_metrics(roundabout):
+    """env safety "shield": interventions counted, kinds sum to the collisions."""
+    with mtc.ParallelEnv(roundabout, safety="shield", horizon=200) as env:
+        env.reset(seed=3)
+        while env.agents or env.steps < env.horizon:
+            env.step({a: 10.0 for a in env.agents})
+            if env.steps >= env.horizon:
+                break
+        m = env.metrics()
+    assert m["safety"] == "shield"
+    assert m["shield_interventions"] > 0
+    kinds = sum(m.get(k, 0) for k in ("collisions_same_lane", "collisions_junction_foe",
+                                      "collisions_junction_same_movement",
+                                      "collisions_junction_non_foe", "collisions_unplaced"))
+    assert kinds == m.get("collisions", 0)
+    who = sum(m.get(k, 0) for k in ("collisions_rv_rv", "collisions_rv_hv", "collisions_hv_hv"))
+    assert who == m.get("collisions", 0)
+    with pytest.raises(ValueError, match="env.safety"):
+        mtc.ParallelEnv(roundabout, safety="helmet")
+
+
 def test_step_arrays_matches_step(roundabout):
     env = mtc.ParallelEnv(roundabout, horizon=60, seed=3)
     env.reset()

@@ -6,3 +6,9 @@ mtc_add_gtest(test_cluster
   SOURCES content_cache_test.cc
   LIBS mtc_cluster mtc_common
   TIMEOUT 60)
+# The member agent and UploadFile against a stand-in server on loopback
+# (issue 26): light heartbeats, upload retries and resumption.
+mtc_add_gtest(test_member_agent
+  SOURCES member_agent_test.cc
+  LIBS mtc_cluster mtc_common
+  TIMEOUT 60)

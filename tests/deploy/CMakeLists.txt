@@ -14,3 +14,10 @@ if(MTC_DEBIAN_PYTHON3 AND TARGET mtc AND TARGET mtc-server AND TARGET mtc-worker
   add_test(NAME deploy.probes COMMAND ${MTC_DEBIAN_PYTHON3} ${script} probes $<TARGET_FILE_DIR:mtc>)
   set_tests_properties(deploy.probes PROPERTIES TIMEOUT 60)
 endif()
+# Table scripts and model selection stop on a failed or partial evaluation
+# (deploy/lib.sh require_complete, deploy/select_snapshot.py): a stand-in mtc.
+if(MTC_DEBIAN_PYTHON3)
+  add_test(NAME deploy.partial_evaluations
+           COMMAND ${MTC_DEBIAN_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/partial_test.py)
+  set_tests_properties(deploy.partial_evaluations PROPERTIES TIMEOUT 60)
+endif()

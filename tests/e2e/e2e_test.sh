@@ -46,7 +46,7 @@ head -1 "$tmp/metrics.csv" | grep -q '^kind,unix_ms,wall_s,updates,env_steps,' |
 grep -q '^learner,' "$tmp/metrics.csv" || fail "no learner rows in metrics.csv"
 awk -F, '$1 == "episode" && $15 ~ /^synth-/ && $16 != "" && $22 != "" { n++ } END { exit !(n > 0) }' \
   "$tmp/metrics.csv" || { head -5 "$tmp/metrics.csv"; fail "no episode rows with scenario ids"; }
-grep -q '^eval,.*,policy$' "$tmp/metrics.csv" || fail "no periodic evaluation rows in metrics.csv"
+grep -q '^eval,.*,policy,[^,]*$' "$tmp/metrics.csv" || fail "no periodic evaluation rows in metrics.csv"
 "$bin/mtc" plot "$train" --out "$tmp/metrics.png" > /dev/null || fail "mtc plot"
 [ "$(head -c 8 "$tmp/metrics.png" | od -An -tx1 | tr -d ' \n')" = "89504e470d0a1a0a" ] || fail "mtc plot wrote no PNG"
 [ "$(stat -c %s "$tmp/metrics.png")" -gt 10000 ] || fail "mtc plot: PNG too small"
@@ -64,6 +64,16 @@ rc=0; "$bin/mtc" plot "$ev" --out "$tmp/none.png" 2> "$tmp/plot.err" || rc=$?
 [ "$rc" = 4 ] && grep -q "has no metrics" "$tmp/plot.err" || fail "mtc plot of an eval job: rc $rc, $(cat "$tmp/plot.err")"
 "$bin/mtc" results "$ev" --format csv --per-scenario | head -1 | grep -q '^scenario_id,category,method,' ||
   fail "per-scenario CSV"
+# Paired differences from TL (issue 26): a row per cell of the other
+# methods; a method the job did not run is refused naming those it has.
+"$bin/mtc" results "$ev" --vs tl --format csv > "$tmp/vs.csv" || fail "mtc results --vs tl"
+head -1 "$tmp/vs.csv" | grep -q '^method,penetration,subset,reference,pairs,unpaired,throughput_e3_diff,' ||
+  { cat "$tmp/vs.csv"; fail "--vs CSV header"; }
+grep -q "^notl,0.00,all,tl," "$tmp/vs.csv" || { cat "$tmp/vs.csv"; fail "no notl - tl row"; }
+"$bin/mtc" results "$ev" --vs tl --format md | grep -q 'established' || fail "--vs markdown"
+rc=0; "$bin/mtc" results "$ev" --vs random 2> "$tmp/vs.err" || rc=$?
+[ "$rc" = 4 ] && grep -q "no method 'random' (it has: job:$train, job:$train:best, notl, tl)" "$tmp/vs.err" ||
+  fail "--vs random: rc $rc, $(cat "$tmp/vs.err")"
 
 # Two jobs queued together run one after the other: the second starts only
 # after the first has ended (event timestamps from the store).
@@ -71,6 +81,16 @@ qa=$("$bin/mtc" submit eval --split test --methods notl --repeats 1 --horizon 60
 qb=$("$bin/mtc" submit eval --split test --methods tl --repeats 1 --horizon 60)
 "$bin/mtc" watch "$qb" > /dev/null || fail "second queued job did not succeed"
 "$bin/mtc" status "$qa" | grep -q succeeded || fail "first queued job did not succeed"
+# One table of two jobs (issue 25: baselines once, a policy later): qa ran
+# notl, qb tl on the same scenarios and seed; --with joins their episodes.
+"$bin/mtc" results "$qa" --with "$qb" --vs tl --format csv > "$tmp/with.csv" ||
+  fail "mtc results --with"
+grep -q "^notl,0.00,all,tl," "$tmp/with.csv" || { cat "$tmp/with.csv"; fail "--with: no notl - tl row"; }
+"$bin/mtc" results "$qa" --format csv | grep -q '^tl,' && fail "qa alone has a tl row"
+"$bin/mtc" results "$qa" --with "$qb" --format csv | grep -q '^tl,0.00,all,' ||
+  fail "--with: no tl row in the joined table"
+rc=0; "$bin/mtc" results "$qa" --with job-999 2> "$tmp/with.err" || rc=$?
+[ "$rc" != 0 ] && grep -q "job-999" "$tmp/with.err" || fail "--with job-999: rc $rc, $(cat "$tmp/with.err")"
 a_end=$("$bin/mtc" events "$qa" | grep -m1 'job succeeded' | cut -d, -f2)
 b_start=$("$bin/mtc" events "$qb" | grep -m1 ',"job started"' | cut -d, -f2)
 [ -n "$a_end" ] && [ -n "$b_start" ] || fail "queued jobs: missing start/end events"

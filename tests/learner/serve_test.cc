@@ -49,15 +49,24 @@ mtc::v1::TransitionBatch Transitions(int n) {
   return b;
 }
 
-TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
+// What the stand-in saw of one `mtc-learner serve` run.
+struct ServeRun {
+  bool registered = false, released = false, failed = true;
+  std::string reason;
+  mtc::v1::LearnerEndpoints endpoints;
+  mtc::v1::LearnerProgress last_progress;
+  int progress_reports = 0;
+  int uploaded = 0;
+  int policy_chunks = 0;  // chunks of policy.pb received (refused ones included)
+  int wstatus = 0;
+};
+
+// Runs the learner against the stand-in; it refuses the first
+// `refuse_policy` chunks of policy.pb (-1: every one), as a server whose
+// disk or link fails would.
+void Serve(const fs::path& artifacts, const fs::path& home, int refuse_policy, ServeRun* out) {
   const std::string exe = MTC_LEARNER_EXE;  // set by tests/learner/CMakeLists.txt
   ASSERT_TRUE(fs::exists(exe)) << exe;
-  const fs::path artifacts =
-      fs::temp_directory_path() / ("mtc_serve_test_" + std::to_string(::getpid()));
-  fs::remove_all(artifacts);
-  const fs::path home = artifacts.string() + "-home";
-  fs::remove_all(home);
-
   zmq::context_t ctx(1);
   transport::RouterServer cluster(ctx, "tcp://127.0.0.1:*", "fake-server");
   ASSERT_TRUE(cluster.status().ok());
@@ -89,13 +98,15 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   pid_t pid = 0;
   ASSERT_EQ(posix_spawn(&pid, exe.c_str(), nullptr, nullptr, argv.data(), environ), 0);
 
-  bool registered = false, released = false, failed = true;
-  std::string reason;
-  mtc::v1::LearnerEndpoints endpoints;
-  mtc::v1::LearnerProgress last_progress;
-  int progress_reports = 0;
+  bool& registered = out->registered;
+  bool& released = out->released;
+  bool& failed = out->failed;
+  std::string& reason = out->reason;
+  mtc::v1::LearnerEndpoints& endpoints = out->endpoints;
+  mtc::v1::LearnerProgress& last_progress = out->last_progress;
+  int& progress_reports = out->progress_reports;
   std::map<std::string, std::string> uploading;  // name -> bytes so far
-  int uploaded = 0;
+  int& uploaded = out->uploaded;
   std::optional<transport::Pusher> push;
   auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
   while (!released && std::chrono::steady_clock::now() < deadline) {
@@ -134,6 +145,17 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
       EXPECT_EQ(u.job_id(), "job-1");
       EXPECT_EQ(u.assignment_id(), "a-1");
       std::string& bytes = uploading[u.name()];
+      if (u.probe()) {
+        mtc::v1::UploadReply held;
+        held.set_received(bytes.size());
+        cluster.Reply(*req, held);
+        continue;
+      }
+      if (u.name() == "policy.pb" && (refuse_policy < 0 || out->policy_chunks++ < refuse_policy)) {
+        if (refuse_policy < 0) ++out->policy_chunks;
+        cluster.ReplyError(*req, mtc::v1::ERROR_CODE_UNAVAILABLE, "policy.pb refused by the test");
+        continue;
+      }
       if (u.offset() == 0) bytes.clear();
       ASSERT_EQ(u.offset(), bytes.size()) << u.name();
       bytes += u.data();
@@ -159,9 +181,21 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
     }
   }
   kill(pid, SIGTERM);
-  int wstatus = 0;
-  waitpid(pid, &wstatus, 0);
+  waitpid(pid, &out->wstatus, 0);
+}
 
+TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
+  const fs::path artifacts =
+      fs::temp_directory_path() / ("mtc_serve_test_" + std::to_string(::getpid()));
+  fs::remove_all(artifacts);
+  const fs::path home = artifacts.string() + "-home";
+  fs::remove_all(home);
+  ServeRun run;
+  // The policy's one chunk refused twice: retried, kept the third time.
+  ASSERT_NO_FATAL_FAILURE(Serve(artifacts, home, 2, &run));
+  const auto& [registered, released, failed, reason, endpoints, last_progress, progress_reports,
+               uploaded, policy_chunks, wstatus] = run;
+  EXPECT_EQ(policy_chunks, 3);
   ASSERT_TRUE(registered);
   ASSERT_TRUE(released) << "no Release within 30 s";
   EXPECT_FALSE(failed) << reason;
@@ -182,6 +216,26 @@ TEST(LearnerServeTest, RunsALearnWorkFromTheClusterApi) {
   ASSERT_TRUE(cp.ok()) << cp.status().ToString();
   EXPECT_EQ(cp->updates(), 40u);
   EXPECT_TRUE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "exit status " << wstatus;
+  fs::remove_all(artifacts);
+  fs::remove_all(home);
+}
+
+// A server that never takes the final policy: the learner does not report
+// success; it releases its assignment as failed, naming the artifact.
+TEST(LearnerServeTest, AFinalPolicyTheServerNeverTakesFailsTheAssignment) {
+  const fs::path artifacts =
+      fs::temp_directory_path() / ("mtc_serve_refused_" + std::to_string(::getpid()));
+  fs::remove_all(artifacts);
+  const fs::path home = artifacts.string() + "-home";
+  fs::remove_all(home);
+  ServeRun run;
+  ASSERT_NO_FATAL_FAILURE(Serve(artifacts, home, -1, &run));
+  ASSERT_TRUE(run.released) << "no Release within 30 s";
+  EXPECT_TRUE(run.failed) << "released as done without its final policy";
+  EXPECT_NE(run.reason.find("final policy (artifact policy.pb)"), std::string::npos) << run.reason;
+  EXPECT_NE(run.reason.find("policy.pb refused by the test"), std::string::npos) << run.reason;
+  EXPECT_GE(run.policy_chunks, 2) << "not retried";
+  EXPECT_FALSE(fs::exists(artifacts / "policy.pb"));
   fs::remove_all(artifacts);
   fs::remove_all(home);
 }

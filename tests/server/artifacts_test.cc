@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "common/file_util.h"
+#include "common/sha256.h"
 
 namespace {
 
@@ -115,3 +116,88 @@ TEST_F(ArtifactsTest, SeedCheckpointKeepsTheJobsOwnNewerOne) {
 }
 
 }  // namespace
+
+namespace upload {
+
+mtc::v1::UploadArtifact Chunk(const std::string& name, uint64_t offset, const std::string& data,
+                              uint64_t total, const std::string& sha) {
+  mtc::v1::UploadArtifact u;
+  u.set_job_id("job-1");
+  u.set_name(name);
+  u.set_offset(offset);
+  u.set_data(data);
+  u.set_total_size(total);
+  u.set_sha256(sha);
+  return u;
+}
+
+}  // namespace upload
+
+// The job's quota holds on every chunk, against what the job's directory
+// holds: a chunk that announces more than its transfer began with is
+// refused, and so is one after a server restart (when the server no longer
+// knows what the transfer announced) whose announced rest would overshoot.
+TEST_F(ArtifactsTest, UploadQuotaIsCheckedOnEveryChunk) {
+  using upload::Chunk;
+  constexpr uint64_t kMiB = 1 << 20;
+  artifacts_->set_job_quota_bytes(3 * kMiB);
+  const fs::path dir = artifacts_->Dir("job-1");
+  fs::create_directories(dir / "checkpoints");
+  Write(dir / "checkpoints" / "ckpt-0000000001.pb", std::string(kMiB, 'a'));  // 1 MiB used
+  const std::string file(kMiB + kMiB / 2, 'b');
+  const std::string sha = mtc::Sha256Hex(file);
+  auto first = artifacts_->Receive(
+      "job-1", Chunk("checkpoints/ckpt-0000000002.pb", 0, file.substr(0, kMiB), file.size(), sha));
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  EXPECT_EQ(first->received(), kMiB);
+  // The same transfer, now announcing 64 MiB: refused.
+  const std::string more(kMiB, 'c');
+  auto grown = artifacts_->Receive(
+      "job-1", Chunk("checkpoints/ckpt-0000000002.pb", kMiB, more, 64 * kMiB, sha));
+  ASSERT_FALSE(grown.ok());
+  EXPECT_NE(grown.status().message().find("its transfer began with"), std::string::npos)
+      << grown.status().message();
+  // A restarted server (a new Artifacts) knows nothing of the transfer; the
+  // quota still stops it: 2 MiB held + 63 MiB announced > 3 MiB.
+  mtc::server::Artifacts restarted((root_ / "home").string(), {});
+  restarted.set_store(store_.get());
+  restarted.set_job_quota_bytes(3 * kMiB);
+  auto after = restarted.Receive(
+      "job-1", Chunk("checkpoints/ckpt-0000000002.pb", kMiB, more, 64 * kMiB, sha));
+  ASSERT_FALSE(after.ok());
+  EXPECT_EQ(after.status().code(), mtc::StatusCode::kInvalidArgument);
+  EXPECT_NE(after.status().message().find("quota of 3145728 bytes (2097152 held"),
+            std::string::npos)
+      << after.status().message();
+  // What fits is kept: the rest of the announced 1.5 MiB.
+  auto rest = artifacts_->Receive(
+      "job-1", Chunk("checkpoints/ckpt-0000000002.pb", kMiB, file.substr(kMiB), file.size(), sha));
+  ASSERT_TRUE(rest.ok()) << rest.status().ToString();
+  EXPECT_TRUE(rest->complete());
+  EXPECT_EQ(mtc::ReadFile((dir / "checkpoints" / "ckpt-0000000002.pb").string()).value(), file);
+}
+
+// A probe answers what the server holds of this very transfer and changes
+// nothing; another file's hash, or a restarted server, gets 0.
+TEST_F(ArtifactsTest, UploadProbeTellsTheOffsetOfTheSameTransferOnly) {
+  using upload::Chunk;
+  const std::string file(3000, 'p');
+  const std::string sha = mtc::Sha256Hex(file);
+  ASSERT_TRUE(
+      artifacts_->Receive("job-1", Chunk("policy.pb", 0, file.substr(0, 1000), 3000, sha)).ok());
+  auto probe = Chunk("policy.pb", 0, "", 3000, sha);
+  probe.set_probe(true);
+  auto held = artifacts_->Receive("job-1", probe);
+  ASSERT_TRUE(held.ok()) << held.status().ToString();
+  EXPECT_EQ(held->received(), 1000u);
+  EXPECT_FALSE(held->complete());
+  auto other = probe;
+  other.set_sha256(std::string(64, '0'));
+  EXPECT_EQ(artifacts_->Receive("job-1", other)->received(), 0u);
+  mtc::server::Artifacts restarted((root_ / "home").string(), {});
+  EXPECT_EQ(restarted.Receive("job-1", probe)->received(), 0u);
+  // Nothing changed: the transfer goes on from 1000.
+  auto next = artifacts_->Receive("job-1", Chunk("policy.pb", 1000, file.substr(1000), 3000, sha));
+  ASSERT_TRUE(next.ok()) << next.status().ToString();
+  EXPECT_TRUE(next->complete());
+}

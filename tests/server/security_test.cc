@@ -1596,7 +1596,9 @@ TEST_F(SecurityTest, EvalJobWithMostEpisodesFailedFails) {
   const std::string half = Submit(EvalJob({"notl", "tl"}));
   auto st = WaitDone(half);
   EXPECT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
-  EXPECT_NE(st.reason().find("2 episodes failed"), std::string::npos) << st.reason();
+  EXPECT_NE(st.reason().find("2 of 4 episodes failed"), std::string::npos) << st.reason();
+  EXPECT_NE(st.reason().find("r1-1000 notl 0% seed 0, r1-1000 tl 0% seed 0"), std::string::npos)
+      << st.reason();
   mode = 2;
   const std::string most = Submit(EvalJob({"notl", "tl"}));
   st = WaitDone(most);
@@ -1866,8 +1868,11 @@ TEST_F(SecurityTest, UploadsAreRefusedUnlessInOrderFromTheJobsLearner) {
 // 19. Heartbeats of a training worker: the reply leaves out the scenario
 // lists (by hash and by dir) of the assignment the member says it holds, so
 // that a 388-scenario job does not resend ~0.4 MB twice a second per worker;
-// anything else (no id, another id) gets the whole assignment. The member
-// agent puts the lists back (the FakeMember trains on, with its endpoints).
+// anything else (no id, another id) gets the whole assignment. That the
+// member agent puts the lists back, so that a worker which first takes its
+// assignment after a light heartbeat trains on its scenarios, is
+// tests/cluster/member_agent_test.cc (a check here that the FakeMember does
+// not restart could not fail: the work loop never re-reads an assignment id).
 TEST_F(SecurityTest, HeartbeatLeavesOutScenarioListsTheMemberHolds) {
   ASSERT_NO_FATAL_FAILURE(StartServer());
   Train t = StartTrainWithHandLearner();
@@ -1910,10 +1915,6 @@ TEST_F(SecurityTest, HeartbeatLeavesOutScenarioListsTheMemberHolds) {
     EXPECT_FALSE(again.assignment().train().scenarios_omitted()) << "'" << other << "'";
     EXPECT_EQ(again.assignment().train().scenarios_size(), full->train().scenarios_size());
   }
-  // The agent-driven worker keeps training under its assignment.
-  const int before = t.worker->trainings_started;
-  std::this_thread::sleep_for(300ms);
-  EXPECT_EQ(t.worker->trainings_started, before) << "no restart from a light heartbeat";
 }
 
 // 20. Workers that cannot get a task's content (their cache full or

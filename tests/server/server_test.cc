@@ -9,16 +9,17 @@
 
 #include <atomic>
 #include <cmath>
-#include <map>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <thread>
 
+#include "cluster/member_agent.h"
 #include "common/crc32.h"
 #include "common/file_util.h"
-#include "cluster/member_agent.h"
-#include "mtc/v1/learner.pb.h"
 #include "common/transport.h"
+#include "mtc/v1/learner.pb.h"
+#include "report/eval_report.h"
 #include "server/catalog_resolver.h"
 #include "tests/server/catalog_fixture.h"
 
@@ -34,6 +35,13 @@ struct FakeMember {
   std::atomic<bool> stop{false};
   std::atomic<int> tasks_run{0};
   std::atomic<int> trainings_started{0};
+  // Fake learner: whether it leaves its final policy in the job's
+  // directory, and whether it first plants a directory where metrics.csv
+  // goes (every row the server writes there then fails).
+  std::atomic<bool> writes_policy{true};
+  std::atomic<bool> blocks_metrics{false};
+  // Fake worker: its TL episodes on roundabouts fail.
+  std::atomic<bool> fails_tl_on_roundabouts{false};
   zmq::context_t ctx;
   std::unique_ptr<mtc::cluster::MemberAgent> agent;
   std::thread thread;
@@ -78,6 +86,10 @@ mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
       }
       if (t.method() == "tl") m->set_collisions_per_1000(2.0);
       m->set_avg_wait_s(t.method() == "notl" ? 500 : 100);
+      if (self->fails_tl_on_roundabouts && t.method() == "tl" && t.scenario_id()[0] == 'r') {
+        m->set_failed(true);
+        m->set_error("SUMO error (the test)");
+      }
       if (ctx.cancelled()) return mtc::Cancelled("withdrawn");
       MTC_RETURN_IF_ERROR(ctx.Report(r));
       ++self->tasks_run;
@@ -108,6 +120,10 @@ mtc::Status FakeWorkerWork(FakeMember* self, const mtc::v1::Assignment& a,
 mtc::Status FakeLearnerWork(FakeMember* self, const mtc::v1::Assignment& a,
                             mtc::cluster::WorkContext& ctx) {
   if (!a.has_learn()) return mtc::InvalidArgument("a learner got a worker assignment");
+  if (self->blocks_metrics) {
+    std::error_code ec;
+    fs::create_directories(fs::path(a.learn().artifact_dir()) / "metrics.csv", ec);
+  }
   mtc::v1::LearnerReady ready;
   ready.set_member_id(ctx.member_id());
   ready.set_job_id(a.job_id());
@@ -143,8 +159,10 @@ mtc::Status FakeLearnerWork(FakeMember* self, const mtc::v1::Assignment& a,
   }
   mtc::v1::PolicyWeights w;
   w.set_version(updates);
-  MTC_RETURN_IF_ERROR(
-      mtc::WriteFileAtomic(a.learn().artifact_dir() + "/policy.pb", w.SerializeAsString()));
+  if (self->writes_policy) {
+    MTC_RETURN_IF_ERROR(
+        mtc::WriteFileAtomic(a.learn().artifact_dir() + "/policy.pb", w.SerializeAsString()));
+  }
   ++self->tasks_run;
   return mtc::Status::Ok();
 }
@@ -269,6 +287,7 @@ TEST_F(ServerTest, EvalJobSplitsAcrossWorkersAndAggregates) {
   mtc::v1::GetResultsReply r;
   ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
   EXPECT_EQ(r.report().episodes_size(), 24);
+  EXPECT_FALSE(r.report().partial()) << r.report().partial_reason();
   // Rows: notl, tl at 0 % and random at 50 / 100 %, each with 3 subsets.
   ASSERT_EQ(r.report().rows_size(), 12);
   const auto& last = r.report().rows(r.report().rows_size() - 3);
@@ -285,6 +304,61 @@ TEST_F(ServerTest, EvalJobSplitsAcrossWorkersAndAggregates) {
   ASSERT_TRUE(client_->Call(d, &dr, 2000ms).ok());
   EXPECT_NE(dr.data().find("| tl |"), std::string::npos);
   EXPECT_TRUE(dr.last());
+}
+
+// An eval job with a few failed episodes succeeds saying which are
+// missing, and its tables show the cell's episodes n/N.
+TEST_F(ServerTest, EvalJobWithFailedEpisodesSaysWhichAndItsTablesShowNofN) {
+  FakeMember* w = AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  w->fails_tl_on_roundabouts = true;
+  std::string id = Submit(EvalJob(1, {"notl", "tl"}));
+  auto s = WaitDone(id);
+  ASSERT_EQ(s.state(), mtc::v1::JOB_STATE_SUCCEEDED) << s.reason();
+  EXPECT_EQ(s.reason().rfind("1 of 4 episodes failed, left out of the means", 0), 0u) << s.reason();
+  EXPECT_NE(s.reason().find(" tl 0% seed "), std::string::npos) << s.reason();
+  mtc::v1::GetResults q;
+  q.set_job_id(id);
+  mtc::v1::GetResultsReply r;
+  ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+  EXPECT_FALSE(r.report().partial());
+  const std::string md = mtc::FormatMarkdown(r.report(), false);
+  EXPECT_NE(md.find("| tl | 0 | 1/2 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| notl | 0 | 2/2 |"), std::string::npos) << md;
+}
+
+// Results of a job not yet done are what is complete, marked partial with
+// the job's state and the episodes done of those planned.
+TEST_F(ServerTest, ResultsOfAJobStillRunningAreMarkedPartial) {
+  std::string id = Submit(EvalJob(3, {"notl", "tl", "random"}));
+  mtc::v1::GetResults q;
+  q.set_job_id(id);
+  mtc::v1::GetResultsReply r;
+  ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+  EXPECT_TRUE(r.report().partial());
+  EXPECT_NE(r.report().partial_reason().find("is still queued: 0 episodes complete"),
+            std::string::npos)
+      << r.report().partial_reason();
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");  // 24 episodes of 20 ms, one at a time
+  bool seen_running = false;
+  const auto deadline = std::chrono::steady_clock::now() + 10s;
+  while (!seen_running && std::chrono::steady_clock::now() < deadline) {
+    ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+    if (r.report().episodes_size() > 0 && r.report().episodes_size() < 24) {
+      seen_running = true;
+      EXPECT_TRUE(r.report().partial());
+      EXPECT_EQ(r.report().episodes_planned(), 24u);
+      EXPECT_NE(r.report().partial_reason().find(
+                    "is still running: " + std::to_string(r.report().episodes_size()) +
+                    " of 24 episodes complete"),
+                std::string::npos)
+          << r.report().partial_reason();
+    }
+    std::this_thread::sleep_for(5ms);
+  }
+  EXPECT_TRUE(seen_running) << "never saw the job with some episodes done";
+  ASSERT_EQ(WaitDone(id).state(), mtc::v1::JOB_STATE_SUCCEEDED);
+  ASSERT_TRUE(client_->Call(q, &r, 2000ms).ok());
+  EXPECT_FALSE(r.report().partial());
 }
 
 TEST_F(ServerTest, MissingScenarioIsRefusedAtSubmit) {
@@ -448,6 +522,56 @@ TEST_F(ServerTest, TrainJobCompletesWithPolicyArtifact) {
   bool saw_updates = false;
   for (const auto& e : wr.events()) saw_updates |= e.updates() > 0;
   EXPECT_TRUE(saw_updates);
+}
+
+// A learner that ends its training without the final policy on the server
+// (its upload refused: the real learner then fails its assignment; one that
+// releases as done all the same) does not make the job succeed: it fails,
+// naming the missing artifact.
+TEST_F(ServerTest, TrainJobWithoutItsFinalPolicyFailsNamingIt) {
+  FakeMember* l = AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  l->writes_policy = false;
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  mtc::v1::SubmitJob s;
+  s.mutable_train()->set_max_updates(20);
+  s.mutable_train()->add_penetrations(1.0);
+  auto st = WaitDone(Submit(s));
+  ASSERT_EQ(st.state(), mtc::v1::JOB_STATE_FAILED) << st.reason();
+  EXPECT_NE(st.reason().find("final policy (artifact policy.pb) is not stored"), std::string::npos)
+      << st.reason();
+}
+
+// Rows of metrics.csv the server cannot write are counted per job: in the
+// job's status (`mtc status`) and in its events, not silenced after the
+// first; the next job starts from zero.
+TEST_F(ServerTest, MetricsRowsNotWrittenAreCountedPerJob) {
+  FakeMember* l = AddMember(mtc::v1::MEMBER_ROLE_LEARNER, "l1");
+  l->blocks_metrics = true;
+  AddMember(mtc::v1::MEMBER_ROLE_WORKER, "w1");
+  mtc::v1::SubmitJob s;
+  s.mutable_train()->set_max_updates(40);  // a learner report every 5 updates
+  s.mutable_train()->add_penetrations(1.0);
+  const std::string id = Submit(s);
+  auto st = WaitDone(id);
+  ASSERT_EQ(st.state(), mtc::v1::JOB_STATE_SUCCEEDED) << st.reason();
+  EXPECT_GE(st.metrics_rows_dropped(), 5u) << st.DebugString();
+  mtc::v1::WatchJob q;
+  q.set_job_id(id);
+  mtc::v1::WatchJobReply wr;
+  ASSERT_TRUE(client_->Call(q, &wr, 2000ms).ok());
+  bool first = false, final_count = false;
+  for (const auto& e : wr.events()) {
+    first |= e.message().rfind("metrics.csv: 1 row not written (", 0) == 0;
+    final_count |= e.message().find("(metrics.csv: " + std::to_string(st.metrics_rows_dropped()) +
+                                    " rows not written)") != std::string::npos;
+  }
+  EXPECT_TRUE(first) << "no event for the first row not written";
+  EXPECT_TRUE(final_count) << "the job's last event does not give the count";
+  // The next job of the same server counts its own rows.
+  l->blocks_metrics = false;
+  auto next = WaitDone(Submit(s));
+  ASSERT_EQ(next.state(), mtc::v1::JOB_STATE_SUCCEEDED) << next.reason();
+  EXPECT_EQ(next.metrics_rows_dropped(), 0u);
 }
 
 // Periodic evaluation with a single worker: it is borrowed from training for

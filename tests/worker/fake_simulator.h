@@ -34,6 +34,8 @@ class FakeSimulator final : public Simulator {
   int allowed_speed_queries = 0;         // AllowedSpeed calls
   std::vector<std::string> defined_types;
   bool lights_green = false;
+  bool read_lanes = false;
+  std::map<std::string, std::vector<std::string>> routes;  // vehicle -> edges (Route)
 
   Status Start(const SimLaunch& launch) override {
     ++starts;
@@ -61,6 +63,21 @@ class FakeSimulator final : public Simulator {
   Status GetVehicles(std::vector<VehicleState>* out) override {
     *out = current_;
     return Status::Ok();
+  }
+  void SetReadLanes(bool on) override { read_lanes = on; }
+  Status VehicleLane(const std::string& veh, std::string* lane, double* pos) override {
+    for (const VehicleState& v : current_) {
+      if (v.id != veh) continue;
+      *lane = v.lane;
+      *pos = v.lane_pos;
+      return Status::Ok();
+    }
+    return NotFound("vehicle " + veh + " is not in the network");
+  }
+  StatusOr<std::vector<std::string>> Route(const std::string& veh) override {
+    auto it = routes.find(veh);
+    if (it == routes.end()) return std::vector<std::string>();
+    return it->second;
   }
   int PendingCount() override { return pending; }
   Status DefineVehicleType(const std::string& id) override {

@@ -173,6 +173,13 @@ class ShadowSimulator final : public mtc::worker::Simulator {
     return inner_->GetVehicles(out);
   }
   int PendingCount() override { return inner_->PendingCount(); }
+  void SetReadLanes(bool on) override { inner_->SetReadLanes(on); }
+  mtc::Status VehicleLane(const std::string& v, std::string* lane, double* pos) override {
+    return inner_->VehicleLane(v, lane, pos);
+  }
+  mtc::StatusOr<std::vector<std::string>> Route(const std::string& v) override {
+    return inner_->Route(v);
+  }
   mtc::Status DefineVehicleType(const std::string& id) override {
     return inner_->DefineVehicleType(id);
   }
@@ -283,12 +290,15 @@ int main(int argc, char** argv) {
   f.Add("hidden", "256", "hidden layer width of the (random-init) actor, two layers (paper: 256)");
   f.Add("policy", "", "policy file to use instead of a random-init actor");
   f.Add("save-policy", "", "write the actor used to this policy file (for mtc-worker rollout)");
+  f.Add("safety", "", "safety layer of the RVs: off or shield (default: off, or what --policy records)")
+      .Choices({"off", "shield"});
   if (auto rc = f.Parse(argc, argv)) return *rc;
   auto scenario = mtc::worker::LoadScenarioDir(f.Get("scenario"));
   if (!scenario.ok()) {
     std::cerr << scenario.status().ToString() << "\n";
     return 1;
   }
+  if (f.Get("safety") == "shield") g_env.safety = mtc::worker::SafetyMode::kShield;
   const int steps = static_cast<int>(f.GetInt("steps"));
   const int runs = static_cast<int>(f.GetInt("runs"));
   const uint64_t seed = static_cast<uint64_t>(f.GetInt("seed"));
@@ -330,6 +340,7 @@ int main(int argc, char** argv) {
       }
       g_env.observation_kind = *obs;
     }
+    if (weights.safety() == "shield") g_env.safety = mtc::worker::SafetyMode::kShield;
     actor_desc += " (rules " + std::string(mtc::worker::RuleSetName(g_env.rules)) +
                   ", observation " + mtc::worker::ObservationName(g_env.observation_kind) + ")";
   } else {
@@ -474,8 +485,9 @@ int main(int argc, char** argv) {
   auto cpu_per_veh = [&](const Run& r) { return r.cpu_s / std::max(1.0, r.vehicle_steps); };
   const double us = 1e6 / steps;
 
-  std::printf("scenario %s, %d steps, %d runs (medians), actor %s, stochastic actions\n",
-              scenario->scenario.id().c_str(), steps, runs, actor_desc.c_str());
+  std::printf("scenario %s, %d steps, %d runs (medians), actor %s, stochastic actions, safety %s\n",
+              scenario->scenario.id().c_str(), steps, runs, actor_desc.c_str(),
+              mtc::worker::SafetyName(g_env.safety));
   std::printf(
       "x sumo = (sumo time) / (worker time) within a run, median over runs; per veh-step: both "
       "times divided by their own vehicle-steps\n");
@@ -500,18 +512,19 @@ int main(int argc, char** argv) {
       "\nper step (us, wall), medians of %d separate profiled run(s) per config (10 steady-clock "
       "reads per worker step at %.3f us each; a thread CPU clock read would cost %.2f us here)\n",
       profile_runs, clock_read_us, cpu_clock_read_us);
-  std::printf("%-20s %8s %8s %8s %8s %8s %8s | %9s %9s\n", "config", "sumo", "fetch", "neigh",
-              "infer", "cmds", "other", "sumo/veh", "total");
+  std::printf("%-20s %8s %8s %8s %8s %8s %8s %8s | %9s %9s\n", "config", "sumo", "fetch",
+              "neigh", "infer", "cmds", "(shield)", "other", "sumo/veh", "total");
   for (const std::string& c : configs) {
     if (c == "sumo" || profile_runs <= 0) continue;
     auto p = [&](auto get) { return us * pmed(c, get); };
     const double sumo_step = p([](const Run& r) { return r.profile.sim_step_s; });
     const double veh = pmed(c, [](const Run& r) { return r.vehicle_steps; }) / steps;
-    std::printf("%-20s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %9.2f %9.1f\n", c.c_str(), sumo_step,
-                p([](const Run& r) { return r.profile.fetch_s; }),
+    std::printf("%-20s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f | %9.2f %9.1f\n", c.c_str(),
+                sumo_step, p([](const Run& r) { return r.profile.fetch_s; }),
                 p([](const Run& r) { return r.profile.observe_s; }),
                 p([](const Run& r) { return r.inference_s; }),
                 p([](const Run& r) { return r.profile.commands_s; }),
+                p([](const Run& r) { return r.profile.shield_s; }),
                 p([](const Run& r) { return r.profile.bookkeeping_s + r.profile.transitions_s; }),
                 sumo_step / std::max(1.0, veh), p([](const Run& r) { return r.wall_s; }));
   }
