@@ -187,6 +187,7 @@ void Env::PlanShield() {
     s.route = it == records_.end() || it->second.route.empty() ? nullptr : &it->second.route;
     s.route_hint = it == records_.end() ? nullptr : &it->second.route_hint;
     s.held_steps = it == records_.end() ? nullptr : &it->second.held_steps;
+    s.cache = it == records_.end() ? nullptr : &it->second.shield_cache;
   }
   for (int i : rv_index_) shield_in_[i].acting_rv = true;
   shield_->Plan(shield_in_, config_.step_length_s, &shield_out_);

@@ -237,6 +237,7 @@ class Env {
     std::vector<std::string> route;  // edges (read at departure with the shield on)
     int route_hint = 0;
     int held_steps = 0;  // the shield's count (ShieldVehicle.held_steps)
+    ShieldCache shield_cache;  // ShieldVehicle.cache
   };
   bool InZone(double x, double y) const;
   int SpeedModeOf(TrafficRules rules) const;

@@ -152,6 +152,8 @@ StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
       const std::string lane = l.attribute("id").as_string();
       const double len = l.attribute("length").as_double();
       logic->lane_length_[lane] = len;
+      if (logic->lane_index_.emplace(lane, static_cast<int>(logic->lane_index_.size())).second)
+        logic->lane_length_at_.push_back(len);
       if (internal) lane_shape[lane] = mtc::scenarios::ParseShape(l.attribute("shape").as_string());
       if (!internal && first) logic->edge_length_[id] = len;
       first = false;
@@ -248,6 +250,10 @@ StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
     }
     const int idx = static_cast<int>(logic->movements_.size());
     logic->between_[m.from_edge + "\t" + m.to_edge].push_back(idx);
+    logic->from_lane_[m.from_lane + "\t" + m.to_edge].push_back(idx);
+    logic->singles_.push_back(idx);
+    m.to_lane_index = logic->LaneIndex(m.to_lane);
+    for (const std::string& l : m.lanes) m.lane_indices.push_back(logic->LaneIndex(l));
     for (size_t i = 0; i < m.lanes.size(); ++i)
       logic->lane_movement_.emplace(m.lanes[i], std::make_pair(idx, m.lane_start[i]));
     logic->movements_.push_back(std::move(m));
@@ -322,6 +328,56 @@ void JunctionLogic::BuildConflicts(const JunctionLogicConfig& config) {
       conflicts_[b].push_back(cb);
     }
   }
+  AddSiblingConflicts();
+}
+
+// A vehicle may change lanes on a multi-lane internal edge (SUMO's lane
+// changer runs there too), onto a parallel movement: each movement also
+// merges with what its siblings (movements sharing one of its internal edges)
+// merge with, over the sibling's areas. (The siblings' crossing conflicts too
+// cost more waiting than they saved collisions: worker/README.md.)
+void JunctionLogic::AddSiblingConflicts() {
+  const int n = static_cast<int>(movements_.size());
+  std::unordered_map<std::string, std::vector<int>> by_edge;  // internal edge -> movements
+  for (int m = 0; m < n; ++m) {
+    for (const std::string& l : movements_[m].lanes) {
+      const size_t us = l.rfind('_');
+      if (us == std::string::npos) continue;
+      std::vector<int>& v = by_edge[l.substr(0, us)];
+      if (v.empty() || v.back() != m) v.push_back(m);
+    }
+  }
+  const std::vector<std::vector<MovementConflict>> own = conflicts_;
+  auto has = [&](int a, int b) {
+    for (const MovementConflict& c : conflicts_[a])
+      if (c.other == b) return true;
+    return false;
+  };
+  for (const auto& [edge, ms] : by_edge) {
+    if (ms.size() < 2) continue;
+    for (int a : ms) {
+      for (int sib : ms) {
+        if (sib == a || movements_[sib].from_lane == movements_[a].from_lane) continue;
+        for (const MovementConflict& cf : own[sib]) {
+          const int o = cf.other;
+          if (o == a || movements_[o].from_lane == movements_[a].from_lane || has(a, o)) continue;
+          if (!cf.merge) continue;  // crossing conflicts of siblings: measured, too costly
+          MovementConflict ca = cf;  // a, over the sibling's area
+          MovementConflict co;       // and the other side
+          co.other = a;
+          co.enter_m = cf.other_enter_m;
+          co.leave_m = cf.other_leave_m;
+          co.other_enter_m = cf.enter_m;
+          co.other_leave_m = cf.leave_m;
+          co.merge = cf.merge;
+          co.foe = ca.foe = AreFoes(a, o);
+          co.yields = ca.yields = false;
+          conflicts_[a].push_back(ca);
+          conflicts_[o].push_back(co);
+        }
+      }
+    }
+  }
 }
 
 StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::ReadCached(
@@ -350,6 +406,18 @@ const std::vector<int>& JunctionLogic::Between(const std::string& from,
   static const std::vector<int> kNone;
   auto it = between_.find(from + "\t" + to);
   return it == between_.end() ? kNone : it->second;
+}
+
+const std::vector<int>& JunctionLogic::FromLane(const std::string& from_lane,
+                                                const std::string& to) const {
+  static const std::vector<int> kNone;
+  auto it = from_lane_.find(from_lane + "\t" + to);
+  return it == from_lane_.end() ? kNone : it->second;
+}
+
+int JunctionLogic::LaneIndex(const std::string& lane) const {
+  auto it = lane_index_.find(lane);
+  return it == lane_index_.end() ? -1 : it->second;
 }
 
 int JunctionLogic::MovementOfLane(const std::string& lane, double* offset) const {

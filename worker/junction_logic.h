@@ -42,6 +42,8 @@ struct Movement {
   bool has_priority = true;        // its <request response> is all zero (a major movement)
   bool ring = false;   // from a roundabout's ring edge to a ring edge (<roundabout edges>)
   bool entry = false;  // from outside onto a ring edge
+  int to_lane_index = -1;  // JunctionLogic::LaneIndex(to_lane)
+  std::vector<int> lane_indices;  // JunctionLogic::LaneIndex of each of `lanes`
 };
 
 struct MovementConflict {
@@ -76,6 +78,15 @@ class JunctionLogic {
   }
   // Movements from normal edge `from` to normal edge `to` (empty if none).
   const std::vector<int>& Between(const std::string& from, const std::string& to) const;
+  // ... those of them that leave from normal lane `from_lane` (empty if none).
+  const std::vector<int>& FromLane(const std::string& from_lane, const std::string& to) const;
+  // A stored one-element list {m} (a span of it stays valid as long as this).
+  const int* Single(int m) const { return &singles_[m]; }
+  // Dense index of a lane (normal or internal) in [0, lane_count()); -1 unknown.
+  int LaneIndex(const std::string& lane) const;
+  int lane_count() const { return static_cast<int>(lane_index_.size()); }
+  // Length of the lane with that index (m).
+  double LaneLengthAt(int index) const { return lane_length_at_[index]; }
   // The movement an internal lane belongs to (-1 when `lane` is not one) and
   // the offset of the lane's start along it.
   int MovementOfLane(const std::string& lane, double* offset) const;
@@ -92,9 +103,14 @@ class JunctionLogic {
 
  private:
   void BuildConflicts(const JunctionLogicConfig& config);
+  void AddSiblingConflicts();
   std::vector<Movement> movements_;
   std::vector<std::vector<MovementConflict>> conflicts_;
   std::unordered_map<std::string, std::vector<int>> between_;  // "from\tto"
+  std::unordered_map<std::string, std::vector<int>> from_lane_;  // "from_lane\tto"
+  std::vector<int> singles_;  // singles_[m] == m
+  std::unordered_map<std::string, int> lane_index_;
+  std::vector<double> lane_length_at_;
   std::unordered_map<std::string, std::pair<int, double>> lane_movement_;
   std::unordered_map<std::string, double> lane_length_, edge_length_;
   // Per junction: foes bit strings by link index (rightmost char = link 0).

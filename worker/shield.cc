@@ -63,21 +63,47 @@ double Shield::MaxSpeedToStop(double room, double lo, double hi, double decel, d
   return lo;
 }
 
-void Shield::FindCrossings(const ShieldVehicle& v, std::vector<Crossing>* out) const {
+void Shield::FindCrossings(const ShieldVehicle& v, std::vector<Crossing>* out,
+                           int* lane_index) {
   out->clear();
+  ShieldCache* c = v.cache != nullptr ? v.cache : &scratch_cache_;
+  if (v.cache == nullptr || c->lane != v.lane || c->route != v.route) {
+    c->lane = v.lane;
+    c->route = v.route;
+    c->lane_index = logic_->LaneIndex(v.lane);
+    c->internal = JunctionLogic::IsInternalLane(v.lane);
+    c->crossings.clear();
+    // Every crossing that is within the horizon from some position on the lane.
+    const double len = std::max(0.0, logic_->LaneLength(v.lane));
+    WalkRoute(v, 0.0, config_.horizon_m + len + 1.0, &c->crossings);
+  }
+  *lane_index = c->lane_index;
+  for (size_t j = 0; j < c->crossings.size(); ++j) {
+    Crossing x = c->crossings[j];
+    x.dist -= v.lane_pos;
+    // The movement it is inside always counts; the others within the horizon.
+    if (!(j == 0 && c->internal) && x.dist > config_.horizon_m) break;
+    out->push_back(x);
+  }
+}
+
+void Shield::WalkRoute(const ShieldVehicle& v, double lane_pos, double horizon,
+                       std::vector<Crossing>* out) const {
   if (v.route == nullptr || v.route->empty() || v.lane.empty()) return;
   const std::vector<std::string>& route = *v.route;
   const JunctionLogic& net = *logic_;
   double dist = 0;  // to the next movement's start
   int k = -1;       // route index of the edge the next movement leaves from
-  if (JunctionLogic::IsInternalLane(v.lane)) {
+  const bool internal = JunctionLogic::IsInternalLane(v.lane);
+  if (internal) {
     double offset = 0;
     const int m = net.MovementOfLane(v.lane, &offset);
     if (m < 0) return;
     const Movement& mv = net.movements()[m];
     Crossing c;
-    c.movements = {m};
-    c.dist = -(offset + v.lane_pos);
+    c.movements = net.Single(m);
+    c.count = 1;
+    c.dist = -(offset + lane_pos);
     c.room_before = kInf;
     out->push_back(c);
     k = RouteIndex(route, mv.to_edge, v.route_hint);
@@ -90,28 +116,28 @@ void Shield::FindCrossings(const ShieldVehicle& v, std::vector<Crossing>* out) c
     if (k < 0) return;
     const double lane_len = net.LaneLength(v.lane);
     if (lane_len < 0) return;
-    dist = lane_len - v.lane_pos;
+    dist = lane_len - lane_pos;
   }
   double room = kInf;
   bool first_lane = true;
-  while (k + 1 < static_cast<int>(route.size()) && dist <= config_.horizon_m) {
+  while (k + 1 < static_cast<int>(route.size()) && dist <= horizon) {
     const std::vector<int>& all = net.Between(route[k], route[k + 1]);
     if (all.empty()) return;  // no movement known (unguarded junction, or a route jump)
     Crossing c;
-    if (first_lane && !JunctionLogic::IsInternalLane(v.lane)) {
-      for (int m : all)
-        if (net.movements()[m].from_lane == v.lane) c.movements.push_back(m);
+    const std::vector<int>* list = &all;
+    if (first_lane && !internal) {
+      const std::vector<int>& own = net.FromLane(v.lane, route[k + 1]);
+      if (!own.empty()) list = &own;
+      else c.lane_change = true;
     }
-    if (c.movements.empty()) {
-      c.lane_change = first_lane && !JunctionLogic::IsInternalLane(v.lane);
-      c.movements = all;
-    }
+    c.movements = list->data();
+    c.count = static_cast<int>(list->size());
     c.dist = dist;
     c.room_before = out->empty() ? kInf : room;
     out->push_back(c);
     first_lane = false;
     double len = 0;
-    for (int m : c.movements) len = std::max(len, net.movements()[m].length);
+    for (int m : c) len = std::max(len, net.movements()[m].length);
     const double next_len = net.EdgeLength(route[k + 1]);
     if (next_len < 0) return;
     room = next_len;
@@ -134,23 +160,28 @@ bool Shield::Window(const ShieldVehicle& veh, double dist, double enter, double 
 bool Shield::Behind(const std::vector<ShieldVehicle>& vehicles, int h, int e) const {
   const ShieldVehicle& vh = vehicles[h];
   const ShieldVehicle& ve = vehicles[e];
-  if (vh.lane == ve.lane) return vh.lane_pos < ve.lane_pos;
+  const bool same_lane = lane_of_[h] >= 0 && lane_of_[e] >= 0 ? lane_of_[h] == lane_of_[e]
+                                                               : vh.lane == ve.lane;
+  if (same_lane) return vh.lane_pos < ve.lane_pos;
   // h reaches e's lane first through a movement ahead of it: it queues behind e.
   if (JunctionLogic::IsInternalLane(ve.lane)) return false;
   for (const Crossing& c : crossings_[h]) {
-    for (int m : c.movements)
-      if (logic_->movements()[m].to_lane == ve.lane) return true;
+    for (int m : c) {
+      const Movement& mv = logic_->movements()[m];
+      if (lane_of_[e] >= 0 ? mv.to_lane_index == lane_of_[e] : mv.to_lane == ve.lane) return true;
+    }
   }
   return false;
 }
 
 bool Shield::ExitBlocked(int movement) const {
-  auto it = standing_.find(logic_->movements()[movement].to_lane);
-  return it != standing_.end() && it->second < config_.exit_room_m;
+  const int lane = logic_->movements()[movement].to_lane_index;
+  return lane >= 0 && standing_[lane] < config_.exit_room_m;
 }
 
 bool Shield::CanStop(const ShieldVehicle& v, double room, double dt) const {
-  return MaxSpeedToStop(room, v.speed - config_.decel * dt, v.speed, config_.decel, dt) >= 0;
+  // MaxSpeedToStop(room, v - decel dt, v, ...) >= 0, without its bisection.
+  return StopDistance(std::max(0.0, v.speed - config_.decel * dt), config_.decel, dt) <= room;
 }
 
 void Shield::Plan(const std::vector<ShieldVehicle>& vehicles, double dt,
@@ -158,6 +189,84 @@ void Shield::Plan(const std::vector<ShieldVehicle>& vehicles, double dt,
   decisions->assign(vehicles.size(), ShieldDecision());
   const std::vector<int> rvs = Collect(vehicles, decisions);
   for (int i : Order(vehicles, rvs, dt)) Decide(vehicles, i, dt, &(*decisions)[i]);
+  // Following, for every acting RV (those with no junction ahead too).
+  for (int i = 0; i < static_cast<int>(vehicles.size()); ++i) {
+    ShieldDecision& d = (*decisions)[i];
+    if (!vehicles[i].acting_rv || d.release) continue;
+    int leader = -1;
+    const double cap = FollowCap(vehicles, i, dt, &leader);
+    if (cap < d.cap) d.cap = cap, d.following = true, d.leader = leader;
+    d.floor = std::min(d.floor, d.cap);  // a committed RV never runs into the vehicle ahead
+  }
+}
+
+int Shield::Leader(const std::vector<ShieldVehicle>& vehicles, int i, double* gap) const {
+  const ShieldVehicle& v = vehicles[i];
+  const int lane = lane_of_[i];
+  if (lane < 0) return -1;
+  const std::vector<OnLane>& here = on_lane_[lane];
+  auto it = std::upper_bound(here.begin(), here.end(), OnLane{v.lane_pos, i});
+  for (; it != here.end(); ++it) {
+    if (it->vehicle == i) continue;
+    *gap = it->pos - config_.vehicle_length_m - v.lane_pos;
+    return it->vehicle;
+  }
+  // The lanes ahead: the rest of its movement (or the next one's; every
+  // candidate when it has several), then the lane it leads to.
+  const JunctionLogic& net = *logic_;
+  const double ahead0 = net.LaneLengthAt(lane) - v.lane_pos;
+  const std::vector<Crossing>& cs = crossings_[i];
+  int best = -1;
+  double best_gap = kInf;
+  auto look = [&](int lane_index, double* ahead) {
+    const std::vector<OnLane>& occ = on_lane_[lane_index];
+    if (!occ.empty()) {
+      const double g = *ahead + occ.front().pos - config_.vehicle_length_m;
+      if (g < best_gap) best_gap = g, best = occ.front().vehicle;
+      return true;
+    }
+    *ahead += net.LaneLengthAt(lane_index);
+    return *ahead > config_.follow_lookahead_m;
+  };
+  if (cs.empty()) return -1;
+  const Crossing& c = cs.front();
+  if (c.dist < 0 && c.count == 1) {  // inside movement m
+    const Movement& m = net.movements()[c.movements[0]];
+    double ahead = ahead0;
+    bool past = false, done = false;
+    for (int l : m.lane_indices) {
+      if (past && (done = look(l, &ahead))) break;
+      past = past || l == lane;
+    }
+    if (!done && m.to_lane_index >= 0) look(m.to_lane_index, &ahead);
+  } else if (c.dist >= 0 && !c.lane_change && ahead0 <= config_.follow_lookahead_m) {
+    for (int mi : c) {
+      const Movement& m = net.movements()[mi];
+      double ahead = ahead0;
+      bool done = false;
+      for (int l : m.lane_indices)
+        if ((done = look(l, &ahead))) break;
+      if (!done && m.to_lane_index >= 0) look(m.to_lane_index, &ahead);
+    }
+  }
+  *gap = best_gap;
+  return best;
+}
+
+double Shield::FollowCap(const std::vector<ShieldVehicle>& vehicles, int i, double dt,
+                         int* leader) const {
+  double gap = kInf;
+  *leader = Leader(vehicles, i, &gap);
+  if (*leader < 0) return kInf;
+  const ShieldVehicle& v = vehicles[i];
+  const double lead_v = std::max(0.0, vehicles[*leader].speed - config_.leader_decel * dt);
+  const double lead_travel = lead_v > 0 ? StopDistance(lead_v, config_.leader_decel, dt) : 0.0;
+  const double room = gap - config_.follow_buffer_m + lead_travel;
+  const double lo = std::max(0.0, v.speed - config_.decel * dt);
+  const double hi = std::max(v.max_speed, v.speed);
+  const double cap = MaxSpeedToStop(room, lo, hi, config_.decel, dt);
+  if (cap >= hi) return kInf;  // the gap does not bind
+  return cap < 0 ? lo : cap;   // too close already: brake as hard as planned
 }
 
 void Shield::Hold(int movement, int vehicle, double dist) {
@@ -175,14 +284,27 @@ std::vector<int> Shield::Collect(const std::vector<ShieldVehicle>& vehicles,
   if (holders_.size() != static_cast<size_t>(movements)) holders_.assign(movements, {});
   for (int m : touched_) holders_[m].clear();
   touched_.clear();
-  standing_.clear();
+  if (standing_.size() != static_cast<size_t>(logic_->lane_count()))
+    standing_.assign(logic_->lane_count(), kInf);
+  for (int l : standing_lanes_) standing_[l] = kInf;
+  standing_lanes_.clear();
+  lane_of_.assign(n, -1);
+  if (on_lane_.size() != static_cast<size_t>(logic_->lane_count()))
+    on_lane_.assign(logic_->lane_count(), {});
+  for (int l : occupied_lanes_) on_lane_[l].clear();
+  occupied_lanes_.clear();
   std::vector<int> rvs;
   for (int i = 0; i < n; ++i) {
     const ShieldVehicle& v = vehicles[i];
-    FindCrossings(v, &crossings_[i]);
-    if (v.speed < 1.0 && !v.lane.empty()) {
-      auto [it, fresh] = standing_.emplace(v.lane, v.lane_pos);
-      if (!fresh) it->second = std::min(it->second, v.lane_pos);
+    FindCrossings(v, &crossings_[i], &lane_of_[i]);
+    if (lane_of_[i] >= 0) {
+      if (on_lane_[lane_of_[i]].empty()) occupied_lanes_.push_back(lane_of_[i]);
+      on_lane_[lane_of_[i]].push_back({v.lane_pos, i});
+    }
+    if (v.speed < 1.0 && lane_of_[i] >= 0) {
+      double& pos = standing_[lane_of_[i]];
+      if (pos == kInf) standing_lanes_.push_back(lane_of_[i]);
+      pos = std::min(pos, v.lane_pos);
     }
     if (v.acting_rv && !crossings_[i].empty() && crossings_[i].front().lane_change) {
       (*decisions)[i].release = true;  // SUMO drives it (and it yields to no one)
@@ -196,10 +318,10 @@ std::vector<int> Shield::Collect(const std::vector<ShieldVehicle>& vehicles,
     const bool standing = v.speed < 0.1 && v.waiting_s >= config_.standing_s;
     for (const Crossing& c : crossings_[i]) {
       if (standing && c.dist >= 0) continue;
-      for (int m : c.movements) Hold(m, i, c.dist);
+      for (int m : c) Hold(m, i, c.dist);
     }
   }
-
+  for (int l : occupied_lanes_) std::sort(on_lane_[l].begin(), on_lane_[l].end());
   return rvs;
 }
 
@@ -222,7 +344,7 @@ std::vector<int> Shield::Order(const std::vector<ShieldVehicle>& vehicles,
         c.dist < 0 || !CanStop(v, c.dist - config_.stop_buffer_m, dt);
     double t = TimeToCover(c.dist, v.speed, config_.accel, v.max_speed);
     bool ring = true, major = true;
-    for (int m : c.movements) {
+    for (int m : c) {
       ring = ring && logic_->movements()[m].ring;
       major = major && logic_->movements()[m].has_priority;
     }
@@ -255,7 +377,7 @@ void Shield::Decide(const std::vector<ShieldVehicle>& vehicles, int i, double dt
     const Crossing& x = cs[c];
     bool clash = false;
     int blocker = -1;
-    for (size_t mi = 0; mi < x.movements.size() && !clash; ++mi) {
+    for (int mi = 0; mi < x.count && !clash; ++mi) {
       const int m = x.movements[mi];
       // A full exit holds a vehicle before the junction, not inside it; ring
       // traffic keeps moving (the ring's own queue is car following).
@@ -263,6 +385,7 @@ void Shield::Decide(const std::vector<ShieldVehicle>& vehicles, int i, double dt
         clash = true, blocker = -2;
       for (const MovementConflict& cf : logic_->conflicts(m)) {
         if (clash) break;
+        if (holders_[cf.other].empty()) continue;  // nobody there: no window to compare
         double e_in, e_out;
         if (!Window(v, x.dist, cf.enter_m, cf.leave_m, config_.commit_accel, &e_in, &e_out))
           continue;
@@ -306,7 +429,7 @@ void Shield::Decide(const std::vector<ShieldVehicle>& vehicles, int i, double dt
   const bool sumo_held = held >= config_.held_steps;
   for (size_t c = 0; c < stop_at; ++c) {
     if (sumo_held && cs[c].dist >= 0) continue;
-    for (int m : cs[c].movements) Hold(m, i, cs[c].dist);
+    for (int m : cs[c]) Hold(m, i, cs[c].dist);
   }
   if (!d.yielding && !cs.empty() && cs.front().dist < 0)
     d.floor = std::min(v.max_speed, v.speed + config_.commit_accel * dt);

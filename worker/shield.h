@@ -55,6 +55,34 @@ struct ShieldConfig {
   double priority_bonus_s = 0.5;  // a movement with the right of way counts this much earlier
   double standing_s = 1.0;      // an HV waiting this long before a junction holds nothing there
   int held_steps = 3;           // an RV let go that stood this many steps holds nothing there
+  // Following: an RV keeps a gap from the vehicle ahead on its path (same
+  // lane, or the lanes of its next movement and the lane after) that lets it
+  // stop braking at `decel` even when that vehicle brakes at `leader_decel`.
+  double leader_decel = 4.5;      // the vehicle ahead's braking assumed (SUMO's default type)
+  double follow_buffer_m = 1.0;   // bumper-to-bumper gap kept when both stand (m)
+  double follow_lookahead_m = 100;  // how far ahead a vehicle is looked for (m)
+};
+
+// A junction movement ahead of a vehicle on its route.
+struct ShieldCrossing {
+  const int* movements = nullptr;  // candidates (the lane's own, else all between the edges),
+  int count = 0;                   // a list JunctionLogic holds
+  bool lane_change = false;  // the vehicle's lane has none of them: it must change lanes
+  double dist = 0;           // to the movement's start (m; < 0: inside it)
+  double room_before = 0;    // normal lane before it (m; +inf for the first)
+  const int* begin() const { return movements; }
+  const int* end() const { return movements + count; }
+};
+
+// A vehicle's crossings as found on one lane at lane position 0 (each
+// crossing's distance falls by the lane position), kept by the caller across
+// steps so that the route is walked only when the vehicle changes lanes.
+struct ShieldCache {
+  std::string lane;
+  const std::vector<std::string>* route = nullptr;
+  int lane_index = -1;  // JunctionLogic::LaneIndex(lane)
+  bool internal = false;
+  std::vector<ShieldCrossing> crossings;
 };
 
 // One vehicle in the network after the last step.
@@ -70,6 +98,7 @@ struct ShieldVehicle {
   // Steps in a row it was let go and yet stood (SUMO held it); read and
   // written by Plan; may be null.
   int* held_steps = nullptr;
+  ShieldCache* cache = nullptr;  // this vehicle's, kept across steps; may be null
 };
 
 struct ShieldDecision {
@@ -77,6 +106,8 @@ struct ShieldDecision {
   double floor = 0;                                      // lowest next speed (committed)
   bool yielding = false;                                 // stopping for a conflict or a full exit
   int blocker = -1;  // why: the vehicle (index) it yields to; -2 a full exit lane
+  bool following = false;  // the cap is from the gap to the vehicle ahead (not a junction)
+  int leader = -1;         // that vehicle (index)
   // On a lane with no connection to its route's next edge: it must change
   // lanes first, and SUMO's lane-change model can do so only when it sets the
   // speed itself (a TraCI speed command overrides the model's slowing down
@@ -104,17 +135,17 @@ class Shield {
   static double TimeToCover(double dist, double v, double a, double vmax);
 
  private:
-  struct Crossing {
-    std::vector<int> movements;  // candidates (the lane's own, else all between the edges)
-    bool lane_change = false;    // the vehicle's lane has none of them: it must change lanes
-    double dist = 0;             // to the movement's start (m; < 0: inside it)
-    double room_before = 0;      // normal lane before it (m; +inf for the first)
-  };
+  using Crossing = ShieldCrossing;
   struct Holder {
     int vehicle;
     double dist;  // to the movement's start
   };
-  void FindCrossings(const ShieldVehicle& v, std::vector<Crossing>* out) const;
+  // The crossings ahead of v within the horizon (from its cache when it is on
+  // the cached lane and route); *lane_index = its lane's index.
+  void FindCrossings(const ShieldVehicle& v, std::vector<Crossing>* out, int* lane_index);
+  // The walk along the route from lane position `lane_pos`, up to `horizon`.
+  void WalkRoute(const ShieldVehicle& v, double lane_pos, double horizon,
+                 std::vector<Crossing>* out) const;
   // The phases of Plan.
   std::vector<int> Collect(const std::vector<ShieldVehicle>& vehicles,
                            std::vector<ShieldDecision>* decisions);
@@ -133,6 +164,11 @@ class Shield {
   // area first (else each waits for the other).
   bool Behind(const std::vector<ShieldVehicle>& vehicles, int h, int e) const;
   bool CanStop(const ShieldVehicle& v, double room, double dt) const;
+  // The vehicle ahead of RV i on its path: its index (-1 none within the
+  // lookahead) and the bumper-to-bumper gap to it.
+  int Leader(const std::vector<ShieldVehicle>& vehicles, int i, double* gap) const;
+  // The highest next speed of RV i that keeps the following gap (+inf: none ahead).
+  double FollowCap(const std::vector<ShieldVehicle>& vehicles, int i, double dt, int* leader) const;
 
   std::shared_ptr<const JunctionLogic> logic_;
   ShieldConfig config_;
@@ -140,7 +176,17 @@ class Shield {
   std::vector<std::vector<Crossing>> crossings_;
   std::vector<std::vector<Holder>> holders_;  // per movement
   std::vector<int> touched_;                  // movements with holders
-  std::unordered_map<std::string, double> standing_;  // lane -> nearest standing vehicle's position
+  std::vector<int> lane_of_;                   // per vehicle: its lane's index (-1 unknown)
+  std::vector<double> standing_;  // per lane index: the nearest standing vehicle's position
+  std::vector<int> standing_lanes_;  // lanes with a standing vehicle
+  struct OnLane {
+    double pos;
+    int vehicle;
+    bool operator<(const OnLane& o) const { return pos < o.pos; }
+  };
+  std::vector<std::vector<OnLane>> on_lane_;  // per lane index, by position
+  std::vector<int> occupied_lanes_;
+  ShieldCache scratch_cache_;
 };
 
 }  // namespace mtc::worker

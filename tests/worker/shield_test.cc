@@ -251,6 +251,127 @@ TEST_F(ShieldNet, OfTwoRvsThatWouldMeetExactlyOneGoes) {
   EXPECT_NE(d[0].yielding, d[1].yielding);
 }
 
+TEST_F(ShieldNet, KeepsAGapItCanStopInBehindTheVehicleAhead) {
+  const std::vector<std::string> ns = {"NC", "CS"};
+  const ShieldConfig cfg;
+  Shield shield(*logic_, cfg);
+  std::vector<ShieldDecision> d;
+  // An RV at 13 m/s, 30 m behind (25 m bumper to bumper) a standing car on its lane.
+  std::vector<ShieldVehicle> v = {On(Logic(), "NC_0", 150, 13, true, &ns),
+                                  On(Logic(), "NC_0", 120, 0, false, &ns)};
+  shield.Plan(v, 1.0, &d);
+  EXPECT_TRUE(d[0].following);
+  EXPECT_EQ(d[0].leader, 1);
+  EXPECT_FALSE(d[0].yielding) << "no junction conflict";
+  // The cap lets it stop (one step at the cap, then braking at decel) short of the car.
+  EXPECT_LT(d[0].cap, 13.0);
+  EXPECT_GE(d[0].cap, 13.0 - cfg.decel);
+  double travel = 0;
+  for (double s = d[0].cap; s > 0; s -= cfg.decel) travel += s;
+  EXPECT_LE(travel, 25.0 - cfg.follow_buffer_m + 1e-6);
+  EXPECT_GT(travel, 25.0 - cfg.follow_buffer_m - 13.0) << "not needlessly slow";
+  // The same car 60 m ahead driving at 13 m/s: no cap from following.
+  v[1] = On(Logic(), "NC_0", 90, 13, false, &ns);
+  shield.Plan(v, 1.0, &d);
+  EXPECT_FALSE(d[0].following);
+  EXPECT_TRUE(std::isinf(d[0].cap));
+  // The vehicle ahead is past the junction, standing at the start of the exit
+  // lane: found through the RV's movement, and the RV is capped.
+  v[0] = On(Logic(), "NC_0", 12, 13, true, &ns);
+  v[1] = On(Logic(), "CS_0", Logic().LaneLength("CS_0") - 8, 0, false, nullptr);
+  shield.Plan(v, 1.0, &d);
+  EXPECT_FALSE(d[0].yielding) << "the exit lane has room";
+  EXPECT_TRUE(d[0].following);
+  EXPECT_EQ(d[0].leader, 1);
+  EXPECT_LT(d[0].cap, 13.89) << "the gap binds";
+  const double gap = 12 + Logic().movements()[Move("NC", "CS")].length + 8 - cfg.vehicle_length_m;
+  travel = 0;
+  for (double s = d[0].cap; s > 0; s -= cfg.decel) travel += s;
+  EXPECT_LE(travel, gap - cfg.follow_buffer_m + 1e-6);
+  // HVs get no limits.
+  EXPECT_TRUE(std::isinf(d[1].cap));
+}
+
+TEST_F(ShieldNet, PerVehicleCacheGivesTheSameDecisions) {
+  const std::vector<std::string> ns = {"NC", "CS"}, we = {"WC", "CE"}, sn = {"SC", "CN"};
+  Shield cached(*logic_, ShieldConfig()), fresh(*logic_, ShieldConfig());
+  std::vector<ShieldCache> caches(3);
+  std::vector<ShieldDecision> dc, df;
+  // Three steps of three vehicles moving on (a lane change of the cache's
+  // lane too: the first moves into the junction).
+  const double pos[3][3] = {{40, 30, 60}, {28, 20, 50}, {16, 10, 40}};
+  for (int step = 0; step < 4; ++step) {
+    std::vector<ShieldVehicle> v;
+    if (step < 3) {
+      v = {On(Logic(), "NC_0", pos[step][0], 10, true, &ns),
+           On(Logic(), "WC_0", pos[step][1], 10, false, &we),
+           On(Logic(), "SC_0", pos[step][2], 10, true, &sn)};
+    } else {
+      const int m = Move("NC", "CS");
+      v = {On(Logic(), Logic().movements()[m].lanes[0], 2, 8, true, &ns),
+           On(Logic(), "WC_0", 2, 10, false, &we), On(Logic(), "SC_0", 30, 10, true, &sn)};
+    }
+    std::vector<ShieldVehicle> w = v;
+    for (int i = 0; i < 3; ++i) w[i].cache = &caches[i];
+    fresh.Plan(v, 1.0, &df);
+    cached.Plan(w, 1.0, &dc);
+    ASSERT_EQ(dc.size(), df.size());
+    for (size_t i = 0; i < dc.size(); ++i) {
+      EXPECT_EQ(dc[i].cap, df[i].cap) << "step " << step << " vehicle " << i;
+      EXPECT_EQ(dc[i].floor, df[i].floor) << "step " << step << " vehicle " << i;
+      EXPECT_EQ(dc[i].yielding, df[i].yielding) << "step " << step << " vehicle " << i;
+      EXPECT_EQ(dc[i].blocker, df[i].blocker) << "step " << step << " vehicle " << i;
+    }
+    EXPECT_EQ(caches[0].lane, v[0].lane);
+  }
+}
+
+// Two 2-lane roads merging into one 2-lane road: each internal edge has two
+// lanes, and a vehicle may change lanes on it.
+TEST(ShieldSiblings, AMovementMergesWithWhatItsParallelMovementMergesWith) {
+  TempDir dir;
+  WriteText(dir.path() / "n.nod.xml", R"(<nodes>
+  <node id="A" x="-200" y="40"/><node id="B" x="-200" y="-40"/>
+  <node id="C" x="0" y="0" type="priority"/><node id="D" x="200" y="0"/>
+</nodes>)");
+  WriteText(dir.path() / "e.edg.xml", R"(<edges>
+  <edge id="AC" from="A" to="C" numLanes="2" speed="13.89" priority="2"/>
+  <edge id="BC" from="B" to="C" numLanes="2" speed="13.89" priority="1"/>
+  <edge id="CD" from="C" to="D" numLanes="2" speed="13.89"/>
+</edges>)");
+  ASSERT_TRUE(testing::RunNetconvert(
+      dir.path(), "--node-files n.nod.xml --edge-files e.edg.xml -o merge.net.xml"));
+  auto l = JunctionLogic::Read((dir.path() / "merge.net.xml").string(), JunctionLogicConfig());
+  ASSERT_TRUE(l.ok()) << l.status().ToString();
+  const JunctionLogic& logic = **l;
+  auto edge_of = [](const std::string& lane) { return lane.substr(0, lane.rfind('_')); };
+  auto conflict = [&](int a, int b) -> const MovementConflict* {
+    for (const auto& c : logic.conflicts(a))
+      if (c.other == b) return &c;
+    return nullptr;
+  };
+  int pairs = 0;
+  const int n = static_cast<int>(logic.movements().size());
+  for (int a = 0; a < n; ++a) {
+    for (int s = 0; s < n; ++s) {
+      const Movement& ma = logic.movements()[a];
+      const Movement& ms = logic.movements()[s];
+      if (a == s || ma.from_lane == ms.from_lane) continue;
+      if (edge_of(ma.lanes[0]) != edge_of(ms.lanes[0])) continue;  // not parallel
+      for (const auto& c : logic.conflicts(s)) {
+        if (!c.merge || c.other == a || logic.movements()[c.other].from_lane == ma.from_lane)
+          continue;
+        ++pairs;
+        EXPECT_NE(conflict(a, c.other), nullptr)
+            << ma.from_lane << " may change onto " << ms.from_lane << "'s movement, which merges with "
+            << logic.movements()[c.other].from_lane;
+        EXPECT_NE(conflict(c.other, a), nullptr) << "both sides see it";
+      }
+    }
+  }
+  EXPECT_GT(pairs, 0) << "the net has parallel movements with merges";
+}
+
 TEST_F(ShieldNet, AFullExitLaneHoldsTheRvBeforeTheJunction) {
   const std::vector<std::string> ns = {"NC", "CS"};
   Shield shield(*logic_, ShieldConfig());
