@@ -163,8 +163,25 @@ bool Shield::Behind(const std::vector<ShieldVehicle>& vehicles, int h, int e) co
   const bool same_lane = lane_of_[h] >= 0 && lane_of_[e] >= 0 ? lane_of_[h] == lane_of_[e]
                                                                : vh.lane == ve.lane;
   if (same_lane) return vh.lane_pos < ve.lane_pos;
+  if (JunctionLogic::IsInternalLane(ve.lane)) {
+    // e inside movement M: h merges onto M's exit lane through a movement
+    // of its own and is farther from that lane than e; SUMO's car following
+    // on merging internal lanes makes it wait for e.
+    const std::vector<Crossing>& ce = crossings_[e];
+    if (ce.empty() || ce.front().dist >= 0 || ce.front().count != 1) return false;
+    const Movement& me = logic_->movements()[ce.front().movements[0]];
+    const double e_left = ce.front().dist + me.length;
+    for (const Crossing& c : crossings_[h]) {
+      for (int m : c) {
+        const Movement& mh = logic_->movements()[m];
+        if (m != ce.front().movements[0] && mh.to_lane_index == me.to_lane_index &&
+            c.dist + mh.length > e_left)
+          return true;
+      }
+    }
+    return false;
+  }
   // h reaches e's lane first through a movement ahead of it: it queues behind e.
-  if (JunctionLogic::IsInternalLane(ve.lane)) return false;
   for (const Crossing& c : crossings_[h]) {
     for (int m : c) {
       const Movement& mv = logic_->movements()[m];
