@@ -167,25 +167,29 @@ bool Shield::Behind(const std::vector<ShieldVehicle>& vehicles, int h, int e) co
     // e inside movement M: h merges onto M's exit lane through a movement
     // of its own and is farther from that lane than e; SUMO's car following
     // on merging internal lanes makes it wait for e.
-    const std::vector<Crossing>& ce = crossings_[e];
-    if (ce.empty() || ce.front().dist >= 0 || ce.front().count != 1) return false;
-    const Movement& me = logic_->movements()[ce.front().movements[0]];
-    const double e_left = ce.front().dist + me.length;
-    for (const Crossing& c : crossings_[h]) {
-      for (int m : c) {
-        const Movement& mh = logic_->movements()[m];
-        if (m != ce.front().movements[0] && mh.to_lane_index == me.to_lane_index &&
-            c.dist + mh.length > e_left)
-          return true;
-      }
-    }
-    return false;
+    return MergesFromBehind(*logic_, crossings_[e], crossings_[h]);
   }
   // h reaches e's lane first through a movement ahead of it: it queues behind e.
   for (const Crossing& c : crossings_[h]) {
     for (int m : c) {
       const Movement& mv = logic_->movements()[m];
       if (lane_of_[e] >= 0 ? mv.to_lane_index == lane_of_[e] : mv.to_lane == ve.lane) return true;
+    }
+  }
+  return false;
+}
+
+bool Shield::MergesFromBehind(const JunctionLogic& logic, const std::vector<ShieldCrossing>& e,
+                              const std::vector<ShieldCrossing>& h) {
+  if (e.empty() || e.front().dist >= 0 || e.front().count != 1) return false;
+  const int own = e.front().movements[0];
+  const Movement& me = logic.movements()[own];
+  const double e_left = e.front().dist + me.length;  // to its exit lane
+  for (const ShieldCrossing& c : h) {
+    for (int m : c) {
+      const Movement& mh = logic.movements()[m];
+      if (m != own && mh.to_lane_index == me.to_lane_index && c.dist + mh.length > e_left)
+        return true;
     }
   }
   return false;

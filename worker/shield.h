@@ -16,7 +16,9 @@
 // an RV may enter a movement only when the window of every vehicle already
 // holding a conflicting movement (every HV, every RV granted before it) is
 // `margin_s` apart from its own (a holder queued behind it on its lane, or
-// arriving on its lane through a movement ahead, does not count; an HV that has stood `standing_s` before its
+// arriving on its lane through a movement ahead, or -- when the RV is inside
+// its movement -- merging onto the same exit lane from farther back, does not
+// count; an HV that has stood `standing_s` before its
 // junction, or an RV let go that stood `held_steps` steps -- SUMO holds it --
 // holds nothing there: SUMO's speed mode 7 gives way to vehicles already
 // inside) (`merge_margin_s` where both end on one lane),
@@ -25,7 +27,9 @@
 // earlier one when there is no room to wait between them. An RV that can no
 // longer stop goes on (it holds its movements, and later RVs yield to it),
 // with its speed floored at v + commit_accel*dt inside a junction so that it
-// clears the area as its window assumed.
+// clears the area as its window assumed. Every acting RV is also capped to
+// keep a gap it can stop in behind the vehicle ahead on its path (following;
+// the floor never exceeds that cap).
 //
 // Not thread-safe; one per Env. Plan is O(vehicles x movements ahead x
 // conflicts x holders) per step.
@@ -133,6 +137,11 @@ class Shield {
   static double MaxSpeedToStop(double room, double lo, double hi, double decel, double dt);
   // Time to cover `dist` from speed v accelerating at a up to vmax (s).
   static double TimeToCover(double dist, double v, double a, double vmax);
+  // Whether a vehicle with crossings `h` merges onto the exit lane of the
+  // movement that a vehicle with crossings `e` is inside, from farther back
+  // (SUMO's car following makes it wait for e).
+  static bool MergesFromBehind(const JunctionLogic& logic, const std::vector<ShieldCrossing>& e,
+                               const std::vector<ShieldCrossing>& h);
 
  private:
   using Crossing = ShieldCrossing;

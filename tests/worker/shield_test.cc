@@ -370,6 +370,32 @@ TEST(ShieldSiblings, AMovementMergesWithWhatItsParallelMovementMergesWith) {
     }
   }
   EXPECT_GT(pairs, 0) << "the net has parallel movements with merges";
+
+  // Merging from behind: e inside AC->CD 2 m before its end; h on BC->CD.
+  auto on = [&](const std::string& from_lane, double dist) {
+    const std::vector<int>& ms = logic.FromLane(from_lane, "CD");
+    EXPECT_FALSE(ms.empty()) << from_lane;
+    ShieldCrossing c;
+    c.movements = ms.data();
+    c.count = 1;
+    c.dist = dist;
+    return std::vector<ShieldCrossing>{c};
+  };
+  const int ac = logic.FromLane("AC_0", "CD")[0];
+  const double len = logic.movements()[ac].length;
+  const std::vector<ShieldCrossing> e = on("AC_0", -(len - 2));
+  // h inside its movement near the start, onto the same lane: behind.
+  const int bc0 = logic.FromLane("BC_0", "CD")[0];
+  ASSERT_EQ(logic.movements()[bc0].to_lane, logic.movements()[ac].to_lane);
+  EXPECT_TRUE(Shield::MergesFromBehind(logic, e, on("BC_0", -1)));
+  EXPECT_TRUE(Shield::MergesFromBehind(logic, e, on("BC_0", 10))) << "still on its approach";
+  // h nearer the exit lane than e: not behind.
+  EXPECT_FALSE(Shield::MergesFromBehind(logic, e, on("BC_0", -(logic.movements()[bc0].length - 1))));
+  // h onto the other lane: not behind.
+  if (logic.movements()[logic.FromLane("BC_1", "CD")[0]].to_lane != logic.movements()[ac].to_lane)
+    EXPECT_FALSE(Shield::MergesFromBehind(logic, e, on("BC_1", -1)));
+  // e not inside yet: the rule does not apply.
+  EXPECT_FALSE(Shield::MergesFromBehind(logic, on("AC_0", 5), on("BC_0", -1)));
 }
 
 TEST_F(ShieldNet, AFullExitLaneHoldsTheRvBeforeTheJunction) {
