@@ -8,7 +8,9 @@
 // `conflict_width_m` of each other (SUMO's junction collision check is
 // geometric: outlines overlapping on internal lanes), or when they end on the
 // same lane (a merge), unless they start on the same lane (one queue, SUMO's
-// car following). The conflict area on each movement is the stretch of it
+// car following); a movement also merges with whatever a parallel movement
+// (one sharing a multi-lane internal edge, where SUMO may change lanes)
+// merges with. The conflict area on each movement is the stretch of it
 // (metres from its start) within that width of the other. `<request foes>`
 // and `<request response>` are read beside it: a pair may conflict
 // geometrically without being foes in SUMO's logic (joined OSM junctions),
