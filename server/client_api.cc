@@ -45,17 +45,17 @@ Server::ClientRoutes Server::MakeClientRoutes() {
 }
 
 StatusOr<mtc::v1::SubmitJobReply> Server::OnSubmitJob(const mtc::v1::SubmitJob& submit) {
-  if (!store_error_.empty()) {
-    return Unavailable("the server takes no jobs now: " + store_error_ +
+  if (!log_.store_error().empty()) {
+    return Unavailable("the server takes no jobs now: " + log_.store_error() +
                        " (reads are served; retry when space is freed)");
   }
-  MTC_RETURN_IF_ERROR(ValidateSubmit(submit));
+  MTC_RETURN_IF_ERROR(ValidateSubmit(submit, artifacts_, resolver_));
   auto job = store_->CreateJob(submit, transport::NowUnixMs());
   if (!job.ok()) {
-    StoreFailed("a new job", job.status());
-    return Unavailable("the job was not stored: " + store_error_);
+    log_.StoreFailed("a new job", job.status());
+    return Unavailable("the job was not stored: " + log_.store_error());
   }
-  Event(job->job_id(), "submitted " + job->kind() + " job" +
+  log_.Event(job->job_id(), "submitted " + job->kind() + " job" +
                            (job->name().empty() ? "" : " '" + job->name() + "'"));
   mtc::v1::SubmitJobReply reply;
   reply.set_job_id(job->job_id());
@@ -66,12 +66,8 @@ StatusOr<mtc::v1::ListJobsReply> Server::OnListJobs(const mtc::v1::ListJobs& q) 
   mtc::v1::ListJobsReply reply;
   for (auto& j : store_->ListJobs(q.limit())) {
     // A final state not yet stored (degraded store) is shown as it will be.
-    auto pending = pending_final_.find(j.job_id());
-    *reply.add_jobs() = pending == pending_final_.end() ? std::move(j) : pending->second;
-    auto* shown = reply.mutable_jobs(reply.jobs_size() - 1);
-    if (auto d = metrics_rows_dropped_.find(shown->job_id()); d != metrics_rows_dropped_.end()) {
-      shown->set_metrics_rows_dropped(std::max(shown->metrics_rows_dropped(), d->second));
-    }
+    auto* shown = reply.add_jobs();
+    *shown = log_.Shown(std::move(j));
     ExplainQueued(shown);
   }
   return reply;
@@ -90,7 +86,7 @@ void Server::ExplainQueued(mtc::v1::JobStatus* j) const {
 }
 
 StatusOr<mtc::v1::JobStatus> Server::OnGetJob(const mtc::v1::GetJob& q) {
-  auto job = JobOf(q.job_id());
+  auto job = log_.JobOf(q.job_id());
   if (job.ok()) ExplainQueued(&*job);
   return job;
 }
@@ -105,18 +101,15 @@ StatusOr<mtc::v1::JobStatus> Server::OnCancelJob(const mtc::v1::CancelJob& q) {
       job->set_state(mtc::v1::JOB_STATE_CANCELLED);
       job->set_reason("cancelled by the client");
       job->set_finished_unix_ms(transport::NowUnixMs());
-      if (auto st = store_->UpdateJob(*job); !st.ok()) {
-        pending_final_[job->job_id()] = *job;
-        StoreFailed("the final state of " + job->job_id(), st);
-      }
-      Event(job->job_id(), "cancelled by the client");
+      log_.StoreFinal(*job);
+      log_.Event(job->job_id(), "cancelled by the client");
     }
   }
-  return JobOf(q.job_id());
+  return log_.JobOf(q.job_id());
 }
 
 StatusOr<mtc::v1::WatchJobReply> Server::OnWatchJob(const mtc::v1::WatchJob& q) {
-  auto job = JobOf(q.job_id());
+  auto job = log_.JobOf(q.job_id());
   if (!job.ok()) return job.status();
   mtc::v1::WatchJobReply reply;
   *reply.mutable_status() = *job;
@@ -147,9 +140,7 @@ StatusOr<mtc::v1::GetResultsReply> Server::OnGetResults(const mtc::v1::GetResult
     if (eval_ && eval_->job_id == q.job_id()) {
       report->set_episodes_planned(static_cast<uint32_t>(eval_->tasks.size()));
     }
-    std::string state = mtc::v1::JobState_Name(job->state());
-    if (state.rfind("JOB_STATE_", 0) == 0) state = state.substr(10);
-    for (auto& c : state) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    const std::string state = StateWord(job->state());
     std::string done = std::to_string(report->episodes_size());
     if (report->episodes_planned() > 0) done += " of " + std::to_string(report->episodes_planned());
     const bool going =

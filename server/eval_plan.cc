@@ -125,4 +125,43 @@ TrainProgress TrainProgressOf(const mtc::v1::TrainSpec& spec, uint64_t updates, 
   return out;
 }
 
+std::vector<PlannedTask> EvalJobTasks(const mtc::v1::EvalSpec& spec,
+                                      const std::vector<ResolvedScenario>& scenarios,
+                                      const std::vector<std::string>& policy_paths,
+                                      const mtc::v1::EnvConfig& env) {
+  const uint32_t repeats = spec.repeats() ? spec.repeats() : 5;
+  const uint32_t horizon = spec.horizon_steps() ? spec.horizon_steps() : 3000;
+  std::vector<double> pens(spec.penetrations().begin(), spec.penetrations().end());
+  if (pens.empty()) pens = {1.0};
+  size_t files = 0;
+  for (const auto& p : policy_paths) files += !p.empty();
+  std::vector<PlannedTask> tasks;
+  for (int i = 0; i < spec.methods_size(); ++i) {
+    const std::string& method = spec.methods(i);
+    const std::string label = IsBaseline(method) ? method : files > 1 ? method : "policy";
+    const std::vector<double> ps =
+        (method == "notl" || method == "tl") ? std::vector<double>{0.0} : pens;
+    for (const auto& s : scenarios) {
+      for (double p : ps) {
+        for (uint32_t r = 0; r < repeats; ++r) {
+          PlannedTask t;
+          t.task.set_scenario_id(s.id);
+          t.task.set_scenario_dir(s.dir);
+          t.task.set_method(IsBaseline(method) ? method : "policy");
+          t.label = label;
+          t.task.set_penetration(p);
+          t.task.set_seed(spec.seed() + r);
+          t.task.set_horizon_steps(horizon);
+          t.task.set_policy_path(policy_paths[static_cast<size_t>(i)]);
+          *t.task.mutable_env() = env;
+          t.task.set_task_key(s.id + "|" + method + "|" + PenetrationKey(p) + "|" +
+                              std::to_string(spec.seed() + r));
+          tasks.push_back(std::move(t));
+        }
+      }
+    }
+  }
+  return tasks;
+}
+
 }  // namespace mtc::server

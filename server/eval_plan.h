@@ -65,6 +65,17 @@ std::vector<PlannedTask> PeriodicTasks(const mtc::v1::TrainSpec& spec,
 std::vector<PlannedTask> PeriodicTlTasks(const mtc::v1::TrainSpec& spec,
                                          const std::vector<ResolvedScenario>& scenarios);
 
+// The tasks of an eval job: every method on every scenario at every
+// penetration of the spec (1.0 when none; the baselines notl and tl at 0
+// only), `repeats` seeds from spec.seed (5 when unset), horizon_steps (3000
+// when unset). policy_paths[i] is the file of methods(i) (empty for a
+// baseline); every task runs under `env`. Results name a policy "policy"
+// when the job evaluates one file; with several each its reference.
+std::vector<PlannedTask> EvalJobTasks(const mtc::v1::EvalSpec& spec,
+                                      const std::vector<ResolvedScenario>& scenarios,
+                                      const std::vector<std::string>& policy_paths,
+                                      const mtc::v1::EnvConfig& env);
+
 // A train job's progress in [0, 1] (the largest share of any budget used)
 // and the seconds left by the fastest-ending budget (0 when unknown).
 struct TrainProgress {

@@ -4,18 +4,22 @@
 // them (one job at a time, oldest first), reassigns the work of members that
 // die and aggregates evaluation results into the paper's tables.
 //
-// The parts: `Server` keeps the sockets, the loop, dispatch and the two run
-// types (TrainRun, EvalRun); client_api.cc has one handler per client
-// request; Members (server/members.h) is the registry and its identity
-// rules; Artifacts (server/artifacts.h) names every file the server reads or
-// serves; eval_plan.h plans evaluation tasks; JobStore persists.
+// The parts (server/README.md "Where things are"): `Server` wires them and
+// keeps the sockets, the loop and the running job (job_runs.h); its methods
+// are grouped by concern into client_api.cc and cluster_api.cc (one handler
+// per message type), leases.cc (liveness, leases), jobs.cc (lifecycle),
+// assign.cc and periodic_eval.cc. Decisions and bookkeeping live in classes
+// of their own: Scheduler (who gets what, on plain data), JobLog (events,
+// final states, metrics rows, the degraded store), ValidateSubmit
+// (submit_check.h), Members (registry and identity rules), Artifacts (every
+// file the server reads or serves), ContentIndex, eval_plan.h (task plans),
+// JobStore (persistence).
 //
 // Threading: everything runs on the thread that calls Run()/RunOnce(); the
 // sockets, store and scheduler state are owned by it.
 #pragma once
 
 #include <atomic>
-#include <deque>
 #include <chrono>
 #include <functional>
 #include <map>
@@ -28,13 +32,18 @@
 #include "common/status.h"
 #include "common/transport.h"
 #include "mtc/v1/cluster.pb.h"
+#include "mtc/v1/eval.pb.h"
 #include "mtc/v1/jobs.pb.h"
 #include "mtc/v1/scenario.pb.h"
 #include "server/artifacts.h"
 #include "server/content.h"
 #include "server/eval_plan.h"
+#include "server/job_log.h"
+#include "server/job_runs.h"
 #include "server/job_store.h"
 #include "server/members.h"
+#include "server/scheduler.h"
+#include "server/submit_check.h"
 #include "server/supervisor.h"
 
 namespace mtc::server {
@@ -42,11 +51,6 @@ namespace mtc::server {
 // Send/receive high-water mark of the cluster API's ROUTER (messages per
 // peer connection).
 inline constexpr int kClusterHwm = 64;
-
-// Resolves a selector against the scenario catalog. NotFound names a
-// scenario id that is not in the catalog; an empty result is an error too.
-using ScenarioResolver =
-    std::function<StatusOr<std::vector<ResolvedScenario>>(const mtc::v1::ScenarioSelector&)>;
 
 struct ServerOptions {
   std::string home = "./mtc-data";  // MTC_HOME
@@ -136,59 +140,9 @@ class Server {
   // (naming the reason), keeps serving reads and keeps the events and final
   // job states it could not store in memory; it retries every second and
   // writes them, in order, once the store takes writes again.
-  const std::string& store_error() const { return store_error_; }
+  const std::string& store_error() const { return log_.store_error(); }
 
  private:
-  struct EvalTaskState {
-    mtc::v1::EvalTask task;
-    std::string member;  // running on, empty when pending
-    uint32_t attempts = 0;
-    bool done = false;
-    std::string label;  // the method as the results name it
-    std::set<std::string> failed_on;  // members whose attempt failed: others go first
-  };
-  // The running job, at most one: a train run or an eval run.
-  struct JobRun {
-    std::string job_id;
-    std::chrono::steady_clock::time_point started;  // first start (resumes count from it)
-    uint64_t stale_events = 0;  // "refused stale" events of this job (bounded)
-  };
-  struct TrainRun : JobRun {
-    std::vector<ResolvedScenario> scenarios;
-    std::vector<mtc::v1::ContentRef> scenario_refs;  // the same, by hash (TrainWork.scenarios)
-    std::string learner;  // member id, empty when none
-    bool learner_ready = false;
-    bool finishing = false;            // budget met: learner asked to wrap up
-    std::string finishing_assignment;  // the learner assignment that was withdrawn
-    std::string finishing_learner;     // the member that held it
-    mtc::v1::LearnerEndpoints endpoints;
-    uint32_t learner_restarts = 0;
-    uint32_t worker_failures = 0;
-    uint64_t updates = 0, env_steps_done = 0;  // env steps of finished assignments
-    double updates_per_s = 0;
-    uint64_t worker_seq = 0;
-    // Periodic evaluation (TrainSpec.eval_every_updates).
-    std::vector<ResolvedScenario> eval_scenarios;
-    std::string newest_snapshot;  // newest policy snapshot the learner reported
-    uint64_t newest_snapshot_updates = 0;
-    std::vector<EvalTaskState> periodic;  // tasks of the evaluation in flight
-    uint64_t periodic_updates = 0;        // the snapshot they evaluate
-    std::string periodic_policy;
-    uint64_t evaluated_updates = 0;  // newest snapshot evaluated
-    bool final_eval = false;         // training over: evaluating the final policy
-    // Safe model selection (server/model_selection.h): against TL on the
-    // same evaluation set (TL runs once per job, with the first periodic
-    // evaluation), tier 2 beats TL on collisions, wait and throughput, tier 1
-    // is as safe as TL; the best is of the highest tier, then the highest
-    // throughput; in tier 0 the fewest collisions.
-    bool has_best = false;
-    int best_tier = -1;
-    double best_throughput = 0, best_wait = 0, best_collisions = 0;
-    bool tl_reference_started = false;
-  };
-  struct EvalRun : JobRun {
-    std::vector<EvalTaskState> tasks;
-  };
   // The running job's common part, or nullptr.
   JobRun* running() { return train_ ? static_cast<JobRun*>(&*train_) : eval_ ? &*eval_ : nullptr; }
   const JobRun* running() const {
@@ -203,13 +157,30 @@ class Server {
     return eval_ && eval_->job_id == job_id ? &*eval_ : nullptr;
   }
 
+  // ---- server.cc: setup, the loop, dispatch.
+  Status InitHomeId();
+  Status BindSockets();
+  void RequeueInterrupted();
   void HandleClient(const transport::Request& req);
-  // Client API (server/client_api.cc): one handler per request type.
+  // Fills an evaluation task's ContentRefs (scenario, policy) from its
+  // server-local paths.
+  Status AttachContent(mtc::v1::EvalTask* task);
+  // The server's name of one of its files in content references: the path
+  // relative to MTC_HOME when inside it, else the file name.
+  std::string ContentId(const std::string& path) const;
+  uint64_t JobEnvSteps() const;
+
+  // ---- client_api.cc: one handler per client request type.
  public:
   using ClientRoute =
       std::function<StatusOr<std::unique_ptr<google::protobuf::Message>>(Server&,
                                                                          const mtc::v1::Envelope&)>;
   using ClientRoutes = std::map<std::string, ClientRoute>;
+  using ClusterRoute = std::function<void(Server&, const transport::Request&)>;
+  using ClusterRoutes = std::map<std::string, ClusterRoute>;
+  // Answers a cluster request with `st` (its code and message), counting
+  // nothing: a malformed payload, the server's own trouble.
+  void ReplyStatus(const transport::Request& req, const Status& st);
 
  private:
   static ClientRoutes MakeClientRoutes();
@@ -220,53 +191,56 @@ class Server {
   StatusOr<mtc::v1::WatchJobReply> OnWatchJob(const mtc::v1::WatchJob& q);
   StatusOr<mtc::v1::GetResultsReply> OnGetResults(const mtc::v1::GetResults& q);
   StatusOr<mtc::v1::DownloadArtifactReply> OnDownloadArtifact(const mtc::v1::DownloadArtifact& q);
-  void HandleCluster(const transport::Request& req);
-  // FetchContent and UploadArtifact (content over the cluster API).
-  void HandleContent(const transport::Request& req);
-  // Fills an evaluation task's ContentRefs (scenario, policy) from its
-  // server-local paths.
-  Status AttachContent(mtc::v1::EvalTask* task);
-  // The server's name of one of its files in content references: the path
-  // relative to MTC_HOME when inside it, else the file name.
-  std::string ContentId(const std::string& path) const;
-  void ExpireMembers();
-  void Schedule();
-  Status StartJob(mtc::v1::JobStatus& job);
-  Status StartTrain(const mtc::v1::JobStatus& job, JobRun base);
-  Status StartEval(const mtc::v1::JobStatus& job, JobRun base);
-  void ScheduleTrain();
-  void ScheduleEval();
-  // A live worker the task has not failed on (members that left do not count).
-  bool WorkerBesides(const EvalTaskState& t) const;
-  void FinishJob(mtc::v1::JobState state, const std::string& reason);
-  void WithdrawAll();
-  void MemberLost(Member& m, const std::string& why);
-  void Event(const std::string& job_id, const std::string& message,
-             std::optional<mtc::v1::JobEvent> base = std::nullopt);
-  // One row of the job's metrics.csv (Artifacts::kMetricsHeader's columns
-  // by name; those not given stay empty). A row not written is counted
-  // for its job (JobStatus.metrics_rows_dropped, stored when the job ends)
-  // and told in the job's events at the 1st, 10th, 100th, ... failure.
-  void MetricsRow(const std::string& job_id, const std::map<std::string, std::string>& fields);
   void ExplainQueued(mtc::v1::JobStatus* job) const;
-  // Rows of metrics.csv not written, by job (since this server started;
-  // a finished job's count is in its stored JobStatus too).
-  std::map<std::string, uint64_t> metrics_rows_dropped_;
-  uint64_t JobEnvSteps() const;
-  Status ValidateSubmit(const mtc::v1::SubmitJob& submit) const;
-  void CompleteEval();
-  // Periodic evaluation: starts one on the newest snapshot when none is in
-  // flight, gives its tasks (one at a time, on one worker) and, when done,
-  // reports it and keeps the best snapshot as the job's "best" artifact.
-  void MaybeStartPeriodic();
-  void SchedulePeriodic();
-  void CompletePeriodic();
-  // The learner finished: registers the final policy and, with periodic
-  // evaluation on, evaluates it before the job succeeds.
-  void TrainingDone();
-  // After an evaluation: the next one on a newer snapshot, or the end of a
-  // job whose training is over.
-  void NextPeriodic();
+
+  // ---- cluster_api.cc: one handler per cluster message type, on the
+  // shared checks below.
+  static ClusterRoutes MakeClusterRoutes();
+  void HandleCluster(const transport::Request& req);
+  void OnRegister(const transport::Request& req, const mtc::v1::Register& r);
+  void OnHeartbeat(const transport::Request& req, const mtc::v1::Heartbeat& hb);
+  void OnLearnerReady(const transport::Request& req, const mtc::v1::LearnerReady& r);
+  void OnLearnerProgress(const transport::Request& req, const mtc::v1::LearnerProgress& p);
+  void OnWorkerProgress(const transport::Request& req, const mtc::v1::WorkerProgress& p);
+  void OnEvalResult(const transport::Request& req, const mtc::v1::EvalResult& r);
+  void OnRelease(const transport::Request& req, const mtc::v1::Release& r);
+  void OnFetchContent(const transport::Request& req, const mtc::v1::FetchContent& f);
+  void OnUploadArtifact(const transport::Request& req, const mtc::v1::UploadArtifact& u);
+  // The member a cluster message names, when the envelope carries its
+  // session token; else nullptr, the message answered with an error, counted.
+  Member* Authenticate(const transport::Request& req, const std::string& kind,
+                       const std::string& member_id);
+  // Authenticate (kind: the payload type) and the member seen now.
+  Member* Sender(const transport::Request& req, const std::string& member_id);
+  // Sender, and the report must name its current assignment (RefuseStale).
+  Member* Reporter(const transport::Request& req, const std::string& member_id,
+                   const std::string& kind, const std::string& job_id,
+                   const std::string& assignment_id);
+  // True (and the report answered with an error, counted, logged) when a
+  // report names an assignment that is not `m`'s current one.
+  bool RefuseStale(const transport::Request& req, const Member& m, const std::string& kind,
+                   const std::string& job_id, const std::string& assignment_id);
+  // Answers `req` with `st`, counts it against `member_id`, logs it.
+  void Refuse(const transport::Request& req, const std::string& member_id, const Status& st,
+              mtc::v1::ErrorCode code = mtc::v1::ERROR_CODE_UNSPECIFIED);
+  bool FromLearner(const transport::Request& req, const Member& m, const std::string& kind,
+                   const std::string& job_id, const std::string& assignment_id,
+                   const TrainRun* train);
+  void LearnerArtifacts(TrainRun& train, const std::string& checkpoint,
+                        const std::string& policy_file, const std::string& snapshot);
+  void LearnerMetrics(TrainRun& train, const mtc::v1::LearnerProgress& p);
+  void WorkerEpisode(const TrainRun& train, const mtc::v1::WorkerProgress& p);
+  mtc::v1::EpisodeMetrics TaskMetrics(const mtc::v1::EvalTask& task, const mtc::v1::EvalResult& r);
+  void EvalTaskDone(EvalRun& eval, const std::string& task_key,
+                    const mtc::v1::EpisodeMetrics& metrics);
+  void LearnerReleased(TrainRun& train, const mtc::v1::Release& r);
+  void TrainWorkerReleased(TrainRun& train, Member& m, const mtc::v1::Assignment& a,
+                           const mtc::v1::Release& r);
+  void PeriodicTaskReleased(TrainRun& train, const mtc::v1::Assignment& a,
+                            const mtc::v1::Release& r);
+  void EvalTaskReleased(EvalRun& eval, const mtc::v1::Assignment& a, const mtc::v1::Release& r);
+
+  // ---- leases.cc: leases and liveness.
   // Keeps the learner's LearnWork.leases equal to the job's current worker
   // assignments (updated in place; the learner picks it up by heartbeat).
   void UpdateLeases();
@@ -274,25 +248,49 @@ class Server {
   // heartbeated since it was made, i.e. has been sent the lease: so the
   // learner knows a lease before the worker's first batch arrives.
   bool LeaseVisible(const Member& m) const;
-  // True (and the report answered with an error, counted, logged) when a
-  // report names an assignment that is not `m`'s current one.
-  bool RefuseStale(const transport::Request& req, const Member& m, const std::string& kind,
-                   const std::string& job_id, const std::string& assignment_id);
-  // The member a cluster message names, when the envelope carries its
-  // session token; else nullptr, the message answered with an error, counted.
-  Member* Authenticate(const transport::Request& req, const std::string& kind,
-                       const std::string& member_id);
-  // Answers `req` with `st`, counts it against `member_id`, logs it.
-  void Refuse(const transport::Request& req, const std::string& member_id, const Status& st,
-              mtc::v1::ErrorCode code = mtc::v1::ERROR_CODE_UNSPECIFIED);
+  // Workers of the job follow a (re)started learner's endpoints.
+  void FollowLearner(TrainRun& train, const mtc::v1::LearnerEndpoints& endpoints);
+  void ExpireMembers();
+  void MemberLost(Member& m, const std::string& why);
+  void LearnerLost(const Member& m, const mtc::v1::Assignment& a, const std::string& why);
 
-  // A store write failed: enter (or stay in) the degraded mode above.
-  void StoreFailed(const std::string& what, const Status& st);
-  // Writes what is pending; true (and the degraded mode left) when the
-  // store takes writes again.
-  bool RetryStore();
-  // The job as stored, or as it will be stored once writes succeed again.
-  StatusOr<mtc::v1::JobStatus> JobOf(const std::string& job_id) const;
+  // ---- jobs.cc: the job lifecycle.
+  void Schedule();
+  void StartNextJob();
+  Status StartJob(mtc::v1::JobStatus& job);
+  Status StartTrain(const mtc::v1::JobStatus& job, JobRun base);
+  void RestoreBest(TrainRun& run);
+  Status StartEval(const mtc::v1::JobStatus& job, JobRun base);
+  void FinishJob(mtc::v1::JobState state, const std::string& reason);
+  void WithdrawAll();
+  void CompleteEval();
+  void FinishEval(const mtc::v1::EvalReport& report);
+
+  // ---- assign.cc: the Scheduler's decisions made into assignments.
+  mtc::v1::Assignment NewAssignment(const std::string& job_id);
+  void ScheduleTrain();
+  void WatchTrainBudget(const mtc::v1::TrainSpec& spec, double elapsed);
+  void AssignLearner(const mtc::v1::TrainSpec& spec, double elapsed);
+  void AssignTrainWorkers(const mtc::v1::TrainSpec& spec);
+  void ScheduleEval();
+
+  // ---- periodic_eval.cc: periodic evaluation of a train job. Starts one
+  // on the newest snapshot when none is in flight, gives its tasks (one at
+  // a time, on one worker) and, when done, reports it and keeps the best
+  // snapshot as the job's "best" artifact.
+  void MaybeStartPeriodic();
+  void SchedulePeriodic();
+  void CompletePeriodic();
+  // The event and metrics rows of a finished evaluation (best_tier: the
+  // snapshot's tier when it is the best so far, else -1).
+  void ReportPeriodic(uint64_t updates, const mtc::v1::EvalRow& all, const mtc::v1::EvalRow* tl,
+                      int best_tier);
+  // After an evaluation: the next one on a newer snapshot, or the end of a
+  // job whose training is over.
+  void NextPeriodic();
+  // The learner finished: registers the final policy and, with periodic
+  // evaluation on, evaluates it before the job succeeds.
+  void TrainingDone();
 
   ServerOptions options_;
   ScenarioResolver resolver_;
@@ -306,14 +304,11 @@ class Server {
   Members members_;      // identity, sessions, assignments, liveness
   Artifacts artifacts_;  // artifacts/<job>/ and policy references
   ContentIndex content_;  // hashes of what assignments name (FetchContent)
+  JobLog log_;            // events, final states, metrics rows; the degraded store
   std::string home_id_;   // MTC_HOME/home-id
   std::optional<TrainRun> train_;
   std::optional<EvalRun> eval_;
   int home_lock_fd_ = -1;    // flock on MTC_HOME/server.lock, held for life
-  std::string store_error_;
-  std::deque<mtc::v1::JobEvent> pending_events_;              // not yet stored, in order
-  std::map<std::string, mtc::v1::JobStatus> pending_final_;  // final states not yet stored
-  std::chrono::steady_clock::time_point next_store_retry_{};
 };
 
 }  // namespace mtc::server
