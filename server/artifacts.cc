@@ -206,14 +206,11 @@ uint64_t BytesUnder(const fs::path& dir) {
 }
 }  // namespace
 
-StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
-                                                  const mtc::v1::UploadArtifact& u,
-                                                  std::string* kept_sha256) const {
-  auto path = UploadPath(job_id, u.name());
-  if (!path.ok()) return path.status();
-  const bool checkpoint = u.name().rfind("checkpoints/", 0) == 0;
-  const uint64_t limit = checkpoint ? kMaxCheckpointBytes : kMaxPolicyFileBytes;
-  const std::string what = "upload of " + u.name() + " (" + job_id + ")";
+namespace {
+
+// The chunk's own numbers: within the limits, inside its announced size,
+// with a hash.
+Status CheckChunk(const mtc::v1::UploadArtifact& u, uint64_t limit, const std::string& what) {
   if (u.total_size() > limit) {
     return InvalidArgument(what + ": " + std::to_string(u.total_size()) +
                            " bytes exceed the limit of " + std::to_string(limit));
@@ -228,40 +225,80 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
                            std::to_string(u.total_size()));
   }
   if (u.sha256().size() != 64) return InvalidArgument(what + ": sha256 is not 64 hex digits");
-  // The server's directories, made by the server; a symlink put in their
-  // place (a learner on this host can write here) is refused, not followed.
-  const fs::path job_dir = Dir(job_id);
-  const fs::path parent = fs::path(*path).parent_path();
+  return Status::Ok();
+}
+
+// The server's directories, made by the server; a symlink put in their
+// place (a learner on this host can write here) is refused, not followed.
+// Each level checked before the next is made inside it.
+Status OwnDirs(const fs::path& artifacts, const fs::path& job_dir, const fs::path& parent,
+               const std::string& what) {
   std::error_code ec;
   auto not_ours = [&](const fs::path& d) {
     return InvalidArgument(what + ": " + d.string() +
                            " is not the server's own directory (a symlink on the way)");
   };
-  // Each level checked before the next is made inside it.
   fs::create_directories(job_dir, ec);
   if (ec) return Unavailable(what + ": cannot create " + job_dir.string() + ": " + ec.message());
-  if (!RealDir(fs::path(home_) / "artifacts")) return not_ours(fs::path(home_) / "artifacts");
+  if (!RealDir(artifacts)) return not_ours(artifacts);
   if (!RealDir(job_dir)) return not_ours(job_dir);
   if (parent != job_dir) {
     fs::create_directory(parent, ec);
     if (ec) return Unavailable(what + ": cannot create " + parent.string() + ": " + ec.message());
     if (!RealDir(parent)) return not_ours(parent);
   }
+  return Status::Ok();
+}
+
+// As a learner does in its own directory: the newest kKeepCheckpoints,
+// never the one just kept.
+void PruneCheckpoints(const fs::path& parent, const std::string& kept) {
+  std::error_code ec;
+  std::vector<std::string> others;
+  for (const auto& e : fs::directory_iterator(parent, ec)) {
+    const std::string f = e.path().filename().string();
+    if (Numbered(f, "ckpt-") && e.symlink_status(ec).type() == fs::file_type::regular &&
+        e.path() != fs::path(kept)) {
+      others.push_back(e.path().string());
+    }
+  }
+  std::sort(others.begin(), others.end());  // zero-padded update counts
+  for (size_t i = 0; i + kKeepCheckpoints < others.size() + 1; ++i) fs::remove(others[i], ec);
+}
+
+}  // namespace
+
+StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
+                                                  const mtc::v1::UploadArtifact& u,
+                                                  std::string* kept_sha256) const {
+  auto path = UploadPath(job_id, u.name());
+  if (!path.ok()) return path.status();
+  const bool checkpoint = u.name().rfind("checkpoints/", 0) == 0;
+  const std::string what = "upload of " + u.name() + " (" + job_id + ")";
+  MTC_RETURN_IF_ERROR(
+      CheckChunk(u, checkpoint ? kMaxCheckpointBytes : kMaxPolicyFileBytes, what));
+  const fs::path job_dir = Dir(job_id);
+  const fs::path parent = fs::path(*path).parent_path();
+  MTC_RETURN_IF_ERROR(OwnDirs(fs::path(home_) / "artifacts", job_dir, parent, what));
   const std::string part = *path + ".part";
   struct stat st {};
-  const bool exists = ::lstat(part.c_str(), &st) == 0;
-  if (exists && (!S_ISREG(st.st_mode) || st.st_nlink != 1)) {
+  PartFile held;
+  held.exists = ::lstat(part.c_str(), &st) == 0;
+  if (held.exists && (!S_ISREG(st.st_mode) || st.st_nlink != 1)) {
     return InvalidArgument(what + ": " + part + " is not a plain regular file");
   }
-  const uint64_t held = exists ? static_cast<uint64_t>(st.st_size) : 0;
+  held.size = held.exists ? static_cast<uint64_t>(st.st_size) : 0;
+  held.dev = static_cast<uint64_t>(st.st_dev);
+  held.ino = static_cast<uint64_t>(st.st_ino);
   auto transfer = uploads_.find(part);
   if (u.probe()) {
     // What the server holds of this very transfer (same size and hash);
     // a partial file the server cannot vouch for counts as none.
     mtc::v1::UploadReply reply;
-    if (exists && transfer != uploads_.end() && transfer->second.total_size == u.total_size() &&
-        transfer->second.sha256 == u.sha256() && held <= u.total_size()) {
-      reply.set_received(held);
+    if (held.exists && transfer != uploads_.end() &&
+        transfer->second.total_size == u.total_size() && transfer->second.sha256 == u.sha256() &&
+        held.size <= u.total_size()) {
+      reply.set_received(held.size);
     }
     return reply;
   }
@@ -276,16 +313,23 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
   // The job's quota, on every chunk: what the directory holds (this
   // transfer's partial file included, dropped at offset 0) plus what this
   // transfer still announces.
-  {
-    const uint64_t used = BytesUnder(job_dir) - (u.offset() == 0 ? held : 0);
-    const uint64_t to_come = u.total_size() - u.offset();
-    if (used + to_come > job_quota_bytes_) {
-      return InvalidArgument(what + ": the job's artifacts would exceed their quota of " +
-                             std::to_string(job_quota_bytes_) + " bytes (" + std::to_string(used) +
-                             " held, " + std::to_string(to_come) + " more announced at offset " +
-                             std::to_string(u.offset()) + ")");
-    }
+  const uint64_t used = BytesUnder(job_dir) - (u.offset() == 0 ? held.size : 0);
+  const uint64_t to_come = u.total_size() - u.offset();
+  if (used + to_come > job_quota_bytes_) {
+    return InvalidArgument(what + ": the job's artifacts would exceed their quota of " +
+                           std::to_string(job_quota_bytes_) + " bytes (" + std::to_string(used) +
+                           " held, " + std::to_string(to_come) + " more announced at offset " +
+                           std::to_string(u.offset()) + ")");
   }
+  auto fd = OpenPart(u, part, parent, held, what);
+  if (!fd.ok()) return fd.status();
+  return WriteChunk(u, *fd, part, *path, what, kept_sha256, checkpoint);
+}
+
+StatusOr<int> Artifacts::OpenPart(const mtc::v1::UploadArtifact& u, const std::string& part,
+                                  const fs::path& parent, const PartFile& held,
+                                  const std::string& what) const {
+  std::error_code ec;
   int fd = -1;
   if (u.offset() == 0) {
     // A new transfer: one partial file per directory (an earlier one is
@@ -306,12 +350,12 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
       uploads_[part] = std::move(t);
     }
   } else {
-    if (!exists) {
+    if (!held.exists) {
       return InvalidArgument(what + ": no transfer of it was started (a transfer begins at offset 0)");
     }
-    if (u.offset() != held) {
+    if (u.offset() != held.size) {
       return InvalidArgument(what + ": chunk at offset " + std::to_string(u.offset()) +
-                             ", the server holds " + std::to_string(held) + " bytes");
+                             ", the server holds " + std::to_string(held.size) + " bytes");
     }
     fd = ::open(part.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC | O_NOFOLLOW);
   }
@@ -323,8 +367,9 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     const bool same = ::fstat(fd, &opened) == 0 && S_ISREG(opened.st_mode) &&
                       opened.st_nlink == 1 &&
                       (u.offset() == 0 ? opened.st_size == 0
-                                       : opened.st_dev == st.st_dev && opened.st_ino == st.st_ino &&
-                                             static_cast<uint64_t>(opened.st_size) == held);
+                                       : static_cast<uint64_t>(opened.st_dev) == held.dev &&
+                                             static_cast<uint64_t>(opened.st_ino) == held.ino &&
+                                             static_cast<uint64_t>(opened.st_size) == held.size);
     if (!same) {
       ::close(fd);
       uploads_.erase(part);
@@ -333,6 +378,16 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     }
   }
   if (fd < 0) return Unavailable(what + ": cannot write " + part + ": " + std::strerror(errno));
+  return fd;
+}
+
+StatusOr<mtc::v1::UploadReply> Artifacts::WriteChunk(const mtc::v1::UploadArtifact& u, int fd,
+                                                     const std::string& part,
+                                                     const std::string& path,
+                                                     const std::string& what,
+                                                     std::string* kept_sha256,
+                                                     bool checkpoint) const {
+  std::error_code ec;
   if (int err = WriteAll(fd, u.data().data(), u.data().size()); err != 0) {
     ::close(fd);
     // Back to what was held: the transfer can go on from there.
@@ -376,24 +431,11 @@ StatusOr<mtc::v1::UploadReply> Artifacts::Receive(const std::string& job_id,
     return DataLoss(what + ": sha256 mismatch: got " + (sha.ok() ? *sha : sha.status().message()) +
                     ", announced " + Printable(u.sha256()) + " (dropped; nothing replaced)");
   }
-  fs::rename(part, *path, ec);
+  fs::rename(part, path, ec);
   if (ec) return Unavailable(what + ": cannot rename " + part + ": " + ec.message());
   reply.set_complete(true);
   if (kept_sha256) *kept_sha256 = *sha;
-  if (checkpoint) {
-    // As a learner does in its own directory: the newest kKeepCheckpoints,
-    // never the one just kept.
-    std::vector<std::string> others;
-    for (const auto& e : fs::directory_iterator(parent, ec)) {
-      const std::string f = e.path().filename().string();
-      if (Numbered(f, "ckpt-") && e.symlink_status(ec).type() == fs::file_type::regular &&
-          e.path() != fs::path(*path)) {
-        others.push_back(e.path().string());
-      }
-    }
-    std::sort(others.begin(), others.end());  // zero-padded update counts
-    for (size_t i = 0; i + kKeepCheckpoints < others.size() + 1; ++i) fs::remove(others[i], ec);
-  }
+  if (checkpoint) PruneCheckpoints(fs::path(path).parent_path(), path);
   return reply;
 }
 

@@ -138,6 +138,21 @@ class Artifacts {
     uint64_t hashed = 0;
   };
   mutable std::map<std::string, Transfer> uploads_;
+  // The partial file of an upload as lstat saw it before it was opened.
+  struct PartFile {
+    bool exists = false;
+    uint64_t size = 0, dev = 0, ino = 0;
+  };
+  // Receive's phases: the partial file opened (created afresh at offset 0,
+  // else appended to when it is the very file checked), then the chunk
+  // written and, at the last one, the file verified and kept.
+  StatusOr<int> OpenPart(const mtc::v1::UploadArtifact& u, const std::string& part,
+                         const std::filesystem::path& parent, const PartFile& held,
+                         const std::string& what) const;
+  StatusOr<mtc::v1::UploadReply> WriteChunk(const mtc::v1::UploadArtifact& u, int fd,
+                                            const std::string& part, const std::string& path,
+                                            const std::string& what, std::string* kept_sha256,
+                                            bool checkpoint) const;
 };
 
 }  // namespace mtc::server
