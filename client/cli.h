@@ -60,4 +60,13 @@ class Client {
   mtc::transport::RequestClient rpc_;
 };
 
+// One page of a job's events after `after_seq` (WatchJob), with its status.
+inline mtc::Status WatchPage(Client& client, const std::string& job_id, uint64_t after_seq,
+                             mtc::v1::WatchJobReply* reply, std::chrono::milliseconds timeout) {
+  mtc::v1::WatchJob q;
+  q.set_job_id(job_id);
+  q.set_after_seq(after_seq);
+  return client.Call(q, reply, timeout);
+}
+
 }  // namespace mtc::cli

@@ -41,11 +41,8 @@ void PrintJobDetails(Client& client, const mtc::v1::JobStatus& j) {
   std::string last_eval;
   uint64_t after = 0;
   for (int page = 0; page < 10000; ++page) {
-    mtc::v1::WatchJob q;
-    q.set_job_id(j.job_id());
-    q.set_after_seq(after);
     mtc::v1::WatchJobReply reply;
-    if (!client.Call(q, &reply, 10s).ok() || reply.events().empty()) break;
+    if (!WatchPage(client, j.job_id(), after, &reply, 10s).ok() || reply.events().empty()) break;
     for (const auto& e : reply.events()) {
       after = e.seq();
       if (e.message().rfind("periodic evaluation at ", 0) == 0) last_eval = e.message();

@@ -50,11 +50,8 @@ int Watch(Client& client, const std::string& job_id, const WatchOptions& opt) {
     return os.str();
   };
   while (true) {
-    mtc::v1::WatchJob q;
-    q.set_job_id(job_id);
-    q.set_after_seq(after);
     mtc::v1::WatchJobReply reply;
-    auto st = client.Call(q, &reply, 5s);
+    auto st = WatchPage(client, job_id, after, &reply, 5s);
     if (!st.ok()) {
       if (st.code() == mtc::StatusCode::kUnavailable && ++misses < 12) {
         std::this_thread::sleep_for(1s);  // server restarting: keep watching
@@ -113,11 +110,8 @@ int Events(Client& client, const std::string& job_id) {
                "progress,message\n";
   uint64_t after = 0;
   while (true) {
-    mtc::v1::WatchJob q;
-    q.set_job_id(job_id);
-    q.set_after_seq(after);
     mtc::v1::WatchJobReply reply;
-    auto st = client.Call(q, &reply, 10s);
+    auto st = WatchPage(client, job_id, after, &reply, 10s);
     if (!st.ok()) return ExitFor(st);
     if (reply.events().empty()) return 0;
     for (const auto& e : reply.events()) {
