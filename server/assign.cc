@@ -5,14 +5,16 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <filesystem>
 
-#include "server/server.h"
+#include "server/jobs.h"
 
 namespace mtc::server {
 
 using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
 
-mtc::v1::Assignment Server::NewAssignment(const std::string& job_id) {
+mtc::v1::Assignment JobManager::NewAssignment(const std::string& job_id) {
   mtc::v1::Assignment a;
   a.set_job_id(job_id);
   a.set_assignment_id(members_.NewAssignmentId());
@@ -20,7 +22,7 @@ mtc::v1::Assignment Server::NewAssignment(const std::string& job_id) {
   return a;
 }
 
-void Server::ScheduleTrain() {
+void JobManager::ScheduleTrain() {
   auto job = store_->GetJob(train_->job_id);
   if (!job.ok()) return;
   const auto& spec = job->train();
@@ -35,7 +37,7 @@ void Server::ScheduleTrain() {
   AssignTrainWorkers(spec);
 }
 
-void Server::WatchTrainBudget(const mtc::v1::TrainSpec& spec, double elapsed) {
+void JobManager::WatchTrainBudget(const mtc::v1::TrainSpec& spec, double elapsed) {
   // Budgets the server watches (the learner enforces updates and wall time
   // itself): env steps, and wall time as a backstop.
   bool over = (spec.max_env_steps() > 0 && JobEnvSteps() >= spec.max_env_steps()) ||
@@ -56,7 +58,7 @@ void Server::WatchTrainBudget(const mtc::v1::TrainSpec& spec, double elapsed) {
   }
 }
 
-void Server::AssignLearner(const mtc::v1::TrainSpec& spec, double elapsed) {
+void JobManager::AssignLearner(const mtc::v1::TrainSpec& spec, double elapsed) {
   const auto id = Scheduler::PickLearner(members_.all());
   if (!id) return;
   Member& m = *members_.Find(*id);
@@ -87,7 +89,7 @@ void Server::AssignLearner(const mtc::v1::TrainSpec& spec, double elapsed) {
                                       : " (resuming from " + learn->checkpoint_path() + ")"));
 }
 
-void Server::AssignTrainWorkers(const mtc::v1::TrainSpec& spec) {
+void JobManager::AssignTrainWorkers(const mtc::v1::TrainSpec& spec) {
   const size_t want = Scheduler::WorkersWanted(spec.workers(), members_.all());
   for (const auto& id : Scheduler::PickTrainWorkers(members_.all(), train_->job_id, want)) {
     Member& m = *members_.Find(id);
@@ -108,7 +110,7 @@ void Server::AssignTrainWorkers(const mtc::v1::TrainSpec& spec) {
   }
 }
 
-void Server::ScheduleEval() {
+void JobManager::ScheduleEval() {
   if (Scheduler::AllDone(eval_->tasks)) return CompleteEval();
   auto job = store_->GetJob(eval_->job_id);
   if (!job.ok()) return;
@@ -127,6 +129,28 @@ void Server::ScheduleEval() {
     next.member = id;
     members_.Find(id)->assignment = a;
   }
+}
+
+std::string JobManager::ContentId(const std::string& path) const {
+  const fs::path rel = fs::path(path).lexically_relative(options_.home);
+  if (!rel.empty() && rel.native().rfind("..", 0) != 0) return rel.string();
+  return fs::path(path).filename().string();
+}
+
+Status JobManager::AttachContent(mtc::v1::EvalTask* task) {
+  // Described at every assignment (a stat per file; hashed only when the
+  // file changed), so a retried task names the file as it is now.
+  if (!task->scenario_dir().empty()) {
+    auto ref = content_.Scenario(task->scenario_id(), task->scenario_dir());
+    if (!ref.ok()) return ref.status();
+    *task->mutable_scenario() = std::move(ref).value();
+  }
+  if (!task->policy_path().empty()) {
+    auto ref = content_.File("policy", ContentId(task->policy_path()), task->policy_path());
+    if (!ref.ok()) return ref.status();
+    *task->mutable_policy() = std::move(ref).value();
+  }
+  return Status::Ok();
 }
 
 }  // namespace mtc::server

@@ -76,7 +76,7 @@ StatusOr<mtc::v1::ListJobsReply> Server::OnListJobs(const mtc::v1::ListJobs& q) 
 // A queued job says what it waits for (not stored: it changes as jobs run).
 void Server::ExplainQueued(mtc::v1::JobStatus* j) const {
   if (j->state() != mtc::v1::JOB_STATE_QUEUED || !j->reason().empty()) return;
-  if (const JobRun* r = running()) {
+  if (const JobRun* r = jobs_.running()) {
     j->set_reason("waiting for " + r->job_id + " (running) to end: one job runs at a time");
   } else {
     j->set_reason(j->kind() == "train"
@@ -95,8 +95,8 @@ StatusOr<mtc::v1::JobStatus> Server::OnCancelJob(const mtc::v1::CancelJob& q) {
   auto job = store_->GetJob(q.job_id());
   if (!job.ok()) return job.status();
   if (job->state() == mtc::v1::JOB_STATE_QUEUED || job->state() == mtc::v1::JOB_STATE_RUNNING) {
-    if (Running(q.job_id())) {
-      FinishJob(mtc::v1::JOB_STATE_CANCELLED, "cancelled by the client");
+    if (jobs_.Running(q.job_id())) {
+      jobs_.FinishJob(mtc::v1::JOB_STATE_CANCELLED, "cancelled by the client");
     } else {
       job->set_state(mtc::v1::JOB_STATE_CANCELLED);
       job->set_reason("cancelled by the client");
@@ -137,8 +137,8 @@ StatusOr<mtc::v1::GetResultsReply> Server::OnGetResults(const mtc::v1::GetResult
   // succeeded gives what it left.
   if (job->state() != mtc::v1::JOB_STATE_SUCCEEDED) {
     report->set_partial(true);
-    if (eval_ && eval_->job_id == q.job_id()) {
-      report->set_episodes_planned(static_cast<uint32_t>(eval_->tasks.size()));
+    if (const EvalRun* eval = jobs_.EvalOf(q.job_id())) {
+      report->set_episodes_planned(static_cast<uint32_t>(eval->tasks.size()));
     }
     const std::string state = StateWord(job->state());
     std::string done = std::to_string(report->episodes_size());

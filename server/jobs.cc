@@ -1,8 +1,7 @@
 // The job lifecycle: starting the oldest queued job once its members exist
 // (train: scenarios, fine-tune seed, periodic-evaluation state restored;
 // eval: its task plan, results already stored counted done), ending the
-// running job (FinishJob), and an eval job's report. Same thread rules as
-// the rest of Server.
+// running job (FinishJob), and an eval job's report. One thread, the Server's.
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -15,21 +14,21 @@
 #include "common/file_util.h"
 #include "report/eval_report.h"
 #include "server/model_selection.h"
-#include "server/server.h"
+#include "server/jobs.h"
 
 namespace mtc::server {
 
 using Clock = std::chrono::steady_clock;
 namespace fs = std::filesystem;
 
-void Server::Schedule() {
+void JobManager::Schedule() {
   if (!log_.Retry()) return;  // nothing is scheduled while the store cannot be written
   if (!running()) StartNextJob();
   if (train_) ScheduleTrain();
   if (eval_) ScheduleEval();
 }
 
-void Server::StartNextJob() {
+void JobManager::StartNextJob() {
   for (auto& job : store_->ActiveJobs()) {
     if (job.state() != mtc::v1::JOB_STATE_QUEUED && job.state() != mtc::v1::JOB_STATE_RUNNING) {
       continue;
@@ -58,7 +57,7 @@ void Server::StartNextJob() {
   }
 }
 
-Status Server::StartJob(mtc::v1::JobStatus& job) {
+Status JobManager::StartJob(mtc::v1::JobStatus& job) {
   JobRun base;
   base.job_id = job.job_id();
   base.started = Clock::now();
@@ -73,7 +72,7 @@ Status Server::StartJob(mtc::v1::JobStatus& job) {
   return job.kind() == "train" ? StartTrain(job, std::move(base)) : StartEval(job, std::move(base));
 }
 
-Status Server::StartTrain(const mtc::v1::JobStatus& job, JobRun base) {
+Status JobManager::StartTrain(const mtc::v1::JobStatus& job, JobRun base) {
   TrainRun run;
   static_cast<JobRun&>(run) = std::move(base);
   auto sc = resolver_(job.train().scenarios());
@@ -106,7 +105,7 @@ Status Server::StartTrain(const mtc::v1::JobStatus& job, JobRun base) {
   return Status::Ok();
 }
 
-void Server::RestoreBest(TrainRun& run) {
+void JobManager::RestoreBest(TrainRun& run) {
   // A resumed job keeps the best score of the evaluations already stored.
   std::map<std::string, std::vector<mtc::v1::EpisodeMetrics>> by_method;
   for (auto& m : store_->Results(run.job_id)) by_method[m.method()].push_back(m);
@@ -130,7 +129,7 @@ void Server::RestoreBest(TrainRun& run) {
   }
 }
 
-Status Server::StartEval(const mtc::v1::JobStatus& job, JobRun base) {
+Status JobManager::StartEval(const mtc::v1::JobStatus& job, JobRun base) {
   EvalRun run;
   static_cast<JobRun&>(run) = std::move(base);
   const mtc::v1::EvalSpec& spec = job.eval();
@@ -167,7 +166,7 @@ Status Server::StartEval(const mtc::v1::JobStatus& job, JobRun base) {
   return Status::Ok();
 }
 
-void Server::WithdrawAll() {
+void JobManager::WithdrawAll() {
   const JobRun* r = running();
   if (!r) return;
   for (auto& [id, m] : members_.all()) {
@@ -175,7 +174,7 @@ void Server::WithdrawAll() {
   }
 }
 
-void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
+void JobManager::FinishJob(mtc::v1::JobState state, const std::string& reason) {
   if (!running()) return;
   std::string job_id = running()->job_id;
   WithdrawAll();
@@ -198,7 +197,7 @@ void Server::FinishJob(mtc::v1::JobState state, const std::string& reason) {
   log_.Event(job_id, "job " + StateWord(state) + (reason.empty() ? "" : ": " + reason) + dropped);
 }
 
-void Server::CompleteEval() {
+void JobManager::CompleteEval() {
   mtc::v1::EvalReport report;
   report.set_job_id(eval_->job_id);
   for (auto& m : store_->Results(eval_->job_id)) *report.add_episodes() = std::move(m);
@@ -215,7 +214,7 @@ void Server::CompleteEval() {
   FinishEval(report);
 }
 
-void Server::FinishEval(const mtc::v1::EvalReport& report) {
+void JobManager::FinishEval(const mtc::v1::EvalReport& report) {
   size_t failed = 0;
   std::string first_error, which;
   for (const auto& e : report.episodes()) {
@@ -244,6 +243,15 @@ void Server::FinishEval(const mtc::v1::EvalReport& report) {
                          " episodes failed, left out of the means (tables show episodes n/N): " +
                          Printable(which) + "; first error: " + Printable(first_error)
                    : "");
+}
+
+uint64_t JobManager::JobEnvSteps() const {
+  if (!train_) return 0;
+  uint64_t n = train_->env_steps_done;
+  for (const auto& [id, m] : members_.all()) {
+    if (m.assignment && m.assignment->job_id() == train_->job_id) n += m.env_steps;
+  }
+  return n;
 }
 
 }  // namespace mtc::server

@@ -4,13 +4,13 @@
 // heartbeats, its process exited). Same thread rules as the rest of Server.
 #include <spdlog/spdlog.h>
 
-#include "server/server.h"
+#include "server/jobs.h"
 
 namespace mtc::server {
 
 using Clock = std::chrono::steady_clock;
 
-void Server::UpdateLeases() {
+void JobManager::UpdateLeases() {
   if (!train_ || train_->learner.empty()) return;
   Member* learner = members_.Find(train_->learner);
   if (!learner || !learner->assignment || !learner->assignment->has_learn()) return;
@@ -32,7 +32,7 @@ void Server::UpdateLeases() {
   if (!same) *learn->mutable_leases() = std::move(want);
 }
 
-bool Server::LeaseVisible(const Member& m) const {
+bool JobManager::LeaseVisible(const Member& m) const {
   if (!m.assignment || !m.assignment->has_train() || !train_ ||
       train_->job_id != m.assignment->job_id()) {
     return true;
@@ -41,7 +41,7 @@ bool Server::LeaseVisible(const Member& m) const {
   return !learner || learner->last_heartbeat > m.assigned_at;
 }
 
-void Server::FollowLearner(TrainRun& train, const mtc::v1::LearnerEndpoints& endpoints) {
+void JobManager::FollowLearner(TrainRun& train, const mtc::v1::LearnerEndpoints& endpoints) {
   // Workers of an earlier learner incarnation follow the new endpoints
   // under a new assignment (lease); their step counts so far are kept.
   const auto now = Clock::now();
@@ -57,14 +57,14 @@ void Server::FollowLearner(TrainRun& train, const mtc::v1::LearnerEndpoints& end
   }
 }
 
-void Server::ExpireMembers() {
+void JobManager::ExpireMembers() {
   for (Member& dead : members_.Expire(Clock::now())) {
     spdlog::warn("member {} missed {} heartbeats: declared dead", dead.id, options_.liveness);
     MemberLost(dead, "missed heartbeats");
   }
 }
 
-void Server::MemberLost(Member& m, const std::string& why) {
+void JobManager::MemberLost(Member& m, const std::string& why) {
   if (!m.assignment) return;
   mtc::v1::Assignment a = *m.assignment;
   m.assignment.reset();
@@ -82,7 +82,7 @@ void Server::MemberLost(Member& m, const std::string& why) {
   }
 }
 
-void Server::LearnerLost(const Member& m, const mtc::v1::Assignment& a, const std::string& why) {
+void JobManager::LearnerLost(const Member& m, const mtc::v1::Assignment& a, const std::string& why) {
   train_->learner.clear();
   train_->learner_ready = false;
   if (train_->finishing) {

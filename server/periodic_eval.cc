@@ -12,7 +12,7 @@
 
 #include "report/eval_report.h"
 #include "server/model_selection.h"
-#include "server/server.h"
+#include "server/jobs.h"
 
 namespace mtc::server {
 
@@ -27,7 +27,7 @@ std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMe
   return std::nullopt;
 }
 
-void Server::MaybeStartPeriodic() {
+void JobManager::MaybeStartPeriodic() {
   if (!train_ || !train_->periodic.empty() || train_->newest_snapshot.empty() ||
       train_->newest_snapshot_updates <= train_->evaluated_updates) {
     return;
@@ -53,7 +53,7 @@ void Server::MaybeStartPeriodic() {
                                  std::to_string(train_->eval_scenarios.size()) + " scenarios");
 }
 
-void Server::SchedulePeriodic() {
+void JobManager::SchedulePeriodic() {
   if (train_->periodic.empty()) return;
   const auto index = Scheduler::NextPeriodicTask(train_->periodic);
   if (!index) return;
@@ -85,7 +85,7 @@ void Server::SchedulePeriodic() {
   chosen.assignment = a;
 }
 
-void Server::CompletePeriodic() {
+void JobManager::CompletePeriodic() {
   std::vector<mtc::v1::EpisodeMetrics> eps;
   auto results = store_->Results(train_->job_id);
   const std::string label = "policy@" + std::to_string(train_->periodic_updates);
@@ -129,7 +129,7 @@ void Server::CompletePeriodic() {
   NextPeriodic();
 }
 
-void Server::ReportPeriodic(uint64_t updates, const mtc::v1::EvalRow& all,
+void JobManager::ReportPeriodic(uint64_t updates, const mtc::v1::EvalRow& all,
                             const mtc::v1::EvalRow* tl, int best_tier) {
   char tl_text[96] = "TL not measured";
   if (tl) {
@@ -170,13 +170,13 @@ void Server::ReportPeriodic(uint64_t updates, const mtc::v1::EvalRow& all,
   }
 }
 
-void Server::NextPeriodic() {
+void JobManager::NextPeriodic() {
   if (!train_) return;
   MaybeStartPeriodic();
   if (train_->final_eval && train_->periodic.empty()) FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
 }
 
-void Server::TrainingDone() {
+void JobManager::TrainingDone() {
   const auto final_policy = artifacts_.FinalPolicy(train_->job_id);
   const bool has_policy = final_policy.has_value();
   const std::string policy = final_policy.value_or("");

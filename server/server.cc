@@ -25,7 +25,8 @@ Server::Server(ServerOptions options, ScenarioResolver resolver)
       resolver_(std::move(resolver)),
       members_(RandomHex(8), options_.heartbeat_interval, options_.liveness),
       artifacts_(options_.home, options_.policy_dirs),
-      log_((fs::path(options_.home) / "jobs.sqlite").string(), artifacts_) {}
+      log_((fs::path(options_.home) / "jobs.sqlite").string(), artifacts_),
+      jobs_(options_, resolver_, members_, artifacts_, content_, log_) {}
 
 Server::~Server() {
   if (home_lock_fd_ >= 0) close(home_lock_fd_);
@@ -73,6 +74,7 @@ Status Server::Init() {
   artifacts_.set_store(store_.get());
   log_.set_store(store_.get());
   MTC_RETURN_IF_ERROR(InitHomeId());
+  jobs_.Attach(store_.get(), home_id_);
   MTC_RETURN_IF_ERROR(BindSockets());
   std::string json = "{\"client\":\"" + client_endpoint_ + "\",\"cluster\":\"" + cluster_endpoint_ +
                      "\",\"pid\":" + std::to_string(getpid()) + ",\"incarnation\":\"" +
@@ -170,12 +172,12 @@ void Server::RunOnce(std::chrono::milliseconds timeout) {
   for (const auto& [name, how] : supervisor_.Poll()) {
     Member* m = members_.Find(name);
     if (!m) continue;
-    MemberLost(*m, "process exited: " + how);
+    jobs_.MemberLost(*m, "process exited: " + how);
     members_.Erase(name);
   }
-  ExpireMembers();
-  Schedule();
-  UpdateLeases();
+  jobs_.ExpireMembers();
+  jobs_.Schedule();
+  jobs_.UpdateLeases();
 }
 
 void Server::HandleClient(const transport::Request& req) {
@@ -195,37 +197,6 @@ void Server::HandleClient(const transport::Request& req) {
                                reply.status().message());
   }
   client_->Reply(req, **reply);
-}
-
-std::string Server::ContentId(const std::string& path) const {
-  const fs::path rel = fs::path(path).lexically_relative(options_.home);
-  if (!rel.empty() && rel.native().rfind("..", 0) != 0) return rel.string();
-  return fs::path(path).filename().string();
-}
-
-Status Server::AttachContent(mtc::v1::EvalTask* task) {
-  // Described at every assignment (a stat per file; hashed only when the
-  // file changed), so a retried task names the file as it is now.
-  if (!task->scenario_dir().empty()) {
-    auto ref = content_.Scenario(task->scenario_id(), task->scenario_dir());
-    if (!ref.ok()) return ref.status();
-    *task->mutable_scenario() = std::move(ref).value();
-  }
-  if (!task->policy_path().empty()) {
-    auto ref = content_.File("policy", ContentId(task->policy_path()), task->policy_path());
-    if (!ref.ok()) return ref.status();
-    *task->mutable_policy() = std::move(ref).value();
-  }
-  return Status::Ok();
-}
-
-uint64_t Server::JobEnvSteps() const {
-  if (!train_) return 0;
-  uint64_t n = train_->env_steps_done;
-  for (const auto& [id, m] : members_.all()) {
-    if (m.assignment && m.assignment->job_id() == train_->job_id) n += m.env_steps;
-  }
-  return n;
 }
 
 }  // namespace mtc::server

@@ -5,15 +5,15 @@
 // die and aggregates evaluation results into the paper's tables.
 //
 // The parts (server/README.md "Where things are"): `Server` wires them and
-// keeps the sockets, the loop and the running job (job_runs.h); its methods
-// are grouped by concern into client_api.cc and cluster_api.cc (one handler
-// per message type), leases.cc (liveness, leases), jobs.cc (lifecycle),
-// assign.cc and periodic_eval.cc. Decisions and bookkeeping live in classes
-// of their own: Scheduler (who gets what, on plain data), JobLog (events,
-// final states, metrics rows, the degraded store), ValidateSubmit
-// (submit_check.h), Members (registry and identity rules), Artifacts (every
-// file the server reads or serves), ContentIndex, eval_plan.h (task plans),
-// JobStore (persistence).
+// keeps the sockets and the loop; it serves the client API (client_api.cc)
+// and the cluster API (cluster_api.cc), one handler per message type on one
+// shared authenticate-and-check step, and hands each report's job part to
+// JobManager (jobs.h: the running job's lifecycle, assignments, periodic
+// evaluation, leases). Decisions and bookkeeping are classes of their own:
+// Scheduler (who gets what, on plain data), JobLog (events, final states,
+// metrics rows, the degraded store), ValidateSubmit (submit_check.h),
+// Members (registry and identity rules), Artifacts (every file the server
+// reads or serves), ContentIndex, eval_plan.h (task plans), JobStore.
 //
 // Threading: everything runs on the thread that calls Run()/RunOnce(); the
 // sockets, store and scheduler state are owned by it.
@@ -41,6 +41,8 @@
 #include "server/job_log.h"
 #include "server/job_runs.h"
 #include "server/job_store.h"
+#include "server/jobs.h"
+#include "server/options.h"
 #include "server/members.h"
 #include "server/scheduler.h"
 #include "server/submit_check.h"
@@ -51,30 +53,6 @@ namespace mtc::server {
 // Send/receive high-water mark of the cluster API's ROUTER (messages per
 // peer connection).
 inline constexpr int kClusterHwm = 64;
-
-struct ServerOptions {
-  std::string home = "./mtc-data";  // MTC_HOME
-  std::string client_endpoint = "tcp://127.0.0.1:7700";
-  std::string cluster_endpoint = "tcp://127.0.0.1:7701";
-  std::chrono::milliseconds heartbeat_interval{500};
-  uint32_t liveness = 6;              // missed intervals before a member is dead
-  uint32_t max_learner_restarts = 3;  // per job, then the job fails
-  uint32_t max_task_attempts = 3;     // per eval task / worker failures per train job x workers
-  // CURVE (common/security.h): with curve.keys set both APIs are CURVE
-  // servers; a client's key must be in allowed_clients, a member's in
-  // allowed_members (which learners also apply to their data sockets).
-  // Without keys, a bind beyond loopback needs curve.allow_plain_remote.
-  transport::SocketSecurity curve;
-  transport::AllowList allowed_clients, allowed_members;
-  // Directories whose policy files an evaluation may name by path (besides
-  // job:<id> references to the jobs' own artifacts). Empty: only
-  // MTC_HOME/policies. A named file must resolve (symlinks followed) into
-  // one of them and be a regular file of at most kMaxPolicyFileBytes.
-  std::vector<std::string> policy_dirs;
-  // Move a damaged job store aside and start a new one (mtc-server --init)
-  // instead of refusing to start.
-  bool init_store = false;
-};
 
 class Server {
  public:
@@ -143,32 +121,11 @@ class Server {
   const std::string& store_error() const { return log_.store_error(); }
 
  private:
-  // The running job's common part, or nullptr.
-  JobRun* running() { return train_ ? static_cast<JobRun*>(&*train_) : eval_ ? &*eval_ : nullptr; }
-  const JobRun* running() const {
-    return train_ ? static_cast<const JobRun*>(&*train_) : eval_ ? &*eval_ : nullptr;
-  }
-  bool Running(const std::string& job_id) const { return running() && running()->job_id == job_id; }
-  // The running train (eval) job when it is `job_id`, else nullptr.
-  TrainRun* TrainOf(const std::string& job_id) {
-    return train_ && train_->job_id == job_id ? &*train_ : nullptr;
-  }
-  EvalRun* EvalOf(const std::string& job_id) {
-    return eval_ && eval_->job_id == job_id ? &*eval_ : nullptr;
-  }
-
   // ---- server.cc: setup, the loop, dispatch.
   Status InitHomeId();
   Status BindSockets();
   void RequeueInterrupted();
   void HandleClient(const transport::Request& req);
-  // Fills an evaluation task's ContentRefs (scenario, policy) from its
-  // server-local paths.
-  Status AttachContent(mtc::v1::EvalTask* task);
-  // The server's name of one of its files in content references: the path
-  // relative to MTC_HOME when inside it, else the file name.
-  std::string ContentId(const std::string& path) const;
-  uint64_t JobEnvSteps() const;
 
   // ---- client_api.cc: one handler per client request type.
  public:
@@ -194,7 +151,7 @@ class Server {
   void ExplainQueued(mtc::v1::JobStatus* job) const;
 
   // ---- cluster_api.cc: one handler per cluster message type, on the
-  // shared checks below.
+  // shared checks below; the job's part of each goes to jobs_.
   static ClusterRoutes MakeClusterRoutes();
   void HandleCluster(const transport::Request& req);
   void OnRegister(const transport::Request& req, const mtc::v1::Register& r);
@@ -223,74 +180,11 @@ class Server {
   // Answers `req` with `st`, counts it against `member_id`, logs it.
   void Refuse(const transport::Request& req, const std::string& member_id, const Status& st,
               mtc::v1::ErrorCode code = mtc::v1::ERROR_CODE_UNSPECIFIED);
+  // A report of the learner of `train`, or the final one of the learner
+  // that wrapped up at the budget; else refused and false.
   bool FromLearner(const transport::Request& req, const Member& m, const std::string& kind,
                    const std::string& job_id, const std::string& assignment_id,
                    const TrainRun* train);
-  void LearnerArtifacts(TrainRun& train, const std::string& checkpoint,
-                        const std::string& policy_file, const std::string& snapshot);
-  void LearnerMetrics(TrainRun& train, const mtc::v1::LearnerProgress& p);
-  void WorkerEpisode(const TrainRun& train, const mtc::v1::WorkerProgress& p);
-  mtc::v1::EpisodeMetrics TaskMetrics(const mtc::v1::EvalTask& task, const mtc::v1::EvalResult& r);
-  void EvalTaskDone(EvalRun& eval, const std::string& task_key,
-                    const mtc::v1::EpisodeMetrics& metrics);
-  void LearnerReleased(TrainRun& train, const mtc::v1::Release& r);
-  void TrainWorkerReleased(TrainRun& train, Member& m, const mtc::v1::Assignment& a,
-                           const mtc::v1::Release& r);
-  void PeriodicTaskReleased(TrainRun& train, const mtc::v1::Assignment& a,
-                            const mtc::v1::Release& r);
-  void EvalTaskReleased(EvalRun& eval, const mtc::v1::Assignment& a, const mtc::v1::Release& r);
-
-  // ---- leases.cc: leases and liveness.
-  // Keeps the learner's LearnWork.leases equal to the job's current worker
-  // assignments (updated in place; the learner picks it up by heartbeat).
-  void UpdateLeases();
-  // A train assignment is shown to its worker only once the learner has
-  // heartbeated since it was made, i.e. has been sent the lease: so the
-  // learner knows a lease before the worker's first batch arrives.
-  bool LeaseVisible(const Member& m) const;
-  // Workers of the job follow a (re)started learner's endpoints.
-  void FollowLearner(TrainRun& train, const mtc::v1::LearnerEndpoints& endpoints);
-  void ExpireMembers();
-  void MemberLost(Member& m, const std::string& why);
-  void LearnerLost(const Member& m, const mtc::v1::Assignment& a, const std::string& why);
-
-  // ---- jobs.cc: the job lifecycle.
-  void Schedule();
-  void StartNextJob();
-  Status StartJob(mtc::v1::JobStatus& job);
-  Status StartTrain(const mtc::v1::JobStatus& job, JobRun base);
-  void RestoreBest(TrainRun& run);
-  Status StartEval(const mtc::v1::JobStatus& job, JobRun base);
-  void FinishJob(mtc::v1::JobState state, const std::string& reason);
-  void WithdrawAll();
-  void CompleteEval();
-  void FinishEval(const mtc::v1::EvalReport& report);
-
-  // ---- assign.cc: the Scheduler's decisions made into assignments.
-  mtc::v1::Assignment NewAssignment(const std::string& job_id);
-  void ScheduleTrain();
-  void WatchTrainBudget(const mtc::v1::TrainSpec& spec, double elapsed);
-  void AssignLearner(const mtc::v1::TrainSpec& spec, double elapsed);
-  void AssignTrainWorkers(const mtc::v1::TrainSpec& spec);
-  void ScheduleEval();
-
-  // ---- periodic_eval.cc: periodic evaluation of a train job. Starts one
-  // on the newest snapshot when none is in flight, gives its tasks (one at
-  // a time, on one worker) and, when done, reports it and keeps the best
-  // snapshot as the job's "best" artifact.
-  void MaybeStartPeriodic();
-  void SchedulePeriodic();
-  void CompletePeriodic();
-  // The event and metrics rows of a finished evaluation (best_tier: the
-  // snapshot's tier when it is the best so far, else -1).
-  void ReportPeriodic(uint64_t updates, const mtc::v1::EvalRow& all, const mtc::v1::EvalRow* tl,
-                      int best_tier);
-  // After an evaluation: the next one on a newer snapshot, or the end of a
-  // job whose training is over.
-  void NextPeriodic();
-  // The learner finished: registers the final policy and, with periodic
-  // evaluation on, evaluates it before the job succeeds.
-  void TrainingDone();
 
   ServerOptions options_;
   ScenarioResolver resolver_;
@@ -305,9 +199,8 @@ class Server {
   Artifacts artifacts_;  // artifacts/<job>/ and policy references
   ContentIndex content_;  // hashes of what assignments name (FetchContent)
   JobLog log_;            // events, final states, metrics rows; the degraded store
+  JobManager jobs_;       // the running job: lifecycle, assignments, periodic evaluation
   std::string home_id_;   // MTC_HOME/home-id
-  std::optional<TrainRun> train_;
-  std::optional<EvalRun> eval_;
   int home_lock_fd_ = -1;    // flock on MTC_HOME/server.lock, held for life
 };
 
