@@ -7,11 +7,8 @@
 // Same thread rules as the rest of Server.
 #include <spdlog/spdlog.h>
 
-#include <algorithm>
-#include <cstdio>
 #include <tuple>
 
-#include "report/eval_report.h"
 #include "server/server.h"
 
 namespace mtc::server {
@@ -330,7 +327,7 @@ void Server::OnUploadArtifact(const transport::Request& req, const mtc::v1::Uplo
     ReplyStatus(req, reply.status());
     if (jobs_.TrainOf(u.job_id())) {
       jobs_.FinishJob(mtc::v1::JOB_STATE_FAILED,
-                "cannot store the learner's artifact: " + reply.status().message());
+                      "cannot store the learner's artifact: " + reply.status().message());
     }
     return;
   }
