@@ -13,7 +13,6 @@
 
 #include "common/file_util.h"
 #include "report/eval_report.h"
-#include "server/model_selection.h"
 #include "server/jobs.h"
 
 namespace mtc::server {
@@ -98,35 +97,12 @@ Status JobManager::StartTrain(const mtc::v1::JobStatus& job, JobRun base) {
   if (job.train().eval_every_updates() > 0) {
     auto ev = resolver_(PeriodicSelector(job.train()));
     if (!ev.ok()) return Status(ev.status().code(), "eval_scenarios: " + ev.status().message());
-    run.eval_scenarios = Spread(std::move(ev).value(), kMaxPeriodicScenarios);
-    RestoreBest(run);
+    run.periodic.set_scenarios(Spread(std::move(ev).value(), kMaxPeriodicScenarios));
+    // A resumed job keeps the best score of the evaluations already stored.
+    run.periodic.Restore(store_->Results(run.job_id));
   }
   train_ = std::move(run);
   return Status::Ok();
-}
-
-void JobManager::RestoreBest(TrainRun& run) {
-  // A resumed job keeps the best score of the evaluations already stored.
-  std::map<std::string, std::vector<mtc::v1::EpisodeMetrics>> by_method;
-  for (auto& m : store_->Results(run.job_id)) by_method[m.method()].push_back(m);
-  const auto tl = TlReference(by_method[kPeriodicTlMethod]);
-  by_method.erase(kPeriodicTlMethod);
-  for (const auto& [method, eps] : by_method) {
-    for (const auto& row : AggregateRows(eps)) {
-      if (row.subset() != "all" || row.episodes() == 0) continue;
-      const auto at = method.rfind('@');
-      if (at != std::string::npos) {
-        run.evaluated_updates = std::max<uint64_t>(
-            run.evaluated_updates, std::strtoull(method.c_str() + at + 1, nullptr, 10));
-      }
-      // The same rule as CompletePeriodic.
-      const int tier = SnapshotTier(row, tl ? &*tl : nullptr);
-      if (BetterSnapshot(tier, row, run.has_best, run.best_tier, run.best_throughput,
-                         run.best_wait, run.best_collisions)) {
-        run.SetBest(tier, row);
-      }
-    }
-  }
 }
 
 Status JobManager::StartEval(const mtc::v1::JobStatus& job, JobRun base) {

@@ -10,8 +10,8 @@
 // answers it (server/cluster_api.cc), then hands the job's part here.
 // No sockets. One thread, the Server's.
 //
-// Files: jobs.cc (lifecycle), assign.cc (assignments), periodic_eval.cc
-// (periodic evaluation), leases.cc (leases and lost members), reports.cc
+// Files: jobs.cc (lifecycle), assign.cc (assignments), periodic_run.cc
+// (periodic evaluation, with PeriodicEval), leases.cc (leases and lost members), reports.cc
 // (what members report for the job).
 #pragma once
 
@@ -107,7 +107,7 @@ class JobManager {
   // final one after the budget).
   void Released(Member& m, const mtc::v1::Release& r);
 
-  // ---- periodic_eval.cc.
+  // ---- periodic_run.cc.
   void CompletePeriodic();
 
  private:
@@ -115,7 +115,6 @@ class JobManager {
   void StartNextJob();
   Status StartJob(mtc::v1::JobStatus& job);
   Status StartTrain(const mtc::v1::JobStatus& job, JobRun base);
-  void RestoreBest(TrainRun& run);
   Status StartEval(const mtc::v1::JobStatus& job, JobRun base);
   void WithdrawAll();
   void CompleteEval();
@@ -137,7 +136,7 @@ class JobManager {
   // relative to MTC_HOME when inside it, else the file name.
   std::string ContentId(const std::string& path) const;
 
-  // periodic_eval.cc: starts an evaluation on the newest snapshot when none
+  // periodic_run.cc: starts an evaluation on the newest snapshot when none
   // is in flight, gives its tasks (one at a time, on one worker) and, when
   // done, reports it and keeps the best snapshot as the job's "best" artifact.
   void MaybeStartPeriodic();

@@ -77,7 +77,7 @@ void JobManager::MemberLost(Member& m, const std::string& why) {
                                std::to_string(m.transitions) +
                                " transitions produced; its share goes to another worker");
   } else if (a.has_eval()) {
-    Scheduler::Unassign(train_ ? train_->periodic : eval_->tasks, a);
+    Scheduler::Unassign(train_ ? train_->periodic.tasks() : eval_->tasks, a);
     log_.Event(a.job_id(), "worker " + m.id + " lost (" + why + "); its episodes are reassigned");
   }
 }

@@ -1,18 +1,11 @@
-// Periodic evaluation of a train job (TrainSpec.eval_every_updates, README
-// "Periodic evaluation"): one evaluation at a time on the newest snapshot,
-// its episodes one at a time on one worker (idle, else borrowed from
-// training and given back), TL once per job as the reference, safe model
-// selection of the "best" artifact, and the evaluation of the final policy
-// before a job whose training is over succeeds. Same thread rules as the
-// rest of Server.
-#include <spdlog/spdlog.h>
+#include "server/periodic_eval.h"
 
 #include <algorithm>
-#include <cstdio>
+#include <cstdlib>
+#include <map>
 
 #include "report/eval_report.h"
 #include "server/model_selection.h"
-#include "server/jobs.h"
 
 namespace mtc::server {
 
@@ -27,190 +20,91 @@ std::optional<mtc::v1::EvalRow> TlReference(const std::vector<mtc::v1::EpisodeMe
   return std::nullopt;
 }
 
-void JobManager::MaybeStartPeriodic() {
-  if (!train_ || !train_->periodic.empty() || train_->newest_snapshot.empty() ||
-      train_->newest_snapshot_updates <= train_->evaluated_updates) {
-    return;
+void PeriodicEval::Restore(const std::vector<mtc::v1::EpisodeMetrics>& results) {
+  std::map<std::string, std::vector<mtc::v1::EpisodeMetrics>> by_method;
+  for (const auto& m : results) by_method[m.method()].push_back(m);
+  const auto tl = TlReference(by_method[kPeriodicTlMethod]);
+  by_method.erase(kPeriodicTlMethod);
+  for (const auto& [method, eps] : by_method) {
+    for (const auto& row : AggregateRows(eps)) {
+      if (row.subset() != "all" || row.episodes() == 0) continue;
+      const auto at = method.rfind('@');
+      if (at != std::string::npos) {
+        evaluated_updates_ = std::max<uint64_t>(
+            evaluated_updates_, std::strtoull(method.c_str() + at + 1, nullptr, 10));
+      }
+      const int tier = SnapshotTier(row, tl ? &*tl : nullptr);
+      if (Better(tier, row)) SetBest(tier, row);
+    }
   }
-  auto job = store_->GetJob(train_->job_id);
-  if (!job.ok()) return;
-  const auto& spec = job->train();
-  train_->periodic_updates = train_->newest_snapshot_updates;
-  train_->periodic_policy = train_->newest_snapshot;
-  const std::string u = std::to_string(train_->periodic_updates);
-  AddTasks(PeriodicTasks(spec, train_->eval_scenarios, train_->periodic_updates,
-                         train_->periodic_policy),
-           &train_->periodic);
-  if (!train_->tl_reference_started) {
-    // TL once, unless a resumed job has its results already.
-    bool stored = false;
-    for (const auto& m : store_->Results(train_->job_id)) stored |= m.method() == kPeriodicTlMethod;
-    train_->tl_reference_started = true;
-    if (!stored) AddTasks(PeriodicTlTasks(spec, train_->eval_scenarios), &train_->periodic);
-  }
-  log_.Event(train_->job_id, "periodic evaluation of the policy at " + u + " updates: " +
-                                 std::to_string(train_->periodic.size()) + " episodes on " +
-                                 std::to_string(train_->eval_scenarios.size()) + " scenarios");
 }
 
-void JobManager::SchedulePeriodic() {
-  if (train_->periodic.empty()) return;
-  const auto index = Scheduler::NextPeriodicTask(train_->periodic);
-  if (!index) return;
-  EvalTaskState& next = train_->periodic[*index];
-  if (auto st = AttachContent(&next.task); !st.ok()) {
-    log_.Event(train_->job_id,
-               "periodic evaluation task " + next.task.task_key() + " given up: " + st.message());
-    next.done = true;
-    if (Scheduler::AllDone(train_->periodic)) CompletePeriodic();
-    return;
-  }
-  // An idle worker if there is one; else one is borrowed from training (its
-  // share of the env steps so far is kept) and given back afterwards.
-  const auto pick = Scheduler::PickPeriodicWorker(members_.all(), train_->job_id);
-  if (!pick) return;
-  Member& chosen = *members_.Find(pick->member);
-  if (pick->borrowed) {
-    train_->env_steps_done += chosen.env_steps;
-    chosen.env_steps = 0;
-  }
-  auto job = store_->GetJob(train_->job_id);
-  if (!job.ok()) return;
-  mtc::v1::Assignment a = NewAssignment(train_->job_id);
-  auto* ew = a.mutable_eval();
-  ew->mutable_spec()->set_horizon_steps(next.task.horizon_steps());
-  *ew->mutable_spec()->mutable_env() = job->train().env();
-  *ew->add_tasks() = next.task;
-  next.member = chosen.id;
-  chosen.assignment = a;
+bool PeriodicEval::Offer(const std::string& snapshot) {
+  if (snapshot.empty() || snapshot == newest_snapshot_ || !on()) return false;
+  newest_snapshot_ = snapshot;
+  newest_snapshot_updates_ = SnapshotUpdates(snapshot);
+  return true;
 }
 
-void JobManager::CompletePeriodic() {
+void PeriodicEval::OfferFinal(const std::string& policy, uint64_t updates) {
+  if (updates <= newest_snapshot_updates_) return;
+  newest_snapshot_ = policy;
+  newest_snapshot_updates_ = updates;
+}
+
+bool PeriodicEval::Due() const {
+  return tasks_.empty() && !newest_snapshot_.empty() &&
+         newest_snapshot_updates_ > evaluated_updates_;
+}
+
+void PeriodicEval::Start(const mtc::v1::TrainSpec& spec, bool with_tl) {
+  updates_ = newest_snapshot_updates_;
+  policy_ = newest_snapshot_;
+  AddTasks(PeriodicTasks(spec, scenarios_, updates_, policy_), &tasks_);
+  if (!tl_reference_started_) {
+    tl_reference_started_ = true;
+    if (with_tl) AddTasks(PeriodicTlTasks(spec, scenarios_), &tasks_);
+  }
+}
+
+PeriodicEval::Verdict PeriodicEval::Finish(const std::vector<mtc::v1::EpisodeMetrics>& results) {
+  Verdict v;
+  v.updates = updates_;
+  v.policy = policy_;
   std::vector<mtc::v1::EpisodeMetrics> eps;
-  auto results = store_->Results(train_->job_id);
-  const std::string label = "policy@" + std::to_string(train_->periodic_updates);
-  for (auto& m : results) {
-    if (m.method() == label) eps.push_back(std::move(m));
+  const std::string label = "policy@" + std::to_string(updates_);
+  for (const auto& m : results) {
+    if (m.method() == label) eps.push_back(m);
   }
-  const uint64_t updates = train_->periodic_updates;
-  const std::string policy = train_->periodic_policy;
-  train_->periodic.clear();
-  train_->evaluated_updates = std::max(train_->evaluated_updates, updates);
-  const mtc::v1::EvalRow* all = nullptr;
-  auto rows = AggregateRows(eps);
-  for (const auto& r : rows) {
-    if (r.subset() == "all" && r.episodes() > 0) all = &r;
+  v.episodes = eps.size();
+  tasks_.clear();
+  evaluated_updates_ = std::max(evaluated_updates_, updates_);
+  for (const auto& r : AggregateRows(eps)) {
+    if (r.subset() == "all" && r.episodes() > 0) v.all = r;
   }
-  if (!all) {
-    char msg[300];
-    std::snprintf(msg, sizeof(msg),
-                  "periodic evaluation at %llu updates: no successful episode (%zu run)",
-                  static_cast<unsigned long long>(updates), eps.size());
-    log_.Event(train_->job_id, msg);
-    return NextPeriodic();
-  }
+  if (!v.all) return v;
   // TL on the same scenarios: the bar a snapshot must meet.
-  const auto tl = TlReference(results);
-  const int tier = SnapshotTier(*all, tl ? &*tl : nullptr);
-  const bool better = BetterSnapshot(tier, *all, train_->has_best, train_->best_tier,
-                                     train_->best_throughput, train_->best_wait,
-                                     train_->best_collisions);
-  ReportPeriodic(updates, *all, tl ? &*tl : nullptr, better ? tier : -1);
-  if (better) {
-    // The best snapshot is copied (snapshots are the learner's files) and
-    // becomes the "best" artifact, resolvable as job:<id>:best.
-    auto best = artifacts_.KeepBest(train_->job_id, policy);
-    if (!best.ok()) return FinishJob(mtc::v1::JOB_STATE_FAILED, best.status().message());
-    if (auto w = store_->PutArtifact(train_->job_id, "best", *best); !w.ok()) {
-      log_.StoreFailed("the best artifact of " + train_->job_id, w);
-    }
-    train_->SetBest(tier, *all);
-  }
-  NextPeriodic();
+  v.tl = TlReference(results);
+  v.tier = SnapshotTier(*v.all, v.tl ? &*v.tl : nullptr);
+  v.better = Better(v.tier, *v.all);
+  return v;
 }
 
-void JobManager::ReportPeriodic(uint64_t updates, const mtc::v1::EvalRow& all,
-                            const mtc::v1::EvalRow* tl, int best_tier) {
-  char tl_text[96] = "TL not measured";
-  if (tl) {
-    std::snprintf(tl_text, sizeof(tl_text), "TL %.2f e-3, %.2f s, %.1f /1000",
-                  tl->throughput_rate_e3(), tl->avg_wait_s(), tl->collisions_per_1000());
-  }
-  static const char* kTierText[] = {" (fewest collisions so far; none as safe as TL yet)",
-                                    " (best so far: as safe as TL)",
-                                    " (best so far: beats TL on all three)"};
-  char msg[400];
-  std::snprintf(msg, sizeof(msg),
-                "periodic evaluation at %llu updates: throughput %.2f e-3, wait %.2f s, "
-                "collisions %.1f /1000 (%s) over %u episodes%s",
-                static_cast<unsigned long long>(updates), all.throughput_rate_e3(),
-                all.avg_wait_s(), all.collisions_per_1000(), tl_text, all.episodes(),
-                best_tier >= 0 ? kTierText[best_tier] : "");
-  mtc::v1::JobEvent e;
-  e.set_updates(updates);
-  log_.Event(train_->job_id, msg, e);
-  for (const auto* r : {&all, tl}) {
-    if (!r) continue;
-    log_.MetricsRow(
-        train_->job_id,
-        {{"kind", "eval"},
-         {"unix_ms", std::to_string(transport::NowUnixMs())},
-         {"wall_s",
-          CsvNum(std::chrono::duration<double>(std::chrono::steady_clock::now() - train_->started)
-                  .count())},
-         {"updates", std::to_string(updates)},
-         {"env_steps", std::to_string(JobEnvSteps())},
-         {"scenario_id", "held-out"},
-         {"penetration", CsvNum(r->penetration())},
-         {"throughput_e3", CsvNum(r->throughput_rate_e3())},
-         {"avg_wait_s", CsvNum(r->avg_wait_s())},
-         {"collisions_per_1000", CsvNum(r->collisions_per_1000())},
-         {"rv_collisions_per_1000", CsvNum(r->rv_collisions_per_1000())},
-         {"method", r == &all ? "policy" : "tl"}});
-  }
+void PeriodicEval::Keep(const Verdict& v) {
+  if (v.all) SetBest(v.tier, *v.all);
 }
 
-void JobManager::NextPeriodic() {
-  if (!train_) return;
-  MaybeStartPeriodic();
-  if (train_->final_eval && train_->periodic.empty()) FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
+bool PeriodicEval::Better(int tier, const mtc::v1::EvalRow& row) const {
+  return BetterSnapshot(tier, row, has_best_, best_tier_, best_throughput_, best_wait_,
+                        best_collisions_);
 }
 
-void JobManager::TrainingDone() {
-  const auto final_policy = artifacts_.FinalPolicy(train_->job_id);
-  const bool has_policy = final_policy.has_value();
-  const std::string policy = final_policy.value_or("");
-  if (has_policy) {
-    if (auto w = store_->PutArtifact(train_->job_id, "policy", policy); !w.ok()) {
-      log_.StoreFailed("the policy artifact of " + train_->job_id, w);
-    }
-  }
-  train_->learner.clear();
-  train_->learner_ready = false;
-  // A train job's result is its final policy: training that ended without
-  // one stored (its upload refused or lost) is no success.
-  if (!has_policy) {
-    return FinishJob(mtc::v1::JOB_STATE_FAILED,
-                     "training ended but its final policy (artifact policy.pb) is not stored on "
-                     "the server");
-  }
-  if (train_->eval_scenarios.empty()) return FinishJob(mtc::v1::JOB_STATE_SUCCEEDED, "");
-  // Training workers stop; an evaluation episode in flight goes on.
-  for (auto& [id, m] : members_.all()) {
-    if (m.assignment && m.assignment->job_id() == train_->job_id && m.assignment->has_train()) {
-      train_->env_steps_done += m.env_steps;
-      m.env_steps = 0;
-      m.assignment.reset();
-    }
-  }
-  train_->final_eval = true;
-  if (train_->updates > train_->newest_snapshot_updates) {
-    train_->newest_snapshot = policy;
-    train_->newest_snapshot_updates = train_->updates;
-  }
-  log_.Event(train_->job_id, "training finished after " + std::to_string(train_->updates) +
-                                 " updates: evaluating the final policy");
-  NextPeriodic();
+void PeriodicEval::SetBest(int tier, const mtc::v1::EvalRow& row) {
+  has_best_ = true;
+  best_tier_ = tier;
+  best_collisions_ = row.collisions_per_1000();
+  best_throughput_ = row.throughput_rate_e3();
+  best_wait_ = row.avg_wait_s();
 }
 
 }  // namespace mtc::server

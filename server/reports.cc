@@ -46,7 +46,7 @@ bool JobManager::ResultStored(const std::string& job_id, const std::string& task
                               const mtc::v1::EpisodeMetrics& metrics) {
   TrainRun* train = TrainOf(job_id);
   if (train && (IsPeriodicKey(task_key) || IsPeriodicTlKey(task_key))) {
-    return Scheduler::MarkDone(train->periodic, task_key);
+    return Scheduler::MarkDone(train->periodic.tasks(), task_key);
   }
   if (EvalRun* eval = EvalOf(job_id)) EvalTaskDone(*eval, task_key, metrics);
   return false;
@@ -78,11 +78,7 @@ void JobManager::LearnerArtifacts(TrainRun& train, const std::string& checkpoint
       log_.StoreFailed(std::string("the ") + name + " artifact of " + train.job_id, st);
     }
   }
-  if (!snapshot.empty() && snapshot != train.newest_snapshot && !train.eval_scenarios.empty()) {
-    train.newest_snapshot = snapshot;
-    train.newest_snapshot_updates = SnapshotUpdates(snapshot);
-    MaybeStartPeriodic();
-  }
+  if (train.periodic.Offer(snapshot)) MaybeStartPeriodic();
 }
 
 void JobManager::LearnerMetrics(TrainRun& train, const mtc::v1::LearnerProgress& p) {
@@ -247,8 +243,9 @@ void JobManager::TrainWorkerReleased(TrainRun& train, Member& m, const mtc::v1::
 // on; the evaluation reports the episodes it has).
 void JobManager::PeriodicTaskReleased(TrainRun& train, const mtc::v1::Assignment& a,
                                   const mtc::v1::Release& r) {
-  bool all_done = !train.periodic.empty();
-  for (auto& t : train.periodic) {
+  auto& tasks = train.periodic.tasks();
+  bool all_done = !tasks.empty();
+  for (auto& t : tasks) {
     for (const auto& at : a.eval().tasks()) {
       if (t.task.task_key() != at.task_key()) continue;
       t.member.clear();

@@ -10,7 +10,8 @@
 // shared authenticate-and-check step, and hands each report's job part to
 // JobManager (jobs.h: the running job's lifecycle, assignments, periodic
 // evaluation, leases). Decisions and bookkeeping are classes of their own:
-// Scheduler (who gets what, on plain data), JobLog (events, final states,
+// Scheduler (who gets what, on plain data), PeriodicEval (which snapshot is
+// evaluated, which is best), JobLog (events, final states,
 // metrics rows, the degraded store), ValidateSubmit (submit_check.h),
 // Members (registry and identity rules), Artifacts (every file the server
 // reads or serves), ContentIndex, eval_plan.h (task plans), JobStore.

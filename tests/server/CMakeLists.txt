@@ -1,6 +1,7 @@
 mtc_add_gtest(test_server
   SOURCES job_store_test.cc server_test.cc supervisor_test.cc
           eval_plan_test.cc members_test.cc artifacts_test.cc scheduler_test.cc
+          periodic_eval_test.cc
   LIBS mtc_server mtc_cluster mtc_common
   TIMEOUT 120)
 
