@@ -32,12 +32,10 @@ struct LearnerSecurity {
   transport::ZapHandler* zap = nullptr;  // set when sockets.curve()
 };
 
-Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v1::Assignment& a,
-                cluster::WorkContext& ctx, const LearnerSecurity& security,
-                const std::string& home) {
+// The job's files live in this learner's own home; the server gets them
+// by upload (UploadArtifact), never by path.
+StatusOr<fs::path> JobDir(const mtc::v1::Assignment& a, const std::string& home) {
   const auto& work = a.learn();
-  // The job's files live in this learner's own home; the server gets them
-  // by upload (UploadArtifact), never by path.
   const std::string& job = a.job_id();
   const std::string storage = work.storage_key().empty() ? job : work.storage_key();
   if (storage.empty() || storage.size() > 128 ||
@@ -46,10 +44,12 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
       storage[0] == '.') {
     return InvalidArgument("LearnWork.storage_key '" + storage + "' is not a plain name");
   }
-  const fs::path local = fs::path(home) / "jobs" / storage;
-  const auto& spec = work.spec();
-  LearnerServiceOptions opt;
-  opt.bind_host = bind_host;
+  return fs::path(home) / "jobs" / storage;
+}
+
+// The data sockets' security; with CURVE, who may connect to them.
+Status SecureSockets(const mtc::v1::LearnWork& work, const LearnerSecurity& security,
+                     LearnerServiceOptions& opt) {
   opt.security = security.sockets;
   opt.security.server_key.clear();
   opt.security.zap_domain = transport::kMembersDomain;
@@ -66,6 +66,12 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
     }
     security.zap->Allow(transport::kMembersDomain, std::move(members));
   }
+  return Status::Ok();
+}
+
+// What the policy is trained under (rules, observation, safety, reward) and
+// the SAC config it sizes.
+Status ConfigurePolicy(const mtc::v1::TrainSpec& spec, LearnerServiceOptions& opt) {
   opt.config = spec.sac();
   // What the policy is trained under, recorded in every policy file; its
   // observation sizes the networks.
@@ -93,6 +99,14 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   if (explicit_observation || opt.config.obs_dim() == 0) {
     opt.config.set_obs_dim(static_cast<uint32_t>(obs_dim));
   }
+  return Status::Ok();
+}
+
+// The job's budgets, artifact paths and pacing.
+void ConfigureRun(const mtc::v1::Assignment& a, const cluster::WorkContext& ctx,
+                  const fs::path& local, LearnerServiceOptions& opt) {
+  const auto& work = a.learn();
+  const auto& spec = work.spec();
   // Training jobs keep about an hour of transitions (the paper's 5e4 held a
   // third of one episode at ~160 RVs).
   if (opt.config.replay_capacity() == 0) opt.config.set_replay_capacity(1000000);
@@ -117,82 +131,82 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   // available in TrainSpec.sac.flood_policy.
   if (opt.config.flood_policy().empty()) opt.config.set_flood_policy("block");
   opt.hwm = 2;
-  // Resume from the server's copy of the job's newest checkpoint
-  // (LearnWork.checkpoint, fetched by hash: a learner restarted on any host)
-  // when the server offers one; a copy that cannot be had fails the
-  // assignment (the server gives it again) rather than training from zero
-  // beside a job that has progress. This learner's own newest checkpoint is
-  // used only when the server has none (it may be one the server never got:
-  // a learner that died before its first upload). The server's copy lags
-  // the newest checkpoint by at most one upload.
+}
+
+// Resume from the server's copy of the job's newest checkpoint
+// (LearnWork.checkpoint, fetched by hash: a learner restarted on any host)
+// when the server offers one; a copy that cannot be had fails the
+// assignment (the server gives it again) rather than training from zero
+// beside a job that has progress. This learner's own newest checkpoint is
+// used only when the server has none (it may be one the server never got:
+// a learner that died before its first upload). The server's copy lags
+// the newest checkpoint by at most one upload. Returns where it resumed
+// from ("" when it starts from zero).
+StatusOr<std::string> Resume(const mtc::v1::LearnWork& work, cluster::WorkContext& ctx,
+                             const std::string& job, const std::string& home,
+                             LearnerServiceOptions& opt) {
   std::string resumed_from;
-  {
-    StatusOr<mtc::v1::Checkpoint> cp = NotFound("no checkpoint");
-    if (work.has_checkpoint()) {
-      cluster::ContentCache cache((fs::path(home) / "cache").string(), 2ull << 30);
-      auto pin = cache.Ensure(work.checkpoint(), cluster::ServerFetcher(ctx, job));
-      if (!pin.ok()) {
-        return Status(pin.status().code(), "cannot fetch the server's checkpoint " +
-                                               work.checkpoint().id() + ": " +
-                                               pin.status().message());
-      }
-      cp = LoadCheckpoint(pin->file(work.checkpoint().files(0).name()));
-      if (!cp.ok()) {
-        return Status(cp.status().code(), "the server's checkpoint " + work.checkpoint().id() +
-                                              ": " + cp.status().message());
-      }
-      resumed_from = "server:" + work.checkpoint().id();
-      // Checkpoints of this home beyond the server's copy (written by a
-      // learner here that died before uploading them) are of a run this
-      // one does not continue: dropped, so that this run's own are kept.
-      std::error_code ec;
-      for (const auto& e : fs::directory_iterator(opt.checkpoint_dir, ec)) {
-        if (e.path().filename().string().rfind("ckpt-", 0) == 0) fs::remove(e.path(), ec);
-      }
-    } else {
-      cp = LoadLatestCheckpoint(opt.checkpoint_dir, &resumed_from);
+  StatusOr<mtc::v1::Checkpoint> cp = NotFound("no checkpoint");
+  if (work.has_checkpoint()) {
+    cluster::ContentCache cache((fs::path(home) / "cache").string(), 2ull << 30);
+    auto pin = cache.Ensure(work.checkpoint(), cluster::ServerFetcher(ctx, job));
+    if (!pin.ok()) {
+      return Status(pin.status().code(), "cannot fetch the server's checkpoint " +
+                                             work.checkpoint().id() + ": " +
+                                             pin.status().message());
     }
-    if (cp.ok()) {
-      spdlog::info("resuming job {} from update {} ({})", job, cp->updates(), resumed_from);
-      opt.resume = std::move(cp).value();
-    } else {
-      resumed_from.clear();
+    cp = LoadCheckpoint(pin->file(work.checkpoint().files(0).name()));
+    if (!cp.ok()) {
+      return Status(cp.status().code(), "the server's checkpoint " + work.checkpoint().id() +
+                                            ": " + cp.status().message());
     }
+    resumed_from = "server:" + work.checkpoint().id();
+    // Checkpoints of this home beyond the server's copy (written by a
+    // learner here that died before uploading them) are of a run this
+    // one does not continue: dropped, so that this run's own are kept.
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(opt.checkpoint_dir, ec)) {
+      if (e.path().filename().string().rfind("ckpt-", 0) == 0) fs::remove(e.path(), ec);
+    }
+  } else {
+    cp = LoadLatestCheckpoint(opt.checkpoint_dir, &resumed_from);
   }
-  opt.leases_enforced = work.leases_enforced();
-  auto leases_of = [](const mtc::v1::LearnWork& w) {
-    std::set<std::pair<std::string, std::string>> out;
-    for (const auto& l : w.leases()) out.emplace(l.member_id(), l.assignment_id());
-    return out;
-  };
-  opt.leases = leases_of(work);
-  auto svc = LearnerService::Create(zctx, opt);
-  if (!svc.ok()) return svc.status();
-  // A first checkpoint before any work: a job whose artifact directory cannot
-  // be written (disk full, read-only) fails now, naming the path, instead of
-  // after minutes of training that could never be resumed.
-  auto first = (*svc)->WriteCheckpoint();
-  if (!first.ok()) return first.status();
-  // Uploads of what the service wrote, each file once; the report names
-  // what the server holds. UploadFile retries each with backoff. The
-  // checkpoints and snapshots of the periodic reports try briefly (they run
-  // on the training thread, and one still refused is tried again with the
-  // next report: a restarting server must not stall training for long); the
-  // first checkpoint and the final policy get the full retries, and without
-  // them on the server the assignment fails.
-  cluster::UploadStats uploads;
-  std::string uploaded_checkpoint, uploaded_snapshot, uploaded_policy;
-  const cluster::UploadRetry must_arrive;
-  const cluster::UploadRetry next_report_retries{2, std::chrono::milliseconds(200),
-                                                 std::chrono::milliseconds(200)};
-  auto upload = [&](const std::string& path, const char* subdir, std::string* done,
-                    Status* failed = nullptr,
-                    const cluster::UploadRetry& retry = cluster::UploadRetry()) -> std::string {
+  if (cp.ok()) {
+    spdlog::info("resuming job {} from update {} ({})", job, cp->updates(), resumed_from);
+    opt.resume = std::move(cp).value();
+  } else {
+    resumed_from.clear();
+  }
+  return resumed_from;
+}
+
+std::set<std::pair<std::string, std::string>> LeasesOf(const mtc::v1::LearnWork& w) {
+  std::set<std::pair<std::string, std::string>> out;
+  for (const auto& l : w.leases()) out.emplace(l.member_id(), l.assignment_id());
+  return out;
+}
+
+// Uploads of what the service wrote, each file once; the report names
+// what the server holds. UploadFile retries each with backoff. The
+// checkpoints and snapshots of the periodic reports try briefly (they run
+// on the training thread, and one still refused is tried again with the
+// next report: a restarting server must not stall training for long); the
+// first checkpoint and the final policy get the full retries, and without
+// them on the server the assignment fails.
+class JobUploads {
+ public:
+  JobUploads(cluster::WorkContext& ctx, const std::string& job) : ctx_(ctx), job_(job) {}
+
+  // The artifact name of `path` under `subdir` once the server holds it,
+  // "" when the upload failed (its status in *failed) or there is no path.
+  std::string Upload(const std::string& path, const char* subdir, std::string* done,
+                     Status* failed = nullptr,
+                     const cluster::UploadRetry& retry = cluster::UploadRetry()) {
     if (path.empty()) return "";
     const std::string f = fs::path(path).filename().string();
     const std::string name = subdir[0] ? std::string(subdir) + "/" + f : f;
     if (*done == path) return name;
-    Status st = cluster::UploadFile(ctx, job, name, path, &uploads, retry);
+    Status st = cluster::UploadFile(ctx_, job_, name, path, &stats, retry);
     if (!st.ok()) {
       spdlog::warn("upload of {} failed: {}", name, st.ToString());
       if (failed) *failed = st;
@@ -200,8 +214,103 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
     }
     *done = path;
     return name;
-  };
-  if (auto name = upload((*svc)->last_checkpoint_path(), "checkpoints", &uploaded_checkpoint);
+  }
+
+  cluster::UploadStats stats;
+  std::string checkpoint, snapshot, policy;  // the paths uploaded last
+  const cluster::UploadRetry must_arrive;
+  const cluster::UploadRetry next_report_retries{2, std::chrono::milliseconds(200),
+                                                 std::chrono::milliseconds(200)};
+
+ private:
+  cluster::WorkContext& ctx_;
+  const std::string& job_;
+};
+
+// A LearnerProgress with what the server now holds. The final report
+// returns whether the final policy reached the server.
+Status ReportProgress(cluster::WorkContext& ctx, const mtc::v1::Assignment& a,
+                      const LearnerServiceOptions& opt, LearnerService& service,
+                      JobUploads& uploads, const mtc::v1::LearnerMetrics& m, bool final_report) {
+  const std::string& job = a.job_id();
+  Status policy_upload;
+  mtc::v1::LearnerProgress p;
+  p.set_member_id(ctx.member_id());
+  p.set_job_id(a.job_id());
+  *p.mutable_metrics() = m;
+  const cluster::UploadRetry& retry =
+      final_report ? uploads.must_arrive : uploads.next_report_retries;
+  p.set_checkpoint_path(uploads.Upload(service.last_checkpoint_path(), "checkpoints",
+                                       &uploads.checkpoint, nullptr, retry));
+  if (final_report) {
+    if (!fs::exists(opt.policy_out)) {
+      policy_upload = Internal("the learner of " + job + " finished without its final policy " +
+                               opt.policy_out);
+    } else {
+      p.set_policy_path(uploads.Upload(opt.policy_out, "", &uploads.policy, &policy_upload,
+                                       uploads.must_arrive));
+    }
+  }
+  p.set_snapshot_path(uploads.Upload(service.last_snapshot_path(), "snapshots", &uploads.snapshot,
+                                     nullptr, retry));
+  (void)ctx.Report(p);  // best effort: the server may be restarting
+  return policy_upload;
+}
+
+// The service loop blocks this thread; a watcher turns a withdrawn
+// assignment (job cancelled, budget reached on the server) into a stop.
+// It also passes the server's lease updates (workers assigned to and
+// withdrawn from the job) to the service.
+Status RunWatched(cluster::WorkContext& ctx, LearnerService& service,
+                  std::set<std::pair<std::string, std::string>> leases) {
+  std::atomic<bool> stop{false}, done{false};
+  std::thread watcher([&] {
+    while (!done) {
+      if (ctx.cancelled()) stop = true;
+      if (auto latest = ctx.Latest(); latest && latest->has_learn()) {
+        auto now = LeasesOf(latest->learn());
+        if (now != leases) {
+          leases = now;
+          service.SetLeases(std::move(now));
+        }
+      }
+      std::this_thread::sleep_for(50ms);
+    }
+  });
+  Status st = service.Run(&stop);
+  done = true;
+  watcher.join();
+  return st;
+}
+
+// Phases: the job's directory and options, resume, the service with its
+// first checkpoint on the server, LearnerReady, training, the final policy.
+Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v1::Assignment& a,
+                cluster::WorkContext& ctx, const LearnerSecurity& security,
+                const std::string& home) {
+  const auto& work = a.learn();
+  const std::string& job = a.job_id();
+  auto local = JobDir(a, home);
+  if (!local.ok()) return local.status();
+  LearnerServiceOptions opt;
+  opt.bind_host = bind_host;
+  MTC_RETURN_IF_ERROR(SecureSockets(work, security, opt));
+  MTC_RETURN_IF_ERROR(ConfigurePolicy(work.spec(), opt));
+  ConfigureRun(a, ctx, *local, opt);
+  auto resumed_from = Resume(work, ctx, job, home, opt);
+  if (!resumed_from.ok()) return resumed_from.status();
+  opt.leases_enforced = work.leases_enforced();
+  opt.leases = LeasesOf(work);
+  auto svc = LearnerService::Create(zctx, opt);
+  if (!svc.ok()) return svc.status();
+  // A first checkpoint before any work: a job whose artifact directory cannot
+  // be written (disk full, read-only) fails now, naming the path, instead of
+  // after minutes of training that could never be resumed.
+  auto first = (*svc)->WriteCheckpoint();
+  if (!first.ok()) return first.status();
+  JobUploads uploads(ctx, job);
+  if (auto name = uploads.Upload((*svc)->last_checkpoint_path(), "checkpoints",
+                                 &uploads.checkpoint);
       name.empty()) {
     return Unavailable("the server did not take this learner's first checkpoint of " + job +
                        " (see the log); not training what could not be resumed");
@@ -213,70 +322,28 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   *ready.mutable_endpoints() = (*svc)->endpoints();
   if (opt.resume) {
     ready.set_resumed_from_updates(opt.resume->updates());
-    ready.set_resumed_from(resumed_from);
+    ready.set_resumed_from(*resumed_from);
   }
   MTC_RETURN_IF_ERROR(ctx.Report(ready));
 
-  LearnerService* service = svc->get();
-  // The final report returns whether the final policy reached the server.
-  auto report = [&](const mtc::v1::LearnerMetrics& m, bool final_report) -> Status {
-    Status policy_upload;
-    mtc::v1::LearnerProgress p;
-    p.set_member_id(ctx.member_id());
-    p.set_job_id(a.job_id());
-    *p.mutable_metrics() = m;
-    const cluster::UploadRetry& retry = final_report ? must_arrive : next_report_retries;
-    p.set_checkpoint_path(upload(service->last_checkpoint_path(), "checkpoints",
-                                 &uploaded_checkpoint, nullptr, retry));
-    if (final_report) {
-      if (!fs::exists(opt.policy_out)) {
-        policy_upload = Internal("the learner of " + job + " finished without its final policy " +
-                                 opt.policy_out);
-      } else {
-        p.set_policy_path(
-            upload(opt.policy_out, "", &uploaded_policy, &policy_upload, must_arrive));
-      }
-    }
-    p.set_snapshot_path(
-        upload(service->last_snapshot_path(), "snapshots", &uploaded_snapshot, nullptr, retry));
-    (void)ctx.Report(p);  // best effort: the server may be restarting
-    return policy_upload;
-  };
+  LearnerService& service = **svc;
   // Runs on this thread (inside Run), so the cluster socket keeps one owner.
-  service->on_metrics = [&](const mtc::v1::LearnerMetrics& m) { (void)report(m, false); };
-  // The service loop blocks this thread; a watcher turns a withdrawn
-  // assignment (job cancelled, budget reached on the server) into a stop.
-  std::atomic<bool> stop{false}, done{false};
-  // It also passes the server's lease updates (workers assigned to and
-  // withdrawn from the job) to the service.
-  std::thread watcher([&] {
-    auto leases = opt.leases;
-    while (!done) {
-      if (ctx.cancelled()) stop = true;
-      if (auto latest = ctx.Latest(); latest && latest->has_learn()) {
-        auto now = leases_of(latest->learn());
-        if (now != leases) {
-          leases = now;
-          service->SetLeases(std::move(now));
-        }
-      }
-      std::this_thread::sleep_for(50ms);
-    }
-  });
-  Status st = service->Run(&stop);
-  done = true;
-  watcher.join();
-  if (!st.ok()) return st;
+  service.on_metrics = [&](const mtc::v1::LearnerMetrics& m) {
+    (void)ReportProgress(ctx, a, opt, service, uploads, m, false);
+  };
+  MTC_RETURN_IF_ERROR(RunWatched(ctx, service, opt.leases));
   // A job's result is its final policy: one the server does not hold fails
   // the assignment, naming the artifact (the server retries the learner
   // from its last checkpoint, then fails the job with this reason).
-  if (Status final_upload = report(service->TakeMetrics(), true); !final_upload.ok()) {
+  if (Status final_upload =
+          ReportProgress(ctx, a, opt, service, uploads, service.TakeMetrics(), true);
+      !final_upload.ok()) {
     return Status(final_upload.code(), "the final policy (artifact policy.pb) of " + job +
                                            " did not reach the server: " + final_upload.message());
   }
   spdlog::info("learner for {} finished after {} updates; uploaded {} files, {} bytes in {:.2f} s",
-               a.job_id(), service->trainer().sac().updates(), uploads.files, uploads.bytes,
-               uploads.seconds);
+               a.job_id(), service.trainer().sac().updates(), uploads.stats.files,
+               uploads.stats.bytes, uploads.stats.seconds);
   return Status::Ok();
 }
 
