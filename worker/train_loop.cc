@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <random>
@@ -160,6 +161,184 @@ struct TrainLoop::Link {
     // hand the last batches to a connected learner.
     std::this_thread::sleep_for(Millis(cfg.shutdown_grace_ms));
   }
+
+  // The first weights, before the first episode: taken (and counted as
+  // applied) once they arrive; null when out_of_time() comes first.
+  template <typename OutOfTime>
+  std::shared_ptr<const nn::Policy> WaitFirstPolicy(const OutOfTime& out_of_time) {
+    while (!new_policy) {
+      if (out_of_time()) return nullptr;
+      std::this_thread::sleep_for(Millis(10));
+    }
+    std::lock_guard<std::mutex> l(mu);
+    std::shared_ptr<const nn::Policy> first = latest;
+    new_policy = false;
+    ++stats.weights_applied;
+    stats.policy_version = first->version();
+    return first;
+  }
+};
+
+namespace {
+
+Status ValidateTrainConfig(const TrainConfig& c) {
+  if (c.scenarios.empty()) return InvalidArgument("train: no scenarios");
+  if (c.penetrations.empty()) return InvalidArgument("train: no penetration rates");
+  for (double p : c.penetrations) {
+    if (p < 0 || p > 1)
+      return InvalidArgument("train: penetration " + std::to_string(p) + " not in [0, 1]");
+  }
+  if (c.episode_steps <= 0) return InvalidArgument("train: episode_steps must be positive");
+  return Status::Ok();
+}
+
+}  // namespace
+
+// The simulation thread's episodes: the Env, the acting policy, and the
+// batches it stamps and queues for the link thread, paced by the learner.
+class TrainLoop::Episodes {
+ public:
+  Episodes(Simulator* sim, const TrainConfig& cfg, Link& link,
+           std::shared_ptr<const nn::Policy> first, std::function<bool()> out_of_time)
+      : cfg_(cfg),
+        link_(link),
+        out_of_time_(std::move(out_of_time)),
+        actions_(std::move(first), /*deterministic=*/false, cfg.seed ^ 0x5eedull),
+        rng_(cfg.seed),
+        env_(sim, cfg.env) {}
+
+  // Plays episode `episode_id` on a sampled scenario (its id in *sid) and
+  // counts it in the link's stats; not OK when it failed.
+  Status Play(uint64_t episode_id, std::string* sid) {
+    const ScenarioInfo& scenario =
+        cfg_.scenarios[std::uniform_int_distribution<size_t>(0, cfg_.scenarios.size() - 1)(rng_)];
+    EpisodeSpec spec;
+    spec.penetration = cfg_.penetrations[std::uniform_int_distribution<size_t>(
+        0, cfg_.penetrations.size() - 1)(rng_)];
+    spec.seed = cfg_.seed * 1000003ull + episode_id;
+    spec.max_steps = cfg_.episode_steps;
+    spec.rules = TrafficRules::kNoRightOfWay;
+    *sid = scenario.scenario.id();
+    Status st = env_.Reset(scenario, spec);
+    mtc::v1::TransitionBatch batch;
+    while (st.ok() && !env_.episode_over() && !out_of_time_()) {
+      if (link_.new_policy.exchange(false)) {
+        Enqueue(&batch, episode_id, *sid);  // actions of the old version
+        std::lock_guard<std::mutex> l(link_.mu);
+        actions_.SetPolicy(link_.latest);
+        ++link_.stats.weights_applied;
+        link_.stats.policy_version = actions_.version();
+      }
+      if (env_.rv_count() > 0) {
+        actions_.Act(env_.observations(), &act_);
+      } else {
+        act_.resize(1, 0);
+      }
+      if (batch.reward_size() == 0) batch.set_sim_step(static_cast<uint64_t>(env_.steps()));
+      st = env_.Step(act_, &batch);
+      if (batch.reward_size() >= cfg_.batch_transitions) Enqueue(&batch, episode_id, *sid);
+    }
+    Enqueue(&batch, episode_id, *sid);
+    Count(st, spec);
+    return st;
+  }
+
+  int consecutive_failures() const { return consecutive_failures_; }
+  void Close() { env_.Close(); }
+
+ private:
+  void Count(const Status& st, const EpisodeSpec& spec) {
+    mtc::v1::EpisodeMetrics metrics;
+    if (st.ok()) {
+      metrics = env_.Metrics();
+      metrics.set_method("train");
+      metrics.set_penetration(spec.penetration);
+      metrics.set_seed(spec.seed);
+    }
+    std::lock_guard<std::mutex> l(link_.mu);
+    link_.stats.env_steps += env_.steps();
+    if (st.ok()) {
+      link_.stats.last_episode = std::move(metrics);
+      consecutive_failures_ = 0;
+      ++link_.stats.episodes;
+      link_.stats.last_episode_return = env_.sums().return_sum;
+      link_.stats.collisions += static_cast<uint32_t>(env_.sums().collisions);
+      link_.stats.last_episode_collisions = static_cast<uint32_t>(env_.sums().collisions);
+    } else {
+      ++link_.stats.failed_episodes;
+      link_.stats.last_error = st.message();
+      ++consecutive_failures_;
+    }
+  }
+
+  void Enqueue(mtc::v1::TransitionBatch* batch, uint64_t episode_id, const std::string& sid) {
+    if (batch->reward_size() == 0) return;
+    batch->set_worker_id(cfg_.worker_id);
+    batch->set_episode_id(episode_id);
+    batch->set_policy_version(actions_.version());
+    batch->set_scenario_id(sid);
+    batch->set_assignment_id(cfg_.assignment_id);
+    batch->set_batch_seq(++batch_seq_);
+    batch->set_transitions_before(transitions_before_);
+    transitions_before_ += static_cast<uint64_t>(batch->reward_size());
+    Pace(batch);
+    batch->Clear();
+  }
+
+  // Pacing at the source: wait for room in the send queue (the link thread
+  // empties it as fast as the learner reads). A learner that takes nothing
+  // for pace_max_wait_ms is away: the oldest batch is dropped and counted,
+  // and the worker goes on with its last policy. A stop or the wall budget
+  // ends the wait too (this batch dropped and counted).
+  void Pace(mtc::v1::TransitionBatch* batch) {
+    auto waited_from = Clock::now();
+    bool waited = false;
+    for (;;) {
+      {
+        std::lock_guard<std::mutex> l(link_.mu);
+        if (static_cast<int>(link_.queue.size()) < cfg_.send_queue_batches) {
+          link_.stats.transitions += batch->reward_size();
+          ++link_.stats.batches_queued;
+          link_.queue.push_back(std::move(*batch));
+          if (waited) {
+            link_.stats.paced_s +=
+                std::chrono::duration<double>(Clock::now() - waited_from).count();
+          }
+          break;
+        }
+        if (out_of_time_()) {
+          ++link_.stats.batches_queued;  // offered, and dropped at once
+          ++link_.stats.batches_dropped_queue;
+          break;
+        }
+        // Away: nothing was sent since the last wait timed out (then no
+        // waiting at all), or nothing is taken for pace_max_wait_ms.
+        const bool still_away = learner_away_ && link_.stats.batches_sent == sent_when_away_;
+        if (still_away || Clock::now() - waited_from > Millis(cfg_.pace_max_wait_ms)) {
+          link_.queue.pop_front();
+          ++link_.stats.batches_dropped_queue;
+          learner_away_ = true;
+          sent_when_away_ = link_.stats.batches_sent;
+          continue;
+        }
+        learner_away_ = false;
+      }
+      waited = true;
+      std::this_thread::sleep_for(Millis(2));
+    }
+  }
+
+  const TrainConfig& cfg_;
+  Link& link_;
+  std::function<bool()> out_of_time_;
+  PolicyActions actions_;
+  std::mt19937_64 rng_;
+  Env env_;
+  Eigen::MatrixXf act_;
+  uint64_t batch_seq_ = 0, transitions_before_ = 0;
+  bool learner_away_ = false;    // a pacing wait timed out ...
+  uint64_t sent_when_away_ = 0;  // ... and this many batches had been sent then
+  int consecutive_failures_ = 0;
 };
 
 TrainLoop::TrainLoop(Simulator* sim, TrainConfig config)
@@ -176,13 +355,7 @@ TrainStats TrainLoop::stats() const {
 }
 
 Status TrainLoop::Run(const std::atomic<bool>* stop) {
-  if (config_.scenarios.empty()) return InvalidArgument("train: no scenarios");
-  if (config_.penetrations.empty()) return InvalidArgument("train: no penetration rates");
-  for (double p : config_.penetrations) {
-    if (p < 0 || p > 1)
-      return InvalidArgument("train: penetration " + std::to_string(p) + " not in [0, 1]");
-  }
-  if (config_.episode_steps <= 0) return InvalidArgument("train: episode_steps must be positive");
+  MTC_RETURN_IF_ERROR(ValidateTrainConfig(config_));
   MTC_CHECK(!started_, "TrainLoop::Run called twice");
   started_ = true;
   link_->thread = std::thread([this] { link_->Main(); });
@@ -199,153 +372,34 @@ Status TrainLoop::Run(const std::atomic<bool>* stop) {
     return st;
   };
 
-  // The first weights, before the first episode.
-  while (!link.new_policy) {
-    if (out_of_time())
-      return finish(Unavailable("train: no weights from " + config_.weights_snapshot_endpoint));
-    std::this_thread::sleep_for(Millis(10));
+  std::shared_ptr<const nn::Policy> first = link.WaitFirstPolicy(out_of_time);
+  if (!first) {
+    return finish(Unavailable("train: no weights from " + config_.weights_snapshot_endpoint));
   }
-  std::shared_ptr<const nn::Policy> first;
-  {
-    std::lock_guard<std::mutex> l(link.mu);
-    first = link.latest;
-    link.new_policy = false;
-    ++link.stats.weights_applied;
-    link.stats.policy_version = first->version();
-  }
-  PolicyActions actions(first, /*deterministic=*/false, config_.seed ^ 0x5eedull);
-  std::mt19937_64 rng(config_.seed);
-  Env env(sim_, config_.env);
-  Eigen::MatrixXf act;
-
-  uint64_t batch_seq = 0, transitions_before = 0;
-  bool learner_away = false;    // a pacing wait timed out ...
-  uint64_t sent_when_away = 0;  // ... and this many batches had been sent then
-  auto enqueue = [&](mtc::v1::TransitionBatch* batch, uint64_t episode_id, const std::string& sid) {
-    if (batch->reward_size() == 0) return;
-    batch->set_worker_id(config_.worker_id);
-    batch->set_episode_id(episode_id);
-    batch->set_policy_version(actions.version());
-    batch->set_scenario_id(sid);
-    batch->set_assignment_id(config_.assignment_id);
-    batch->set_batch_seq(++batch_seq);
-    batch->set_transitions_before(transitions_before);
-    transitions_before += static_cast<uint64_t>(batch->reward_size());
-    // Pacing at the source: wait for room in the send queue (the link thread
-    // empties it as fast as the learner reads). A learner that takes nothing
-    // for pace_max_wait_ms is away: the oldest batch is dropped and counted,
-    // and the worker goes on with its last policy. A stop or the wall budget
-    // ends the wait too (this batch dropped and counted).
-    auto waited_from = Clock::now();
-    bool waited = false;
-    for (;;) {
-      {
-        std::lock_guard<std::mutex> l(link.mu);
-        if (static_cast<int>(link.queue.size()) < config_.send_queue_batches) {
-          link.stats.transitions += batch->reward_size();
-          ++link.stats.batches_queued;
-          link.queue.push_back(std::move(*batch));
-          if (waited) {
-            link.stats.paced_s += std::chrono::duration<double>(Clock::now() - waited_from).count();
-          }
-          break;
-        }
-        if (out_of_time()) {
-          ++link.stats.batches_queued;  // offered, and dropped at once
-          ++link.stats.batches_dropped_queue;
-          break;
-        }
-        // Away: nothing was sent since the last wait timed out (then no
-        // waiting at all), or nothing is taken for pace_max_wait_ms.
-        const bool still_away = learner_away && link.stats.batches_sent == sent_when_away;
-        if (still_away || Clock::now() - waited_from > Millis(config_.pace_max_wait_ms)) {
-          link.queue.pop_front();
-          ++link.stats.batches_dropped_queue;
-          learner_away = true;
-          sent_when_away = link.stats.batches_sent;
-          continue;
-        }
-        learner_away = false;
-      }
-      waited = true;
-      std::this_thread::sleep_for(Millis(2));
-    }
-    batch->Clear();
-  };
+  Episodes episodes(sim_, config_, link, std::move(first), out_of_time);
 
   // A scenario set whose episodes all fail (bad files, SUMO refusing to
   // start) must not spin: after this many failures in a row the loop ends
   // with the last error, which the caller reports.
   constexpr int kMaxConsecutiveFailures = 5;
-  int consecutive_failures = 0;
   for (uint64_t episode_id = 1; !out_of_time(); ++episode_id) {
     if (config_.max_episodes >= 0 && static_cast<int64_t>(episode_id) > config_.max_episodes) break;
-    const ScenarioInfo& scenario =
-        config_
-            .scenarios[std::uniform_int_distribution<size_t>(0, config_.scenarios.size() - 1)(rng)];
-    EpisodeSpec spec;
-    spec.penetration = config_.penetrations[std::uniform_int_distribution<size_t>(
-        0, config_.penetrations.size() - 1)(rng)];
-    spec.seed = config_.seed * 1000003ull + episode_id;
-    spec.max_steps = config_.episode_steps;
-    spec.rules = TrafficRules::kNoRightOfWay;
-    const std::string& sid = scenario.scenario.id();
-    Status st = env.Reset(scenario, spec);
-    mtc::v1::TransitionBatch batch;
-    while (st.ok() && !env.episode_over() && !out_of_time()) {
-      if (link.new_policy.exchange(false)) {
-        enqueue(&batch, episode_id, sid);  // actions of the old version
-        std::lock_guard<std::mutex> l(link.mu);
-        actions.SetPolicy(link.latest);
-        ++link.stats.weights_applied;
-        link.stats.policy_version = actions.version();
-      }
-      if (env.rv_count() > 0) {
-        actions.Act(env.observations(), &act);
-      } else {
-        act.resize(1, 0);
-      }
-      if (batch.reward_size() == 0) batch.set_sim_step(static_cast<uint64_t>(env.steps()));
-      st = env.Step(act, &batch);
-      if (batch.reward_size() >= config_.batch_transitions) enqueue(&batch, episode_id, sid);
-    }
-    enqueue(&batch, episode_id, sid);
-    mtc::v1::EpisodeMetrics metrics;
-    if (st.ok()) {
-      metrics = env.Metrics();
-      metrics.set_method("train");
-      metrics.set_penetration(spec.penetration);
-      metrics.set_seed(spec.seed);
-    }
-    {
-      std::lock_guard<std::mutex> l(link.mu);
-      link.stats.env_steps += env.steps();
-      if (st.ok()) {
-        link.stats.last_episode = std::move(metrics);
-        consecutive_failures = 0;
-        ++link.stats.episodes;
-        link.stats.last_episode_return = env.sums().return_sum;
-        link.stats.collisions += static_cast<uint32_t>(env.sums().collisions);
-        link.stats.last_episode_collisions = static_cast<uint32_t>(env.sums().collisions);
-      } else {
-        ++link.stats.failed_episodes;
-        link.stats.last_error = st.message();
-        ++consecutive_failures;
-      }
-    }
+    std::string sid;
+    const Status st = episodes.Play(episode_id, &sid);
     if (!st.ok()) {
       spdlog::warn("worker {}: episode {} on {} failed: {}", config_.worker_id, episode_id, sid,
                    st.message());
       // Not under link.mu: finish() joins the link thread, which takes it.
-      if (consecutive_failures >= kMaxConsecutiveFailures) {
-        env.Close();
-        return finish(Status(st.code(), std::to_string(consecutive_failures) +
+      if (const int failures = episodes.consecutive_failures();
+          failures >= kMaxConsecutiveFailures) {
+        episodes.Close();
+        return finish(Status(st.code(), std::to_string(failures) +
                                             " episodes failed in a row; last on " + sid + ": " +
                                             st.message()));
       }
     }
   }
-  env.Close();
+  episodes.Close();
   return finish(Status::Ok());
 }
 

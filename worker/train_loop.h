@@ -106,6 +106,7 @@ class TrainLoop {
 
  private:
   struct Link;
+  class Episodes;  // the simulation thread's side (train_loop.cc)
   Simulator* sim_;
   TrainConfig config_;
   std::unique_ptr<Link> link_;  // created with the loop, so that stats() never races with Run()
