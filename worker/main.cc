@@ -17,6 +17,7 @@
 #include <cstdlib>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -101,36 +102,38 @@ void ApplySumoFlags(const Flags& f, mtc::worker::EnvConfig* c) {
   c->car_follow_model = f.Get("car-follow-model");
 }
 
-int Rollout(int argc, char** argv) {
-  Flags f("mtc-worker rollout",
-          "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random|full-throttle|"
-          "shielded-full-throttle [options]",
-          "Runs one evaluation episode and prints its mtc.v1.EpisodeMetrics as JSON.");
-  f.Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)")
+void AddRolloutFlags(Flags* f) {
+  f->Add("scenario", "", "scenario directory (scenario.json, or one *.net.xml + one *.rou.xml)")
       .Required();
-  f.Add("policy", "notl",
-        "policy file (binary mtc.v1.PolicyWeights) or a baseline: "
-        "notl|tl|random|full-throttle|shielded-full-throttle");
-  f.Add("penetration", "1", "RV share P_rv for policy/random");
-  f.Add("steps", "3000", "horizon (steps)");
-  f.Add("seed", "0", "seed (SUMO and RV assignment)");
-  f.AddBool("stochastic", false, "sample policy actions instead of the deterministic mean");
-  f.AddBool("gui", false,
-            "watch the episode in sumo-gui (mtc-worker-gui over libtraci; needs a display): RVs "
-            "red, HVs grey");
-  f.Add("gui-delay", "100", "--gui: milliseconds between steps");
-  f.Add("screenshot", "", "--gui: write a PNG of the view at --screenshot-step");
-  f.Add("screenshot-step", "", "--gui: the step of the screenshot (default: the last)");
-  f.Add("force-safety", "",
-        "ablations only: run the --policy file under this safety layer whatever it was "
-        "trained with (a warning names both; the service never does this)")
+  f->Add("policy", "notl",
+         "policy file (binary mtc.v1.PolicyWeights) or a baseline: "
+         "notl|tl|random|full-throttle|shielded-full-throttle");
+  f->Add("penetration", "1", "RV share P_rv for policy/random");
+  f->Add("steps", "3000", "horizon (steps)");
+  f->Add("seed", "0", "seed (SUMO and RV assignment)");
+  f->AddBool("stochastic", false, "sample policy actions instead of the deterministic mean");
+  f->AddBool("gui", false,
+             "watch the episode in sumo-gui (mtc-worker-gui over libtraci; needs a display): RVs "
+             "red, HVs grey");
+  f->Add("gui-delay", "100", "--gui: milliseconds between steps");
+  f->Add("screenshot", "", "--gui: write a PNG of the view at --screenshot-step");
+  f->Add("screenshot-step", "", "--gui: the step of the screenshot (default: the last)");
+  f->Add("force-safety", "",
+         "ablations only: run the --policy file under this safety layer whatever it was "
+         "trained with (a warning names both; the service never does this)")
       .Choices({"off", "shield"});
-  f.Add("fcd-output", "", "SUMO --fcd-output FILE: every vehicle's position each step");
-  f.Add("tripinfo-output", "", "SUMO --tripinfo-output FILE: one record per finished trip");
-  f.Add("summary-output", "", "SUMO --summary-output FILE: network totals each step");
-  AddEnvFlags(&f);
-  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  f->Add("fcd-output", "", "SUMO --fcd-output FILE: every vehicle's position each step");
+  f->Add("tripinfo-output", "", "SUMO --tripinfo-output FILE: one record per finished trip");
+  f->Add("summary-output", "", "SUMO --summary-output FILE: network totals each step");
+  AddEnvFlags(f);
+}
+
+// The --gui flags: without libtraci, --gui runs the same command in
+// mtc-worker-gui; in mtc-worker-gui, stdout is set aside for the JSON
+// (*json_fd). An exit code when the rollout ends here.
+std::optional<int> SetUpGui(const Flags& f, int argc, char** argv, int* json_fd) {
 #ifndef MTC_SUMO_GUI
+  (void)json_fd;
   if (f.GetBool("gui")) {
     // The same command in mtc-worker-gui (next to this binary), which links
     // libtraci and drives sumo-gui instead of in-process libsumo.
@@ -146,7 +149,13 @@ int Rollout(int argc, char** argv) {
               << " (it is built where libtracicpp is installed: Debian's sumo package)\n";
     return 1;
   }
+  if (!f.Get("screenshot").empty() || f.IsSet("gui-delay") || !f.Get("screenshot-step").empty()) {
+    std::cerr << "mtc-worker rollout: --screenshot, --screenshot-step and --gui-delay need --gui\n";
+    return 2;
+  }
 #else
+  (void)argc;
+  (void)argv;
   if (!f.GetBool("gui") && f.Get("screenshot").empty()) {
     std::cerr << "mtc-worker-gui: runs `mtc-worker rollout --gui`; use mtc-worker otherwise\n";
     return 2;
@@ -154,18 +163,129 @@ int Rollout(int argc, char** argv) {
   // libtraci copies what sumo-gui prints to stdout, where the metrics JSON
   // goes: stdout is stderr for the run, the JSON goes to the saved stdout.
   std::cout.flush();
-  const int json_fd = fcntl(STDOUT_FILENO, F_DUPFD_CLOEXEC, 3);
-  if (json_fd < 0 || dup2(STDERR_FILENO, STDOUT_FILENO) < 0) {
+  *json_fd = fcntl(STDOUT_FILENO, F_DUPFD_CLOEXEC, 3);
+  if (*json_fd < 0 || dup2(STDERR_FILENO, STDOUT_FILENO) < 0) {
     std::cerr << "mtc-worker-gui: cannot set up stdout: " << std::strerror(errno) << "\n";
     return 1;
   }
 #endif
-#ifndef MTC_SUMO_GUI
-  if (!f.Get("screenshot").empty() || f.IsSet("gui-delay") || !f.Get("screenshot-step").empty()) {
-    std::cerr << "mtc-worker rollout: --screenshot, --screenshot-step and --gui-delay need --gui\n";
+  return std::nullopt;
+}
+
+// The episode asked for: seed, horizon, penetration, method (a baseline or
+// a policy file). An exit code for a bad flag.
+std::optional<int> RolloutRequest(const Flags& f, mtc::worker::EvalRequest* req) {
+  req->seed = static_cast<uint64_t>(f.GetInt("seed"));
+  req->steps = static_cast<int>(f.GetInt("steps"));
+  req->penetration = f.GetDouble("penetration");
+  const std::string policy = f.Get("policy");
+  req->method = (policy == "notl" || policy == "tl" || policy == "random" ||
+                 policy == "full-throttle" || policy == "shielded-full-throttle")
+                    ? policy
+                    : "policy";
+  if (req->method == "policy") req->policy_ref = policy;
+  req->force_safety = f.Get("force-safety");
+  if (req->penetration < 0 || req->penetration > 1) {
+    std::cerr << "mtc-worker rollout: --penetration must be in [0, 1]\n";
     return 2;
   }
+  return std::nullopt;
+}
+
+void AddSumoOutputs(const Flags& f, mtc::worker::EnvConfig* env_config) {
+  for (const char* out : {"fcd-output", "tripinfo-output", "summary-output"}) {
+    if (!f.Get(out).empty()) {
+      env_config->extra_sumo_args.push_back(std::string("--") + out);
+      env_config->extra_sumo_args.push_back(f.Get(out));
+    }
+  }
+}
+
+#ifdef MTC_SUMO_GUI
+// sumo-gui's delay and, for --screenshot, a view settings file (its path in
+// *settings_path, removed by the caller) that takes the snapshot. An exit
+// code when it cannot be set up.
+std::optional<int> AddGuiArgs(const Flags& f, const mtc::worker::ScenarioInfo& scenario,
+                              const mtc::worker::EvalRequest& req,
+                              mtc::worker::EnvConfig* env_config, std::string* settings_path) {
+  env_config->extra_sumo_args.insert(env_config->extra_sumo_args.end(),
+                                     {"--delay", std::to_string(static_cast<int64_t>(f.GetDouble("gui-delay")))});
+  if (f.Get("screenshot").empty()) return std::nullopt;
+  // sumo-gui takes the snapshot itself: a view settings file naming it.
+  const int64_t step = f.Get("screenshot-step").empty() ? req.steps - 1
+                                                        : f.GetInt("screenshot-step");
+  if (step < 0 || step >= req.steps) {
+    std::cerr << "mtc-worker rollout: --screenshot-step " << step << " is outside the episode (0.."
+              << req.steps - 1 << ")\n";
+    return 2;
+  }
+  std::error_code ec;
+  std::string png;
+  for (char c : std::filesystem::absolute(f.Get("screenshot"), ec).string()) {
+    png += c == '&' ? "&amp;" : c == '"' ? "&quot;" : c == '<' ? "&lt;" : std::string(1, c);
+  }
+  const char* tmpdir = std::getenv("TMPDIR");
+  std::string tmpl = std::string(tmpdir && *tmpdir ? tmpdir : "/tmp") + "/mtc-gui-XXXXXX.xml";
+  const int sfd = mkstemps(tmpl.data(), 4);  // O_EXCL, mode 0600
+  if (sfd < 0) {
+    std::cerr << "mtc-worker rollout: " << tmpl << ": " << std::strerror(errno) << "\n";
+    return 1;
+  }
+  *settings_path = tmpl;
+  // Centred on the control zone, zoomed so that it fills about a third of the view.
+  const double zoom = scenario.zone_radius_m > 0
+                          ? std::clamp(45000.0 / scenario.zone_radius_m, 100.0, 2000.0)
+                          : 100.0;
+  std::ostringstream xml;
+  xml << "<viewsettings>\n  <scheme name=\"real world\"/>\n"
+      << "  <delay value=\"" << f.GetDouble("gui-delay") << "\"/>\n"
+      << "  <viewport zoom=\"" << zoom << "\" x=\"" << scenario.zone_x << "\" y=\""
+      << scenario.zone_y << "\"/>\n"
+      << "  <snapshot file=\"" << png << "\" time=\""
+      << static_cast<double>(step) * env_config->step_length_s << "\"/>\n</viewsettings>\n";
+  const std::string text = xml.str();
+  const int wrc = mtc::WriteAll(sfd, text.data(), text.size());
+  ::close(sfd);
+  if (wrc != 0) {
+    std::cerr << "mtc-worker rollout: " << *settings_path << ": " << std::strerror(errno) << "\n";
+    std::remove(settings_path->c_str());
+    return 1;
+  }
+  env_config->extra_sumo_args.insert(env_config->extra_sumo_args.end(),
+                                     {"--window-size", "1000,800"});
+  env_config->extra_sumo_args.insert(env_config->extra_sumo_args.end(),
+                                     {"--gui-settings-file", *settings_path});
+  return std::nullopt;
+}
 #endif
+
+// The metrics as one JSON line on stdout (mtc-worker-gui: the saved stdout).
+std::optional<int> PrintMetrics(const mtc::v1::EpisodeMetrics& m, int json_fd) {
+  const std::string json = mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
+                                           .int64_as_numbers = true}) + "\n";
+#ifdef MTC_SUMO_GUI
+  if (mtc::WriteAll(json_fd, json.data(), json.size()) != 0) {
+    std::cerr << "mtc-worker rollout: stdout: " << std::strerror(errno) << "\n";
+    return 1;
+  }
+  ::close(json_fd);
+#else
+  (void)json_fd;
+  std::cout << json << std::flush;
+#endif
+  return std::nullopt;
+}
+
+// Phases: flags, --gui, the request and its EnvConfig, the episode, its JSON.
+int Rollout(int argc, char** argv) {
+  Flags f("mtc-worker rollout",
+          "mtc-worker rollout --scenario DIR --policy FILE|notl|tl|random|full-throttle|"
+          "shielded-full-throttle [options]",
+          "Runs one evaluation episode and prints its mtc.v1.EpisodeMetrics as JSON.");
+  AddRolloutFlags(&f);
+  if (auto rc = f.Parse(argc, argv, 2)) return *rc;
+  int json_fd = -1;
+  if (auto rc = SetUpGui(f, argc, argv, &json_fd)) return *rc;
   const mtc::v1::EnvConfig env_proto = EnvProtoFromFlags(f);
   if (auto checked = mtc::worker::EnvConfigFromProto(env_proto); !checked.ok()) {
     std::cerr << "mtc-worker rollout: " << checked.status().ToString() << "\n";  // usage first
@@ -177,20 +297,7 @@ int Rollout(int argc, char** argv) {
     return 1;
   }
   mtc::worker::EvalRequest req;
-  req.seed = static_cast<uint64_t>(f.GetInt("seed"));
-  req.steps = static_cast<int>(f.GetInt("steps"));
-  req.penetration = f.GetDouble("penetration");
-  const std::string policy = f.Get("policy");
-  req.method = (policy == "notl" || policy == "tl" || policy == "random" ||
-                policy == "full-throttle" || policy == "shielded-full-throttle")
-                   ? policy
-                   : "policy";
-  if (req.method == "policy") req.policy_ref = policy;
-  req.force_safety = f.Get("force-safety");
-  if (req.penetration < 0 || req.penetration > 1) {
-    std::cerr << "mtc-worker rollout: --penetration must be in [0, 1]\n";
-    return 2;
-  }
+  if (auto rc = RolloutRequest(f, &req)) return *rc;
   auto setup = mtc::worker::PrepareEval(&req, env_proto, !f.GetBool("stochastic"));
   if (!setup.ok()) {
     std::cerr << "mtc-worker rollout: " << setup.status().ToString() << "\n";
@@ -199,80 +306,16 @@ int Rollout(int argc, char** argv) {
   std::unique_ptr<mtc::worker::ActionSource> actions = std::move(setup->actions);
   mtc::worker::EnvConfig env_config = setup->env;
   ApplySumoFlags(f, &env_config);
-  for (const char* out : {"fcd-output", "tripinfo-output", "summary-output"}) {
-    if (!f.Get(out).empty()) {
-      env_config.extra_sumo_args.push_back(std::string("--") + out);
-      env_config.extra_sumo_args.push_back(f.Get(out));
-    }
-  }
-#ifdef MTC_SUMO_GUI
-  env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
-                                    {"--delay", std::to_string(static_cast<int64_t>(f.GetDouble("gui-delay")))});
+  AddSumoOutputs(f, &env_config);
   std::string settings_path;
-  if (!f.Get("screenshot").empty()) {
-    // sumo-gui takes the snapshot itself: a view settings file naming it.
-    const int64_t step = f.Get("screenshot-step").empty() ? req.steps - 1
-                                                          : f.GetInt("screenshot-step");
-    if (step < 0 || step >= req.steps) {
-      std::cerr << "mtc-worker rollout: --screenshot-step " << step << " is outside the episode (0.."
-                << req.steps - 1 << ")\n";
-      return 2;
-    }
-    std::error_code ec;
-    std::string png;
-    for (char c : std::filesystem::absolute(f.Get("screenshot"), ec).string()) {
-      png += c == '&' ? "&amp;" : c == '"' ? "&quot;" : c == '<' ? "&lt;" : std::string(1, c);
-    }
-    const char* tmpdir = std::getenv("TMPDIR");
-    std::string tmpl = std::string(tmpdir && *tmpdir ? tmpdir : "/tmp") + "/mtc-gui-XXXXXX.xml";
-    const int sfd = mkstemps(tmpl.data(), 4);  // O_EXCL, mode 0600
-    if (sfd < 0) {
-      std::cerr << "mtc-worker rollout: " << tmpl << ": " << std::strerror(errno) << "\n";
-      return 1;
-    }
-    settings_path = tmpl;
-    // Centred on the control zone, zoomed so that it fills about a third of the view.
-    const double zoom = scenario->zone_radius_m > 0
-                            ? std::clamp(45000.0 / scenario->zone_radius_m, 100.0, 2000.0)
-                            : 100.0;
-    std::ostringstream xml;
-    xml << "<viewsettings>\n  <scheme name=\"real world\"/>\n"
-        << "  <delay value=\"" << f.GetDouble("gui-delay") << "\"/>\n"
-        << "  <viewport zoom=\"" << zoom << "\" x=\"" << scenario->zone_x << "\" y=\""
-        << scenario->zone_y << "\"/>\n"
-        << "  <snapshot file=\"" << png << "\" time=\""
-        << static_cast<double>(step) * env_config.step_length_s << "\"/>\n</viewsettings>\n";
-    const std::string text = xml.str();
-    const int wrc = mtc::WriteAll(sfd, text.data(), text.size());
-    ::close(sfd);
-    if (wrc != 0) {
-      std::cerr << "mtc-worker rollout: " << settings_path << ": " << std::strerror(errno) << "\n";
-      std::remove(settings_path.c_str());
-      return 1;
-    }
-    env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
-                                      {"--window-size", "1000,800"});
-    env_config.extra_sumo_args.insert(env_config.extra_sumo_args.end(),
-                                      {"--gui-settings-file", settings_path});
-  }
+#ifdef MTC_SUMO_GUI
+  if (auto rc = AddGuiArgs(f, *scenario, req, &env_config, &settings_path)) return *rc;
 #endif
   mtc::worker::LibsumoSimulator sim;
   const mtc::v1::EpisodeMetrics m =
       mtc::worker::RunEvalEpisode(&sim, env_config, *scenario, req, actions.get());
-  const std::string json = mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
-                                           .int64_as_numbers = true}) + "\n";
-#ifdef MTC_SUMO_GUI
-  if (mtc::WriteAll(json_fd, json.data(), json.size()) != 0) {
-    std::cerr << "mtc-worker rollout: stdout: " << std::strerror(errno) << "\n";
-    return 1;
-  }
-  ::close(json_fd);
-#else
-  std::cout << json << std::flush;
-#endif
-#ifdef MTC_SUMO_GUI
+  if (auto rc = PrintMetrics(m, json_fd)) return *rc;
   if (!settings_path.empty()) std::remove(settings_path.c_str());
-#endif
   if (m.failed()) {
     std::cerr << "mtc-worker rollout: episode failed: " << m.error() << "\n";
     return 1;
