@@ -175,7 +175,8 @@ int Flags::UsageError(const std::string& message) const {
   return 2;
 }
 
-std::optional<int> Flags::Parse(int argc, char** argv, int first) {
+// --help and --version anywhere before "--" answer at once.
+std::optional<int> Flags::HelpOrVersion(int argc, char** argv, int first) const {
   for (int i = first; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--") break;
@@ -188,11 +189,145 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
       return 0;
     }
   }
+  return std::nullopt;
+}
+
+// The arguments CLI11 sees: --config FILE's lines first (so that the
+// command line, later, wins: scalars take the last value), and an empty
+// value given as `--name=` (or a list of only commas) as its own argument
+// (CLI11 would take the next argument as the value).
+std::optional<int> Flags::Words(std::vector<std::string> given,
+                                std::vector<std::string>* words) const {
+  if (config_) {
+    for (size_t i = 0; i < given.size(); ++i) {
+      std::string file;
+      if (given[i] == "--") break;
+      if (given[i] == "--config" && i + 1 < given.size()) {
+        file = given[i + 1];
+        given.erase(given.begin() + static_cast<long>(i), given.begin() + static_cast<long>(i) + 2);
+      } else if (given[i].rfind("--config=", 0) == 0) {
+        file = given[i].substr(9);
+        given.erase(given.begin() + static_cast<long>(i));
+      } else {
+        continue;
+      }
+      --i;
+      if (auto rc = ReadConfig(file, words)) return rc;
+    }
+  }
+  for (size_t i = 0; i < given.size(); ++i) {
+    const std::string& a = given[i];
+    if (a == "--") {
+      words->insert(words->end(), given.begin() + static_cast<long>(i), given.end());
+      break;
+    }
+    const auto eq = a.find('=');
+    if (a.rfind("--", 0) == 0 && eq != std::string::npos) {
+      auto it = specs_.find(a.substr(2, eq - 2));
+      const std::string value = a.substr(eq + 1);
+      if (it != specs_.end() && !it->second.is_bool &&
+          value.find_first_not_of(',') == std::string::npos) {
+        words->push_back(a.substr(0, eq));
+        words->push_back("");
+        continue;
+      }
+    }
+    words->push_back(a);
+  }
+  return std::nullopt;
+}
+
+// One --config FILE: its `name = value` lines as arguments.
+std::optional<int> Flags::ReadConfig(const std::string& file,
+                                     std::vector<std::string>* words) const {
+  std::ifstream in(file);
+  if (!in) return UsageError("--config " + file + ": cannot read it");
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    auto trim = [](std::string t) {
+      const auto b = t.find_first_not_of(" \t\r"), e = t.find_last_not_of(" \t\r");
+      return b == std::string::npos ? std::string() : t.substr(b, e - b + 1);
+    };
+    line = trim(line);
+    if (line.empty() || line[0] == '#' || line[0] == ';' || line[0] == '[') continue;
+    const auto eq = line.find('=');
+    if (eq == std::string::npos) {
+      return UsageError("--config " + file + ":" + std::to_string(n) + ": want `name = value`");
+    }
+    const std::string key = trim(line.substr(0, eq));
+    std::string value = trim(line.substr(eq + 1));
+    if (value.size() >= 2 && (value.front() == '"' || value.front() == '\'') &&
+        value.back() == value.front()) {
+      value = value.substr(1, value.size() - 2);
+    }
+    auto it = specs_.find(key);
+    if (it == specs_.end()) {
+      std::vector<std::string> known(order_.begin(), order_.end());
+      const std::string near = ClosestSpelling(key, known);
+      return UsageError("--config " + file + ":" + std::to_string(n) + ": unknown option '" +
+                        key + "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"));
+    }
+    if (it->second.is_bool) {
+      words->push_back("--" + key + "=" + value);
+    } else {
+      words->push_back("--" + key);
+      words->push_back(value);
+    }
+  }
+  return std::nullopt;
+}
+
+// The usage error for CLI11's extras: the first one, with the closest option.
+int Flags::UnknownOption(const std::vector<std::string>& extras) const {
+  std::string bad = extras.empty() ? "?" : extras.front();
+  std::string word = bad.substr(0, bad.find('='));
+  while (!word.empty() && word[0] == '-') word.erase(0, 1);
+  std::vector<std::string> known{"help", "version"};
+  for (const auto& name : order_) {
+    known.push_back(name);
+    if (specs_.at(name).is_bool) known.push_back("no-" + name);
+  }
+  if (config_) known.push_back("config");
+  const std::string near = ClosestSpelling(word, known);
+  return UsageError("unknown option " + bad + (near.empty() ? "" : " (did you mean --" + near + "?)"));
+}
+
+// A parsed option's value (bool and list options from what CLI11 filled
+// in), checked against its choices.
+std::optional<int> Flags::Settle(const std::string& name, bool set) {
+  Spec& s = specs_[name];
+  s.set = set;
+  if (s.is_bool) {
+    s.value = s.flag_value ? "true" : "false";
+  } else if (s.is_list) {
+    std::vector<std::string> items;
+    for (const auto& it : s.items) {
+      for (auto& part : SplitList(it)) items.push_back(part);
+    }
+    s.items = s.set ? items : SplitList(s.default_value);
+    s.value = Join(s.items, ",");
+  }
+  if (!s.choices.empty()) {
+    const std::vector<std::string> values = s.is_list ? s.items : std::vector<std::string>{s.value};
+    for (const auto& v : values) {
+      // Empty: "not set" (a spec's value or the server's default stands).
+      if (v.empty() || std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end()) continue;
+      const std::string near = ClosestSpelling(v, s.choices);
+      return UsageError("--" + name + ": '" + v + "' is not one of " + Join(s.choices, "|") +
+                        (near.empty() ? "" : " (did you mean '" + near + "'?)"));
+    }
+  }
+  return std::nullopt;
+}
+
+// Phases: HelpOrVersion, the options declared to CLI11, the Words it
+// parses, its errors as usage errors (UnknownOption), Settle each value.
+std::optional<int> Flags::Parse(int argc, char** argv, int first) {
+  if (auto rc = HelpOrVersion(argc, argv, first)) return rc;
   CLI::App app{summary_, program_};
   app.set_help_flag();  // ours, above
   app.allow_extras(false);
   std::map<std::string, CLI::Option*> options;
-  std::map<std::string, bool> flag_values;
   for (const auto& name : order_) {
     Spec& s = specs_[name];
     CLI::Option* o = nullptr;
@@ -213,98 +348,14 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
   }
   std::vector<std::string> positional;
   app.add_option("mtc-positional-arguments", positional);
-  // The arguments CLI11 sees: --config FILE's lines first (so that the
-  // command line, later, wins: scalars take the last value), and an empty
-  // value given as `--name=` (or a list of only commas) as its own argument
-  // (CLI11 would take the next argument as the value).
   std::vector<std::string> words;
-  std::vector<std::string> given(argv + first, argv + argc);
-  if (config_) {
-    for (size_t i = 0; i < given.size(); ++i) {
-      std::string file;
-      if (given[i] == "--") break;
-      if (given[i] == "--config" && i + 1 < given.size()) {
-        file = given[i + 1];
-        given.erase(given.begin() + static_cast<long>(i), given.begin() + static_cast<long>(i) + 2);
-      } else if (given[i].rfind("--config=", 0) == 0) {
-        file = given[i].substr(9);
-        given.erase(given.begin() + static_cast<long>(i));
-      } else {
-        continue;
-      }
-      --i;
-      std::ifstream in(file);
-      if (!in) return UsageError("--config " + file + ": cannot read it");
-      std::string line;
-      for (int n = 1; std::getline(in, line); ++n) {
-        auto trim = [](std::string t) {
-          const auto b = t.find_first_not_of(" \t\r"), e = t.find_last_not_of(" \t\r");
-          return b == std::string::npos ? std::string() : t.substr(b, e - b + 1);
-        };
-        line = trim(line);
-        if (line.empty() || line[0] == '#' || line[0] == ';' || line[0] == '[') continue;
-        const auto eq = line.find('=');
-        if (eq == std::string::npos) {
-          return UsageError("--config " + file + ":" + std::to_string(n) + ": want `name = value`");
-        }
-        const std::string key = trim(line.substr(0, eq));
-        std::string value = trim(line.substr(eq + 1));
-        if (value.size() >= 2 && (value.front() == '"' || value.front() == '\'') &&
-            value.back() == value.front()) {
-          value = value.substr(1, value.size() - 2);
-        }
-        auto it = specs_.find(key);
-        if (it == specs_.end()) {
-          std::vector<std::string> known(order_.begin(), order_.end());
-          const std::string near = ClosestSpelling(key, known);
-          return UsageError("--config " + file + ":" + std::to_string(n) + ": unknown option '" +
-                            key + "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"));
-        }
-        if (it->second.is_bool) {
-          words.push_back("--" + key + "=" + value);
-        } else {
-          words.push_back("--" + key);
-          words.push_back(value);
-        }
-      }
-    }
-  }
-  for (size_t i = 0; i < given.size(); ++i) {
-    const std::string& a = given[i];
-    if (a == "--") {
-      words.insert(words.end(), given.begin() + static_cast<long>(i), given.end());
-      break;
-    }
-    const auto eq = a.find('=');
-    if (a.rfind("--", 0) == 0 && eq != std::string::npos) {
-      auto it = specs_.find(a.substr(2, eq - 2));
-      const std::string value = a.substr(eq + 1);
-      if (it != specs_.end() && !it->second.is_bool &&
-          value.find_first_not_of(',') == std::string::npos) {
-        words.push_back(a.substr(0, eq));
-        words.push_back("");
-        continue;
-      }
-    }
-    words.push_back(a);
-  }
+  if (auto rc = Words(std::vector<std::string>(argv + first, argv + argc), &words)) return rc;
   std::vector<const char*> args{program_.c_str()};
   for (const auto& w : words) args.push_back(w.c_str());
   try {
     app.parse(static_cast<int>(args.size()), args.data());
   } catch (const CLI::ExtrasError&) {
-    const std::vector<std::string> extras = app.remaining();
-    std::string bad = extras.empty() ? "?" : extras.front();
-    std::string word = bad.substr(0, bad.find('='));
-    while (!word.empty() && word[0] == '-') word.erase(0, 1);
-    std::vector<std::string> known{"help", "version"};
-    for (const auto& name : order_) {
-      known.push_back(name);
-      if (specs_[name].is_bool) known.push_back("no-" + name);
-    }
-    if (config_) known.push_back("config");
-    const std::string near = ClosestSpelling(word, known);
-    return UsageError("unknown option " + bad + (near.empty() ? "" : " (did you mean --" + near + "?)"));
+    return UnknownOption(app.remaining());
   } catch (const CLI::ArgumentMismatch& e) {
     const std::string what = e.what();
     if (what.find("missing") == std::string::npos) return UsageError(what);
@@ -316,28 +367,7 @@ std::optional<int> Flags::Parse(int argc, char** argv, int first) {
   }
   positional_ = positional;
   for (const auto& name : order_) {
-    Spec& s = specs_[name];
-    s.set = options[name]->count() > 0;
-    if (s.is_bool) {
-      s.value = s.flag_value ? "true" : "false";
-    } else if (s.is_list) {
-      std::vector<std::string> items;
-      for (const auto& it : s.items) {
-        for (auto& part : SplitList(it)) items.push_back(part);
-      }
-      s.items = s.set ? items : SplitList(s.default_value);
-      s.value = Join(s.items, ",");
-    }
-    if (!s.choices.empty()) {
-      const std::vector<std::string> values = s.is_list ? s.items : std::vector<std::string>{s.value};
-      for (const auto& v : values) {
-        // Empty: "not set" (a spec's value or the server's default stands).
-        if (v.empty() || std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end()) continue;
-        const std::string near = ClosestSpelling(v, s.choices);
-        return UsageError("--" + name + ": '" + v + "' is not one of " + Join(s.choices, "|") +
-                          (near.empty() ? "" : " (did you mean '" + near + "'?)"));
-      }
-    }
+    if (auto rc = Settle(name, options[name]->count() > 0)) return rc;
   }
   InitLogging(Get("log"));
   return std::nullopt;

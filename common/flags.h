@@ -98,6 +98,12 @@ class Flags {
   };
   Spec& Named(const std::string& name);
   int UsageError(const std::string& message) const;
+  // Phases of Parse (flags.cc).
+  std::optional<int> HelpOrVersion(int argc, char** argv, int first) const;
+  std::optional<int> Words(std::vector<std::string> given, std::vector<std::string>* words) const;
+  std::optional<int> ReadConfig(const std::string& file, std::vector<std::string>* words) const;
+  int UnknownOption(const std::vector<std::string>& extras) const;
+  std::optional<int> Settle(const std::string& name, bool set);
 
   std::string program_, usage_, summary_;
   std::map<std::string, Spec> specs_;
