@@ -345,16 +345,9 @@ struct Disjoint {
   void Join(size_t a, size_t b) { parent[Find(a)] = Find(b); }
 };
 
-}  // namespace
-
-StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHints& hints) {
-  ZoneFinder finder(net);
-  if (!finder.HasDrivableEdges()) {
-    // netconvert removes roads that connect to nothing (--remove-edges.isolated).
-    return InvalidArgument(
-        "network has no junction: no drivable (passenger) road connects to another one");
-  }
-
+// Where to look: the network's centre, or the centre of the hinted
+// geographic bounds.
+Point SearchCentre(const Network& net, const TopologyHints& hints) {
   const NetLocation& loc = net.location;
   Point centre{(loc.conv_min_x + loc.conv_max_x) / 2, (loc.conv_min_y + loc.conv_max_y) / 2};
   if (hints.geo_bounds) {
@@ -363,12 +356,65 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
         LonLatToNet(loc, (b.min_lon() + b.max_lon()) / 2, (b.min_lat() + b.max_lat()) / 2);
     if (projected.ok()) centre = *projected;
   }
+  return centre;
+}
 
-  // Candidate zones in order of preference; the first with enough legs wins.
-  struct Candidate {
-    std::vector<std::string> nodes;
-    std::string kind;
-  };
+// The junctions of an intersection around `seed`: parts of an unjoined
+// junction, linked to it by short edges, and the nodes they enclose.
+std::vector<std::string> JunctionCluster(const ZoneFinder& finder, const Network& net,
+                                         const std::string& seed) {
+  // Parts of an unjoined junction: linked to it by short edges.
+  std::set<std::string> members = {seed};
+  std::vector<std::string> frontier = {seed};
+  Point seed_pos = finder.Junction(seed).position;
+  while (!frontier.empty()) {
+    std::string id = frontier.back();
+    frontier.pop_back();
+    for (const auto* adjacency : {&finder.out_, &finder.in_}) {
+      auto it = adjacency->find(id);
+      if (it == adjacency->end()) continue;
+      for (size_t ei : it->second) {
+        const NetEdge& e = net.edges[ei];
+        const std::string& other = e.from == id ? e.to : e.from;
+        const NetJunction& oj = finder.Junction(other);
+        if (members.count(other) || EdgeLength(e) > kClusterEdge || oj.type == "dead_end" ||
+            finder.Degree(other) < 3 || Dist(oj.position, seed_pos) > kIntersectionSearch)
+          continue;
+        members.insert(other);
+        frontier.push_back(other);
+      }
+    }
+  }
+  // Nodes whose every neighbour is a member (links inside a channelized
+  // junction) are members too.
+  std::set<std::string> enclosed;
+  for (const auto& m : members) {
+    for (const auto* adjacency : {&finder.out_, &finder.in_}) {
+      auto it = adjacency->find(m);
+      if (it == adjacency->end()) continue;
+      for (size_t ei : it->second) {
+        const NetEdge& e = net.edges[ei];
+        const std::string& other = e.from == m ? e.to : e.from;
+        if (members.count(other) || finder.Degree(other) < 2) continue;
+        const auto& around = finder.neighbours_.at(other);
+        if (std::all_of(around.begin(), around.end(),
+                        [&](const std::string& n) { return members.count(n) > 0; }))
+          enclosed.insert(other);
+      }
+    }
+  }
+  members.insert(enclosed.begin(), enclosed.end());
+  return std::vector<std::string>(members.begin(), members.end());
+}
+
+struct Candidate {
+  std::vector<std::string> nodes;
+  std::string kind;
+};
+
+// Candidate zones in order of preference; the first with enough legs wins.
+std::vector<Candidate> ZoneCandidates(const ZoneFinder& finder, const Network& net,
+                                      const Point& centre) {
   std::vector<Candidate> candidates;
   std::vector<Ring> rings = finder.Rings();
   // Nearest first; netconvert's own roundabouts before structurally found rings.
@@ -394,154 +440,105 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
   }
   std::sort(near.begin(), near.end());
   std::sort(all.begin(), all.end());
-  auto junction_cluster = [&](const std::string& seed) {
-    // Parts of an unjoined junction: linked to it by short edges.
-    std::set<std::string> members = {seed};
-    std::vector<std::string> frontier = {seed};
-    Point seed_pos = finder.Junction(seed).position;
-    while (!frontier.empty()) {
-      std::string id = frontier.back();
-      frontier.pop_back();
-      for (const auto* adjacency : {&finder.out_, &finder.in_}) {
-        auto it = adjacency->find(id);
-        if (it == adjacency->end()) continue;
-        for (size_t ei : it->second) {
-          const NetEdge& e = net.edges[ei];
-          const std::string& other = e.from == id ? e.to : e.from;
-          const NetJunction& oj = finder.Junction(other);
-          if (members.count(other) || EdgeLength(e) > kClusterEdge || oj.type == "dead_end" ||
-              finder.Degree(other) < 3 || Dist(oj.position, seed_pos) > kIntersectionSearch)
-            continue;
-          members.insert(other);
-          frontier.push_back(other);
-        }
-      }
-    }
-    // Nodes whose every neighbour is a member (links inside a channelized
-    // junction) are members too.
-    std::set<std::string> enclosed;
-    for (const auto& m : members) {
-      for (const auto* adjacency : {&finder.out_, &finder.in_}) {
-        auto it = adjacency->find(m);
-        if (it == adjacency->end()) continue;
-        for (size_t ei : it->second) {
-          const NetEdge& e = net.edges[ei];
-          const std::string& other = e.from == m ? e.to : e.from;
-          if (members.count(other) || finder.Degree(other) < 2) continue;
-          const auto& around = finder.neighbours_.at(other);
-          if (std::all_of(around.begin(), around.end(),
-                          [&](const std::string& n) { return members.count(n) > 0; }))
-            enclosed.insert(other);
-        }
-      }
-    }
-    members.insert(enclosed.begin(), enclosed.end());
-    return std::vector<std::string>(members.begin(), members.end());
-  };
-  for (const auto& [score, id] : near) candidates.push_back({junction_cluster(id), "intersection"});
+  for (const auto& [score, id] : near)
+    candidates.push_back({JunctionCluster(finder, net, id), "intersection"});
   // Then rings further out, then any junction, nearest first.
   for (const Ring& ring : rings)
     if (Dist(ring.centroid, centre) <= kFarRing) candidates.push_back({ring.nodes, ring.kind});
   for (const auto& [d, id] : all)
-    if (d > kIntersectionSearch) candidates.push_back({junction_cluster(id), "intersection"});
-  if (candidates.empty()) return InvalidArgument("network has no junction with at least 3 legs");
+    if (d > kIntersectionSearch)
+      candidates.push_back({JunctionCluster(finder, net, id), "intersection"});
+  return candidates;
+}
 
-  TopologyAnalysis analysis;
-  std::vector<std::string> zone;
+// A candidate zone measured: its junctions, circle, lanes across its
+// boundary and legs (arms).
+struct ZoneShape {
+  std::vector<std::string> zone;  // sorted, unique
   Point zc;
   double radius = 0;
   uint32_t incoming = 0, outgoing = 0, leg_count = 0;
-  std::string first_failure;
-  for (size_t c = 0; c < candidates.size() && c < kMaxCandidates; ++c) {
-    zone = candidates[c].nodes;
-    std::sort(zone.begin(), zone.end());
-    zone.erase(std::unique(zone.begin(), zone.end()), zone.end());
-    std::set<std::string> in_zone(zone.begin(), zone.end());
-    // Zone centre and radius from the member junctions' positions and shapes.
-    zc = Point{};
-    for (const auto& id : zone) {
-      zc.x += finder.Junction(id).position.x / zone.size();
-      zc.y += finder.Junction(id).position.y / zone.size();
-    }
-    radius = 0;
-    for (const auto& id : zone) {
-      const NetJunction& j = finder.Junction(id);
-      radius = std::max(radius, Dist(zc, j.position));
-      for (const Point& p : j.shape) radius = std::max(radius, Dist(zc, p));
-    }
-    radius += kZoneMargin;
-    // Boundary edges, grouped into legs (arms).
-    struct Boundary {
-      size_t edge;
-      bool incoming;
-      std::string outside;
-      Point probe;  // on the arm, just outside the zone
-      Point far;    // further out on the same arm
-    };
-    std::vector<Boundary> boundary;
-    for (size_t ei : finder.drivable_) {
-      const NetEdge& e = net.edges[ei];
-      bool from_in = in_zone.count(e.from) > 0, to_in = in_zone.count(e.to) > 0;
-      if (from_in == to_in || EdgeShape(e).empty()) continue;
-      boundary.push_back({ei, to_in, to_in ? e.from : e.to,
-                          finder.Probe(ei, to_in, zc, radius + kLegProbe, in_zone),
-                          finder.Probe(ei, to_in, zc, radius + kLegFarProbe, in_zone)});
-    }
-    for (const auto& bd : boundary) {
-      spdlog::trace("  boundary {} ({}), outside {}, probe ({:.0f},{:.0f})", net.edges[bd.edge].id,
-                    bd.incoming ? "in" : "out", bd.outside, bd.probe.x, bd.probe.y);
-    }
-    Disjoint legs(boundary.size());
-    for (size_t x = 0; x < boundary.size(); ++x) {
-      for (size_t y = x + 1; y < boundary.size(); ++y) {
-        if (boundary[x].outside == boundary[y].outside ||
-            (Dist(boundary[x].probe, boundary[y].probe) < kLegMerge &&
-             Dist(boundary[x].far, boundary[y].far) < kLegMergeFar) ||
-            (boundary[x].incoming != boundary[y].incoming &&
-             finder.IsOneWay(net.edges[boundary[x].edge]) &&
-             finder.IsOneWay(net.edges[boundary[y].edge]) &&
-             SameArm(boundary[x].probe, boundary[x].far, boundary[y].probe, boundary[y].far, zc)))
-          legs.Join(x, y);
-      }
-    }
-    std::set<size_t> roots;
-    incoming = outgoing = 0;
-    for (size_t i = 0; i < boundary.size(); ++i) {
-      roots.insert(legs.Find(i));
-      uint32_t lanes = static_cast<uint32_t>(net.edges[boundary[i].edge].PassengerLanes());
-      (boundary[i].incoming ? incoming : outgoing) += lanes;
-    }
-    leg_count = static_cast<uint32_t>(roots.size());
-    // A ring with two arms is still a roundabout; a crossing needs three.
-    uint32_t min_legs = candidates[c].kind == "intersection" ? 3 : 2;
-    spdlog::debug("zone candidate {} ({}, {} junctions): {} legs", zone.front(), candidates[c].kind,
-                  zone.size(), leg_count);
-    if (leg_count >= min_legs && incoming > 0 && outgoing > 0) {
-      analysis.zone_kind = candidates[c].kind;
-      break;
-    }
-    if (first_failure.empty()) {
-      first_failure =
-          "the zone at junction '" + zone.front() + "' has " + std::to_string(leg_count) + " legs";
-    }
-  }
-  if (analysis.zone_kind.empty()) {
-    return InvalidArgument("network has no junction with at least 3 legs (" + first_failure + ")");
-  }
+};
 
-  mtc::v1::TopologyStats& s = analysis.stats;
-  s.set_category(analysis.zone_kind == "intersection" ? mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION
-                                                      : mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
+// Zone centre and radius from the member junctions' positions and shapes.
+void ZoneCircle(const ZoneFinder& finder, ZoneShape* z) {
+  z->zc = Point{};
+  for (const auto& id : z->zone) {
+    z->zc.x += finder.Junction(id).position.x / z->zone.size();
+    z->zc.y += finder.Junction(id).position.y / z->zone.size();
+  }
+  z->radius = 0;
+  for (const auto& id : z->zone) {
+    const NetJunction& j = finder.Junction(id);
+    z->radius = std::max(z->radius, Dist(z->zc, j.position));
+    for (const Point& p : j.shape) z->radius = std::max(z->radius, Dist(z->zc, p));
+  }
+  z->radius += kZoneMargin;
+}
+
+// Boundary edges, grouped into legs (arms): lanes in and out, and the legs.
+void ZoneLegs(const ZoneFinder& finder, const Network& net, ZoneShape* z) {
+  std::set<std::string> in_zone(z->zone.begin(), z->zone.end());
+  struct Boundary {
+    size_t edge;
+    bool incoming;
+    std::string outside;
+    Point probe;  // on the arm, just outside the zone
+    Point far;    // further out on the same arm
+  };
+  std::vector<Boundary> boundary;
+  for (size_t ei : finder.drivable_) {
+    const NetEdge& e = net.edges[ei];
+    bool from_in = in_zone.count(e.from) > 0, to_in = in_zone.count(e.to) > 0;
+    if (from_in == to_in || EdgeShape(e).empty()) continue;
+    boundary.push_back({ei, to_in, to_in ? e.from : e.to,
+                        finder.Probe(ei, to_in, z->zc, z->radius + kLegProbe, in_zone),
+                        finder.Probe(ei, to_in, z->zc, z->radius + kLegFarProbe, in_zone)});
+  }
+  for (const auto& bd : boundary) {
+    spdlog::trace("  boundary {} ({}), outside {}, probe ({:.0f},{:.0f})", net.edges[bd.edge].id,
+                  bd.incoming ? "in" : "out", bd.outside, bd.probe.x, bd.probe.y);
+  }
+  Disjoint legs(boundary.size());
+  for (size_t x = 0; x < boundary.size(); ++x) {
+    for (size_t y = x + 1; y < boundary.size(); ++y) {
+      if (boundary[x].outside == boundary[y].outside ||
+          (Dist(boundary[x].probe, boundary[y].probe) < kLegMerge &&
+           Dist(boundary[x].far, boundary[y].far) < kLegMergeFar) ||
+          (boundary[x].incoming != boundary[y].incoming &&
+           finder.IsOneWay(net.edges[boundary[x].edge]) &&
+           finder.IsOneWay(net.edges[boundary[y].edge]) &&
+           SameArm(boundary[x].probe, boundary[x].far, boundary[y].probe, boundary[y].far, z->zc)))
+        legs.Join(x, y);
+    }
+  }
+  std::set<size_t> roots;
+  z->incoming = z->outgoing = 0;
+  for (size_t i = 0; i < boundary.size(); ++i) {
+    roots.insert(legs.Find(i));
+    uint32_t lanes = static_cast<uint32_t>(net.edges[boundary[i].edge].PassengerLanes());
+    (boundary[i].incoming ? z->incoming : z->outgoing) += lanes;
+  }
+  z->leg_count = static_cast<uint32_t>(roots.size());
+}
+
+// The statistics of the chosen zone.
+void FillStats(const Network& net, const TopologyHints& hints, const ZoneFinder& finder,
+               const ZoneShape& z, TopologyAnalysis* analysis) {
+  const NetLocation& loc = net.location;
+  mtc::v1::TopologyStats& s = analysis->stats;
+  s.set_category(analysis->zone_kind == "intersection" ? mtc::v1::TOPOLOGY_CATEGORY_INTERSECTION
+                                                       : mtc::v1::TOPOLOGY_CATEGORY_ROUNDABOUT);
   if (!hints.source_label.empty() && hints.source_label != CategoryName(s.category())) {
     s.set_source_category(hints.source_label);
   }
-  s.set_legs(leg_count);
-  s.set_incoming_lanes(incoming);
-  s.set_outgoing_lanes(outgoing);
-  for (const auto& id : zone) s.add_junction_ids(id);
-  s.set_zone_center_x(zc.x);
-  s.set_zone_center_y(zc.y);
-  s.set_zone_radius_m(radius);
+  s.set_legs(z.leg_count);
+  s.set_incoming_lanes(z.incoming);
+  s.set_outgoing_lanes(z.outgoing);
+  for (const auto& id : z.zone) s.add_junction_ids(id);
+  s.set_zone_center_x(z.zc.x);
+  s.set_zone_center_y(z.zc.y);
+  s.set_zone_radius_m(z.radius);
   mtc::v1::Bounds* b = s.mutable_bounds();
   b->set_min_x(loc.conv_min_x);
   b->set_min_y(loc.conv_min_y);
@@ -562,6 +559,49 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
   s.set_has_signals(net.traffic_lights > 0);
   s.set_edges(static_cast<uint32_t>(finder.drivable_.size()));
   s.set_junctions(static_cast<uint32_t>(net.junctions.size()));
+}
+
+}  // namespace
+
+// Phases: the search centre, the candidate zones (ZoneCandidates), the first
+// with enough legs (ZoneCircle, ZoneLegs), its statistics (FillStats).
+StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHints& hints) {
+  ZoneFinder finder(net);
+  if (!finder.HasDrivableEdges()) {
+    // netconvert removes roads that connect to nothing (--remove-edges.isolated).
+    return InvalidArgument(
+        "network has no junction: no drivable (passenger) road connects to another one");
+  }
+  const std::vector<Candidate> candidates =
+      ZoneCandidates(finder, net, SearchCentre(net, hints));
+  if (candidates.empty()) return InvalidArgument("network has no junction with at least 3 legs");
+
+  TopologyAnalysis analysis;
+  ZoneShape z;
+  std::string first_failure;
+  for (size_t c = 0; c < candidates.size() && c < kMaxCandidates; ++c) {
+    z.zone = candidates[c].nodes;
+    std::sort(z.zone.begin(), z.zone.end());
+    z.zone.erase(std::unique(z.zone.begin(), z.zone.end()), z.zone.end());
+    ZoneCircle(finder, &z);
+    ZoneLegs(finder, net, &z);
+    // A ring with two arms is still a roundabout; a crossing needs three.
+    uint32_t min_legs = candidates[c].kind == "intersection" ? 3 : 2;
+    spdlog::debug("zone candidate {} ({}, {} junctions): {} legs", z.zone.front(),
+                  candidates[c].kind, z.zone.size(), z.leg_count);
+    if (z.leg_count >= min_legs && z.incoming > 0 && z.outgoing > 0) {
+      analysis.zone_kind = candidates[c].kind;
+      break;
+    }
+    if (first_failure.empty()) {
+      first_failure = "the zone at junction '" + z.zone.front() + "' has " +
+                      std::to_string(z.leg_count) + " legs";
+    }
+  }
+  if (analysis.zone_kind.empty()) {
+    return InvalidArgument("network has no junction with at least 3 legs (" + first_failure + ")");
+  }
+  FillStats(net, hints, finder, z, &analysis);
   return analysis;
 }
 
