@@ -186,31 +186,27 @@ std::vector<double> JsonArray(const std::string& json, const std::string& key) {
   return v;
 }
 
-}  // namespace
+void AddFlags(mtc::Flags* flags) {
+  flags->Add("rounds", "7", "timed rounds per measurement (the median is reported)");
+  flags->Add("updates-per-round", "50", "SAC updates per timed round");
+  flags->Add("python", "/usr/bin/python3", "interpreter for the PyTorch reference");
+  flags->Add("torch-script", "",
+             "reference script (default: learner/bench/sac_torch_reference.py "
+             "under $MTC_SOURCE_DIR or the working directory)");
+  flags->AddBool("torch", true, "run the PyTorch reference");
+  flags->AddBool("ingest", true, "run the ingest benchmark");
+  flags->Add("ingest-seconds", "3", "length of one ingest round");
+  flags->Add("ingest-rounds", "3", "ingest rounds (the median is reported)");
+  flags->Add("ingest-batch", "256", "transitions per TransitionBatch message");
+  flags->Add("max-drain-ms", "2", "learner's ingest time slice between updates");
+  flags->Add("big-capacity", "1000000", "also time trainer steps at this replay capacity (0: skip)");
+  flags->Add("hidden", "256,256", "hidden sizes");
+  flags->Add("batch-size", "256", "SAC minibatch");
+  flags->Add("obs-dim", "60", "observation size");
+  flags->Add("act-dim", "1", "action size");
+}
 
-int main(int argc, char** argv) {
-  mtc::Flags flags("mtc-bench-learner", "mtc-bench-learner [options]",
-                   "SAC update rate (single thread) beside PyTorch's, and ingest rate over\n"
-                   "loopback TCP while training. Prints medians beside their references.");
-  flags.Add("rounds", "7", "timed rounds per measurement (the median is reported)");
-  flags.Add("updates-per-round", "50", "SAC updates per timed round");
-  flags.Add("python", "/usr/bin/python3", "interpreter for the PyTorch reference");
-  flags.Add("torch-script", "",
-            "reference script (default: learner/bench/sac_torch_reference.py "
-            "under $MTC_SOURCE_DIR or the working directory)");
-  flags.AddBool("torch", true, "run the PyTorch reference");
-  flags.AddBool("ingest", true, "run the ingest benchmark");
-  flags.Add("ingest-seconds", "3", "length of one ingest round");
-  flags.Add("ingest-rounds", "3", "ingest rounds (the median is reported)");
-  flags.Add("ingest-batch", "256", "transitions per TransitionBatch message");
-  flags.Add("max-drain-ms", "2", "learner's ingest time slice between updates");
-  flags.Add("big-capacity", "1000000", "also time trainer steps at this replay capacity (0: skip)");
-  flags.Add("hidden", "256,256", "hidden sizes");
-  flags.Add("batch-size", "256", "SAC minibatch");
-  flags.Add("obs-dim", "60", "observation size");
-  flags.Add("act-dim", "1", "action size");
-  if (auto rc = flags.Parse(argc, argv)) return *rc;
-
+mtc::v1::SacConfig ConfigFromFlags(const mtc::Flags& flags) {
   mtc::v1::SacConfig c;
   {
     std::stringstream ss(flags.Get("hidden"));
@@ -220,54 +216,66 @@ int main(int argc, char** argv) {
   c.set_batch_size(static_cast<uint32_t>(flags.GetInt("batch-size")));
   c.set_obs_dim(static_cast<uint32_t>(flags.GetInt("obs-dim")));
   c.set_act_dim(static_cast<uint32_t>(flags.GetInt("act-dim")));
-  c = mtc::learner::WithSacDefaults(c);
-  const int rounds = static_cast<int>(flags.GetInt("rounds"));
-  const int per_round = static_cast<int>(flags.GetInt("updates-per-round"));
+  return mtc::learner::WithSacDefaults(c);
+}
 
-  Eigen::setNbThreads(1);
-  std::printf("mtc-bench-learner: obs %u, act %u, batch %u, hidden", c.obs_dim(), c.act_dim(),
-              c.batch_size());
-  for (uint32_t h : c.hidden()) std::printf(" %u", h);
-  std::printf("; single thread; GEMM kernel: %s\n", mtc::nn::GemmIsa());
+// The PyTorch reference, run before and after our rounds (the machine may
+// be shared: bracket them); its rounds accumulate.
+struct TorchReference {
+  bool want = false;
+  std::string python, script;
+  std::vector<double> rates;
+  std::string json, info;
+  bool ok = false;
 
-  // Torch first and last (the machine may be shared: bracket our rounds).
-  std::string script = flags.Get("torch-script");
-  if (script.empty()) {
-    const char* src = std::getenv("MTC_SOURCE_DIR");
-    script = std::string(src ? src : ".") + "/learner/bench/sac_torch_reference.py";
-  }
-  std::vector<double> torch_rates;
-  std::string torch_json, torch_info;
-  bool torch_ok = false;
-  const bool want_torch = flags.GetBool("torch");
-  auto run_torch = [&] {
-    if (!want_torch) return;
+  void Run(const mtc::v1::SacConfig& c, int rounds, int per_round) {
+    if (!want) return;
     std::string out;
-    if (RunTorch(flags.Get("python"), script, c, (rounds + 1) / 2, per_round, &out)) {
-      torch_ok = true;
+    if (RunTorch(python, script, c, (rounds + 1) / 2, per_round, &out)) {
+      ok = true;
       auto r = JsonArray(out, "updates_per_s");
-      torch_rates.insert(torch_rates.end(), r.begin(), r.end());
-      torch_json = out;
+      rates.insert(rates.end(), r.begin(), r.end());
+      json = out;
     } else {
-      torch_info = out;
+      info = out;
     }
-  };
-  run_torch();
+  }
+};
 
-  // 1. Sac::Update on a fixed batch.
+// Updates per second of `rounds` timed rounds of `per_round` calls.
+template <typename Update>
+std::vector<double> TimeRounds(int rounds, int per_round, const Update& update) {
+  std::vector<double> rates;
+  for (int r = 0; r < rounds; ++r) {
+    auto t0 = Clock::now();
+    for (int i = 0; i < per_round; ++i) update();
+    rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t0).count());
+  }
+  return rates;
+}
+
+// What our rounds measured.
+struct Rates {
+  std::vector<double> sac, trainer, big;
+  uint64_t big_cap = 0;
+  double fill_s = 0;
+  double flops = 0;  // of one update
+};
+
+// 1. Sac::Update on a fixed batch.
+void TimeSac(const mtc::v1::SacConfig& c, int rounds, int per_round, Rates* out) {
   std::mt19937_64 rng(1);
   mtc::learner::Sac sac(c);
   mtc::learner::Batch batch = RandomBatch(sac.config(), &rng);
   Eigen::VectorXf td;
   for (int i = 0; i < 5; ++i) sac.Update(batch, &rng, &td);
-  std::vector<double> sac_rates;
-  for (int r = 0; r < rounds; ++r) {
-    auto t0 = Clock::now();
-    for (int i = 0; i < per_round; ++i) sac.Update(batch, &rng, &td);
-    sac_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t0).count());
-  }
+  out->sac = TimeRounds(rounds, per_round, [&] { sac.Update(batch, &rng, &td); });
+  out->flops = UpdateFlops(sac.config());
+}
 
-  // 2. Trainer::Update: PER sample from a full 5e4 replay + update + priorities.
+// 2. Trainer::Update: PER sample from a full 5e4 replay + update + priorities;
+// 2b. the same at a larger replay: what capacity costs (memory, step rate).
+void TimeTrainer(const mtc::v1::SacConfig& c, int rounds, int per_round, Rates* out) {
   auto tc = c;
   tc.set_samples_per_insert(-1);
   auto trainer = mtc::learner::Trainer::Create(tc);
@@ -276,16 +284,8 @@ int main(int argc, char** argv) {
     MTC_CHECK((*trainer)->Insert(RandomTransitions(c, 256, k), 1).ok(), "insert");
   }
   for (int i = 0; i < 5; ++i) (*trainer)->Update();
-  std::vector<double> trainer_rates;
-  for (int r = 0; r < rounds; ++r) {
-    auto t0 = Clock::now();
-    for (int i = 0; i < per_round; ++i) (*trainer)->Update();
-    trainer_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t0).count());
-  }
-  // 2b. The same at a larger replay: what capacity costs (memory, step rate).
-  std::vector<double> big_rates;
-  const uint64_t big_cap = static_cast<uint64_t>(flags.GetInt("big-capacity"));
-  double fill_s = 0;
+  out->trainer = TimeRounds(rounds, per_round, [&] { (*trainer)->Update(); });
+  const uint64_t big_cap = out->big_cap;
   if (big_cap > 0) {
     auto bc = tc;
     bc.set_replay_capacity(big_cap);
@@ -297,33 +297,33 @@ int main(int argc, char** argv) {
     for (uint64_t n = 0; n < big_cap; n += 1024) {
       MTC_CHECK((*big)->Insert(msgs[(n / 1024) % msgs.size()], 1).ok(), "insert");
     }
-    fill_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    out->fill_s = std::chrono::duration<double>(Clock::now() - t0).count();
     for (int i = 0; i < 5; ++i) (*big)->Update();
-    for (int r = 0; r < rounds; ++r) {
-      auto t1 = Clock::now();
-      for (int i = 0; i < per_round; ++i) (*big)->Update();
-      big_rates.push_back(per_round / std::chrono::duration<double>(Clock::now() - t1).count());
-    }
+    out->big = TimeRounds(rounds, per_round, [&] { (*big)->Update(); });
   }
-  run_torch();
+}
 
-  const double flops = UpdateFlops(sac.config());
-  const double med = Median(sac_rates), med_tr = Median(trainer_rates);
+// Report of the update rates: ours, the replay's memory, the machine's
+// clock and peak, PyTorch's.
+void PrintUpdates(const mtc::v1::SacConfig& c, const Rates& r, const TorchReference& torch) {
+  const double flops = r.flops;
+  const double med = Median(r.sac), med_tr = Median(r.trainer);
   const double mhz = CpuMhz();
   std::printf("\nSAC update (Sac::Update, fixed batch)     median %8.1f updates/s   rounds: %s\n",
-              med, Join(sac_rates, "%.1f").c_str());
+              med, Join(r.sac, "%.1f").c_str());
   std::printf("trainer step (PER 5e4 sample+update+prio) median %8.1f updates/s   rounds: %s\n",
-              med_tr, Join(trainer_rates, "%.1f").c_str());
+              med_tr, Join(r.trainer, "%.1f").c_str());
   const double bytes_per = 4.0 * (2 * c.obs_dim() + c.act_dim() + 2) + 16;  // + sum-tree leaf
   std::printf("replay memory: %.0f bytes/transition -> %.0f MB at capacity %llu", bytes_per,
               bytes_per * static_cast<double>(c.replay_capacity()) / 1e6,
               static_cast<unsigned long long>(c.replay_capacity()));
-  if (!big_rates.empty()) {
+  if (!r.big.empty()) {
     std::printf(
         "; at %llu: %.0f MB, filled at %.0f transitions/s, trainer step median %.1f "
         "updates/s (rounds: %s)",
-        static_cast<unsigned long long>(big_cap), bytes_per * static_cast<double>(big_cap) / 1e6,
-        static_cast<double>(big_cap) / fill_s, Median(big_rates), Join(big_rates, "%.1f").c_str());
+        static_cast<unsigned long long>(r.big_cap),
+        bytes_per * static_cast<double>(r.big_cap) / 1e6,
+        static_cast<double>(r.big_cap) / r.fill_s, Median(r.big), Join(r.big, "%.1f").c_str());
   }
   std::printf("\n");
   std::printf("matrix-product work: %.0f MFLOP/update -> %.1f GFLOP/s at the median\n", flops / 1e6,
@@ -339,74 +339,115 @@ int main(int argc, char** argv) {
         ghz, 64 * ghz, 32 * ghz, 16 * ghz, isa.c_str(),
         100 * flops * med / 1e9 / (per_cycle * ghz));
   }
-  if (torch_ok) {
-    const double tmed = Median(torch_rates);
+  if (torch.ok) {
+    const double tmed = Median(torch.rates);
     std::printf("PyTorch reference (same update, 1 thread) median %8.1f updates/s   rounds: %s\n",
-                tmed, Join(torch_rates, "%.1f").c_str());
-    const double best = *std::max_element(sac_rates.begin(), sac_rates.end());
-    const double tbest = *std::max_element(torch_rates.begin(), torch_rates.end());
+                tmed, Join(torch.rates, "%.1f").c_str());
+    const double best = *std::max_element(r.sac.begin(), r.sac.end());
+    const double tbest = *std::max_element(torch.rates.begin(), torch.rates.end());
     std::printf(
         "ratio mtc / PyTorch: %.2fx of medians, %.2fx of best rounds (%.1f vs %.1f)   "
         "(target >= 1.30x; issue's reference: ~90 updates/s with OpenBLAS)\n",
         med / tmed, best / tbest, best, tbest);
     std::smatch m;
     std::regex re("\"torch\": \"([^\"]*)\".*\"blas\": (\\[[^\\]]*\\])");
-    if (std::regex_search(torch_json, m, re)) {
+    if (std::regex_search(torch.json, m, re)) {
       std::printf("  torch %s, BLAS loaded: %s\n", m[1].str().c_str(), m[2].str().c_str());
     }
-  } else if (want_torch) {
-    std::printf("PyTorch reference unavailable: %s\n", torch_info.c_str());
+  } else if (torch.want) {
+    std::printf("PyTorch reference unavailable: %s\n", torch.info.c_str());
   }
+}
 
-  // 3. Ingest over loopback TCP while training at the paper's sizes.
-  if (flags.GetBool("ingest")) {
-    zmq::context_t ctx(1);
-    mtc::learner::LearnerServiceOptions opt;
-    opt.config = c;
-    opt.config.set_samples_per_insert(-1);  // measure raw ingest: the limiter is off
-    opt.config.set_min_replay(c.batch_size());
-    opt.config.set_publish_every(1000000);
-    opt.metrics_every_s = 0;
-    opt.max_drain_batches = 100000;
-    opt.max_drain_ms = flags.GetDouble("max-drain-ms");
-    auto svc = mtc::learner::LearnerService::Create(ctx, opt);
-    MTC_CHECK(svc.ok(), svc.status().ToString());
-    MTC_CHECK((*svc)->Bind().ok(), "bind");
-    const std::string ep = (*svc)->endpoints().transitions();
-    const int per_msg = static_cast<int>(flags.GetInt("ingest-batch"));
-    std::atomic<bool> stop{false};
-    std::thread pusher([&] {
-      mtc::transport::Pusher push(ctx, ep, false, mtc::transport::OverflowPolicy::kBlock);
-      std::vector<mtc::v1::TransitionBatch> msgs;
-      for (int k = 0; k < 8; ++k) msgs.push_back(RandomTransitions(c, per_msg, 100 + k));
-      uint64_t k = 0;
-      while (!stop.load()) push.Send(msgs[k++ % msgs.size()]);
-    });
-    std::vector<double> ingest, train;
-    const double secs = flags.GetDouble("ingest-seconds");
-    for (int r = 0; r < flags.GetInt("ingest-rounds") + 1; ++r) {  // first round: warm-up
-      const uint64_t i0 = (*svc)->trainer().counters().inserted_total;
-      const uint64_t u0 = (*svc)->trainer().sac().updates();
-      auto t0 = Clock::now();
-      while (std::chrono::duration<double>(Clock::now() - t0).count() < secs) {
-        (*svc)->Step(std::chrono::milliseconds(1));
-      }
-      const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
-      if (r == 0) continue;
-      ingest.push_back(((*svc)->trainer().counters().inserted_total - i0) / dt);
-      train.push_back(((*svc)->trainer().sac().updates() - u0) / dt);
+// 3. Ingest over loopback TCP while training at the paper's sizes, and its
+// report.
+void Ingest(const mtc::Flags& flags, const mtc::v1::SacConfig& c) {
+  zmq::context_t ctx(1);
+  mtc::learner::LearnerServiceOptions opt;
+  opt.config = c;
+  opt.config.set_samples_per_insert(-1);  // measure raw ingest: the limiter is off
+  opt.config.set_min_replay(c.batch_size());
+  opt.config.set_publish_every(1000000);
+  opt.metrics_every_s = 0;
+  opt.max_drain_batches = 100000;
+  opt.max_drain_ms = flags.GetDouble("max-drain-ms");
+  auto svc = mtc::learner::LearnerService::Create(ctx, opt);
+  MTC_CHECK(svc.ok(), svc.status().ToString());
+  MTC_CHECK((*svc)->Bind().ok(), "bind");
+  const std::string ep = (*svc)->endpoints().transitions();
+  const int per_msg = static_cast<int>(flags.GetInt("ingest-batch"));
+  std::atomic<bool> stop{false};
+  std::thread pusher([&] {
+    mtc::transport::Pusher push(ctx, ep, false, mtc::transport::OverflowPolicy::kBlock);
+    std::vector<mtc::v1::TransitionBatch> msgs;
+    for (int k = 0; k < 8; ++k) msgs.push_back(RandomTransitions(c, per_msg, 100 + k));
+    uint64_t k = 0;
+    while (!stop.load()) push.Send(msgs[k++ % msgs.size()]);
+  });
+  std::vector<double> ingest, train;
+  const double secs = flags.GetDouble("ingest-seconds");
+  for (int r = 0; r < flags.GetInt("ingest-rounds") + 1; ++r) {  // first round: warm-up
+    const uint64_t i0 = (*svc)->trainer().counters().inserted_total;
+    const uint64_t u0 = (*svc)->trainer().sac().updates();
+    auto t0 = Clock::now();
+    while (std::chrono::duration<double>(Clock::now() - t0).count() < secs) {
+      (*svc)->Step(std::chrono::milliseconds(1));
     }
-    stop.store(true);
-    ctx.shutdown();
-    pusher.join();
-    std::printf(
-        "\ningest over tcp loopback while training (%d transitions/message, limiter off, "
-        "drain slice %.1f ms)\n",
-        per_msg, opt.max_drain_ms);
-    std::printf("  ingest median %10.0f transitions/s   rounds: %s   (target >= 300000)\n",
-                Median(ingest), Join(ingest, "%.0f").c_str());
-    std::printf("  training meanwhile: median %.1f updates/s   rounds: %s\n", Median(train),
-                Join(train, "%.1f").c_str());
+    const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+    if (r == 0) continue;
+    ingest.push_back(((*svc)->trainer().counters().inserted_total - i0) / dt);
+    train.push_back(((*svc)->trainer().sac().updates() - u0) / dt);
   }
+  stop.store(true);
+  ctx.shutdown();
+  pusher.join();
+  std::printf(
+      "\ningest over tcp loopback while training (%d transitions/message, limiter off, "
+      "drain slice %.1f ms)\n",
+      per_msg, opt.max_drain_ms);
+  std::printf("  ingest median %10.0f transitions/s   rounds: %s   (target >= 300000)\n",
+              Median(ingest), Join(ingest, "%.0f").c_str());
+  std::printf("  training meanwhile: median %.1f updates/s   rounds: %s\n", Median(train),
+              Join(train, "%.1f").c_str());
+}
+
+}  // namespace
+
+// Phases: setup (flags, config, header line), the runs (PyTorch, Sac,
+// Trainer, PyTorch again), the report (PrintUpdates), then Ingest.
+int main(int argc, char** argv) {
+  mtc::Flags flags("mtc-bench-learner", "mtc-bench-learner [options]",
+                   "SAC update rate (single thread) beside PyTorch's, and ingest rate over\n"
+                   "loopback TCP while training. Prints medians beside their references.");
+  AddFlags(&flags);
+  if (auto rc = flags.Parse(argc, argv)) return *rc;
+  const mtc::v1::SacConfig c = ConfigFromFlags(flags);
+  const int rounds = static_cast<int>(flags.GetInt("rounds"));
+  const int per_round = static_cast<int>(flags.GetInt("updates-per-round"));
+
+  Eigen::setNbThreads(1);
+  std::printf("mtc-bench-learner: obs %u, act %u, batch %u, hidden", c.obs_dim(), c.act_dim(),
+              c.batch_size());
+  for (uint32_t h : c.hidden()) std::printf(" %u", h);
+  std::printf("; single thread; GEMM kernel: %s\n", mtc::nn::GemmIsa());
+
+  // Torch first and last (the machine may be shared: bracket our rounds).
+  TorchReference torch;
+  torch.script = flags.Get("torch-script");
+  if (torch.script.empty()) {
+    const char* src = std::getenv("MTC_SOURCE_DIR");
+    torch.script = std::string(src ? src : ".") + "/learner/bench/sac_torch_reference.py";
+  }
+  torch.want = flags.GetBool("torch");
+  torch.python = flags.Get("python");
+  torch.Run(c, rounds, per_round);
+  Rates rates;
+  TimeSac(c, rounds, per_round, &rates);
+  rates.big_cap = static_cast<uint64_t>(flags.GetInt("big-capacity"));
+  TimeTrainer(c, rounds, per_round, &rates);
+  torch.Run(c, rounds, per_round);
+
+  PrintUpdates(c, rates, torch);
+  if (flags.GetBool("ingest")) Ingest(flags, c);
   return 0;
 }
