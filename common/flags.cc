@@ -264,8 +264,8 @@ std::optional<int> Flags::ReadConfig(const std::string& file,
     if (it == specs_.end()) {
       std::vector<std::string> known(order_.begin(), order_.end());
       const std::string near = ClosestSpelling(key, known);
-      return UsageError("--config " + file + ":" + std::to_string(n) + ": unknown option '" +
-                        key + "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"));
+      return UsageError("--config " + file + ":" + std::to_string(n) + ": unknown option '" + key +
+                        "'" + (near.empty() ? "" : " (did you mean '" + near + "'?)"));
     }
     if (it->second.is_bool) {
       words->push_back("--" + key + "=" + value);
@@ -289,7 +289,8 @@ int Flags::UnknownOption(const std::vector<std::string>& extras) const {
   }
   if (config_) known.push_back("config");
   const std::string near = ClosestSpelling(word, known);
-  return UsageError("unknown option " + bad + (near.empty() ? "" : " (did you mean --" + near + "?)"));
+  return UsageError("unknown option " + bad +
+                    (near.empty() ? "" : " (did you mean --" + near + "?)"));
 }
 
 // A parsed option's value (bool and list options from what CLI11 filled
@@ -311,7 +312,8 @@ std::optional<int> Flags::Settle(const std::string& name, bool set) {
     const std::vector<std::string> values = s.is_list ? s.items : std::vector<std::string>{s.value};
     for (const auto& v : values) {
       // Empty: "not set" (a spec's value or the server's default stands).
-      if (v.empty() || std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end()) continue;
+      if (v.empty() || std::find(s.choices.begin(), s.choices.end(), v) != s.choices.end())
+        continue;
       const std::string near = ClosestSpelling(v, s.choices);
       return UsageError("--" + name + ": '" + v + "' is not one of " + Join(s.choices, "|") +
                         (near.empty() ? "" : " (did you mean '" + near + "'?)"));

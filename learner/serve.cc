@@ -157,8 +157,8 @@ StatusOr<std::string> Resume(const mtc::v1::LearnWork& work, cluster::WorkContex
     }
     cp = LoadCheckpoint(pin->file(work.checkpoint().files(0).name()));
     if (!cp.ok()) {
-      return Status(cp.status().code(), "the server's checkpoint " + work.checkpoint().id() +
-                                            ": " + cp.status().message());
+      return Status(cp.status().code(), "the server's checkpoint " + work.checkpoint().id() + ": " +
+                                            cp.status().message());
     }
     resumed_from = "server:" + work.checkpoint().id();
     // Checkpoints of this home beyond the server's copy (written by a
@@ -247,12 +247,12 @@ Status ReportProgress(cluster::WorkContext& ctx, const mtc::v1::Assignment& a,
       policy_upload = Internal("the learner of " + job + " finished without its final policy " +
                                opt.policy_out);
     } else {
-      p.set_policy_path(uploads.Upload(opt.policy_out, "", &uploads.policy, &policy_upload,
-                                       uploads.must_arrive));
+      p.set_policy_path(
+          uploads.Upload(opt.policy_out, "", &uploads.policy, &policy_upload, uploads.must_arrive));
     }
   }
-  p.set_snapshot_path(uploads.Upload(service.last_snapshot_path(), "snapshots", &uploads.snapshot,
-                                     nullptr, retry));
+  p.set_snapshot_path(
+      uploads.Upload(service.last_snapshot_path(), "snapshots", &uploads.snapshot, nullptr, retry));
   (void)ctx.Report(p);  // best effort: the server may be restarting
   return policy_upload;
 }
@@ -309,8 +309,8 @@ Status RunLearn(zmq::context_t& zctx, const std::string& bind_host, const mtc::v
   auto first = (*svc)->WriteCheckpoint();
   if (!first.ok()) return first.status();
   JobUploads uploads(ctx, job);
-  if (auto name = uploads.Upload((*svc)->last_checkpoint_path(), "checkpoints",
-                                 &uploads.checkpoint);
+  if (auto name =
+          uploads.Upload((*svc)->last_checkpoint_path(), "checkpoints", &uploads.checkpoint);
       name.empty()) {
     return Unavailable("the server did not take this learner's first checkpoint of " + job +
                        " (see the log); not training what could not be resumed");

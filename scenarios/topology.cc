@@ -572,8 +572,7 @@ StatusOr<TopologyAnalysis> AnalyzeTopology(const Network& net, const TopologyHin
     return InvalidArgument(
         "network has no junction: no drivable (passenger) road connects to another one");
   }
-  const std::vector<Candidate> candidates =
-      ZoneCandidates(finder, net, SearchCentre(net, hints));
+  const std::vector<Candidate> candidates = ZoneCandidates(finder, net, SearchCentre(net, hints));
   if (candidates.empty()) return InvalidArgument("network has no junction with at least 3 legs");
 
   TopologyAnalysis analysis;

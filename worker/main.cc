@@ -208,12 +208,13 @@ void AddSumoOutputs(const Flags& f, mtc::worker::EnvConfig* env_config) {
 std::optional<int> AddGuiArgs(const Flags& f, const mtc::worker::ScenarioInfo& scenario,
                               const mtc::worker::EvalRequest& req,
                               mtc::worker::EnvConfig* env_config, std::string* settings_path) {
-  env_config->extra_sumo_args.insert(env_config->extra_sumo_args.end(),
-                                     {"--delay", std::to_string(static_cast<int64_t>(f.GetDouble("gui-delay")))});
+  env_config->extra_sumo_args.insert(
+      env_config->extra_sumo_args.end(),
+      {"--delay", std::to_string(static_cast<int64_t>(f.GetDouble("gui-delay")))});
   if (f.Get("screenshot").empty()) return std::nullopt;
   // sumo-gui takes the snapshot itself: a view settings file naming it.
-  const int64_t step = f.Get("screenshot-step").empty() ? req.steps - 1
-                                                        : f.GetInt("screenshot-step");
+  const int64_t step =
+      f.Get("screenshot-step").empty() ? req.steps - 1 : f.GetInt("screenshot-step");
   if (step < 0 || step >= req.steps) {
     std::cerr << "mtc-worker rollout: --screenshot-step " << step << " is outside the episode (0.."
               << req.steps - 1 << ")\n";
@@ -261,8 +262,10 @@ std::optional<int> AddGuiArgs(const Flags& f, const mtc::worker::ScenarioInfo& s
 
 // The metrics as one JSON line on stdout (mtc-worker-gui: the saved stdout).
 std::optional<int> PrintMetrics(const mtc::v1::EpisodeMetrics& m, int json_fd) {
-  const std::string json = mtc::ToJson(m, {.pretty = false, .proto_names = true, .all_fields = true,
-                                           .int64_as_numbers = true}) + "\n";
+  const std::string json =
+      mtc::ToJson(
+          m, {.pretty = false, .proto_names = true, .all_fields = true, .int64_as_numbers = true}) +
+      "\n";
 #ifdef MTC_SUMO_GUI
   if (mtc::WriteAll(json_fd, json.data(), json.size()) != 0) {
     std::cerr << "mtc-worker rollout: stdout: " << std::strerror(errno) << "\n";

@@ -199,7 +199,8 @@ void AddFlags(mtc::Flags* flags) {
   flags->Add("ingest-rounds", "3", "ingest rounds (the median is reported)");
   flags->Add("ingest-batch", "256", "transitions per TransitionBatch message");
   flags->Add("max-drain-ms", "2", "learner's ingest time slice between updates");
-  flags->Add("big-capacity", "1000000", "also time trainer steps at this replay capacity (0: skip)");
+  flags->Add("big-capacity", "1000000",
+             "also time trainer steps at this replay capacity (0: skip)");
   flags->Add("hidden", "256,256", "hidden sizes");
   flags->Add("batch-size", "256", "SAC minibatch");
   flags->Add("obs-dim", "60", "observation size");
@@ -322,8 +323,8 @@ void PrintUpdates(const mtc::v1::SacConfig& c, const Rates& r, const TorchRefere
         "; at %llu: %.0f MB, filled at %.0f transitions/s, trainer step median %.1f "
         "updates/s (rounds: %s)",
         static_cast<unsigned long long>(r.big_cap),
-        bytes_per * static_cast<double>(r.big_cap) / 1e6,
-        static_cast<double>(r.big_cap) / r.fill_s, Median(r.big), Join(r.big, "%.1f").c_str());
+        bytes_per * static_cast<double>(r.big_cap) / 1e6, static_cast<double>(r.big_cap) / r.fill_s,
+        Median(r.big), Join(r.big, "%.1f").c_str());
   }
   std::printf("\n");
   std::printf("matrix-product work: %.0f MFLOP/update -> %.1f GFLOP/s at the median\n", flops / 1e6,

@@ -304,7 +304,8 @@ void AddFlags(mtc::Flags* f) {
   f->Add("hidden", "256", "hidden layer width of the (random-init) actor, two layers (paper: 256)");
   f->Add("policy", "", "policy file to use instead of a random-init actor");
   f->Add("save-policy", "", "write the actor used to this policy file (for mtc-worker rollout)");
-  f->Add("safety", "", "safety layer of the RVs: off or shield (default: off, or what --policy records)")
+  f->Add("safety", "",
+         "safety layer of the RVs: off or shield (default: off, or what --policy records)")
       .Choices({"off", "shield"});
 }
 
@@ -387,9 +388,9 @@ std::optional<int> Setup(int argc, char** argv, Bench* b) {
   if (auto rc = LoadActor(f, b->seed, &weights, &b->actor_desc)) return rc;
   if (weights.obs_dim() != 0 &&
       weights.obs_dim() != static_cast<uint32_t>(mtc::worker::ObservationDim(g_env.observation_kind))) {
-    std::cerr << b->actor_desc << ": the policy reads " << weights.obs_dim() << " floats, observation '"
-              << mtc::worker::ObservationName(g_env.observation_kind) << "' has "
-              << mtc::worker::ObservationDim(g_env.observation_kind) << "\n";
+    std::cerr << b->actor_desc << ": the policy reads " << weights.obs_dim()
+              << " floats, observation '" << mtc::worker::ObservationName(g_env.observation_kind)
+              << "' has " << mtc::worker::ObservationDim(g_env.observation_kind) << "\n";
     return 1;
   }
   auto policy = mtc::nn::Policy::FromWeights(weights);
@@ -560,9 +561,10 @@ class Report {
 
   void Table() {
     const int steps = b_.steps;
-    std::printf("scenario %s, %d steps, %d runs (medians), actor %s, stochastic actions, safety %s\n",
-                b_.scenario.scenario.id().c_str(), steps, b_.runs, b_.actor_desc.c_str(),
-                mtc::worker::SafetyName(g_env.safety));
+    std::printf(
+        "scenario %s, %d steps, %d runs (medians), actor %s, stochastic actions, safety %s\n",
+        b_.scenario.scenario.id().c_str(), steps, b_.runs, b_.actor_desc.c_str(),
+        mtc::worker::SafetyName(g_env.safety));
     std::printf(
         "x sumo = (sumo time) / (worker time) within a run, median over runs; per veh-step: both "
         "times divided by their own vehicle-steps\n");
@@ -585,8 +587,8 @@ class Report {
         "\nper step (us, wall), medians of %d separate profiled run(s) per config (10 steady-clock "
         "reads per worker step at %.3f us each; a thread CPU clock read would cost %.2f us here)\n",
         b_.profile_runs, clock_read_us_, cpu_clock_read_us_);
-    std::printf("%-20s %8s %8s %8s %8s %8s %8s %8s | %9s %9s\n", "config", "sumo", "fetch",
-                "neigh", "infer", "cmds", "(shield)", "other", "sumo/veh", "total");
+    std::printf("%-20s %8s %8s %8s %8s %8s %8s %8s | %9s %9s\n", "config", "sumo", "fetch", "neigh",
+                "infer", "cmds", "(shield)", "other", "sumo/veh", "total");
     for (const std::string& c : b_.configs) {
       if (c == "sumo" || b_.profile_runs <= 0) continue;
       auto p = [&](auto get) { return us_ * Pmed(c, get); };
@@ -627,9 +629,10 @@ class Report {
         std::printf(" equal traffic (shadow) %.2f wall, %.2f CPU;", Ratio("shadow", Wall),
                     Ratio("shadow", Cpu));
       if (b_.has("w100"))
-        std::printf(" policy drives (w100) %.2f wall, %.2f CPU, per vehicle-step %.2f wall, %.2f CPU",
-                    Ratio("w100", Wall), Ratio("w100", Cpu), Ratio("w100", WallPerVeh),
-                    Ratio("w100", CpuPerVeh));
+        std::printf(
+            " policy drives (w100) %.2f wall, %.2f CPU, per vehicle-step %.2f wall, %.2f CPU",
+            Ratio("w100", Wall), Ratio("w100", Cpu), Ratio("w100", WallPerVeh),
+            Ratio("w100", CpuPerVeh));
       std::printf("\n");
     }
   }
