@@ -38,55 +38,48 @@ std::set<std::string> ParseList(const std::string& text) {
   return out;
 }
 
-}  // namespace
+// The standalone learner's options, and --config FILE for them (`name = value` lines).
+void AddFlags(mtc::Flags* flags) {
+  flags->Add("bind-host", "127.0.0.1", "interface the three sockets bind (tcp://HOST:*)");
+  flags->Add("endpoints-file", "", "also write the endpoints JSON here (atomically)");
+  flags->Add("max-updates", "0",
+             "stop at this many gradient updates in total, resumed ones included (0: no limit)");
+  flags->Add("max-wall-s", "0", "stop after this many seconds (0: no limit)");
+  flags->Add("policy-out", "", "write the final policy (binary mtc.v1.PolicyWeights) here");
+  flags->Add("checkpoint-dir", "", "write checkpoints (ckpt-<updates>.pb) into this directory");
+  flags->Add("checkpoint-every", "10000", "checkpoint every N updates");
+  flags->Add("resume", "", "resume from this checkpoint file, or the newest valid one in a dir");
+  flags->Add("publish-every", "100", "publish weights every K updates");
+  flags->Add("replay-capacity", "50000", "prioritized replay capacity (transitions)");
+  flags->Add("min-replay", "1000", "transitions in the replay before the first update");
+  flags->Add("batch-size", "256", "minibatch size");
+  flags->Add("hidden", "256,256", "hidden layer sizes of actor and critics");
+  flags->Add("obs-dim", "60", "observation size");
+  flags->Add("act-dim", "1", "action size");
+  flags->Add("lr", "3e-4", "Adam learning rate (actor, critics, temperature)");
+  flags->Add("gamma", "0.99", "discount");
+  flags->Add("samples-per-insert", "8",
+             "target sampled/inserted ratio of the limiter (<= 0: no ratio limit)");
+  flags->Add("spi-tolerance", "0", "limiter tolerance band in samples (0: 100 * batch size)");
+  flags->Add("flood-policy", "drop",
+             "when inserts outrun training: drop (read, drop, count: data stays fresh) or block "
+             "(stop reading: senders' queues fill, data ages)");
+  flags->Add("workers", "", "comma-separated worker ids to accept (empty: any named worker)");
+  flags->Add("job-id", "", "job id recorded in weights and checkpoints");
+  flags->Add("seed", "0", "random seed (network init, sampling, noise)");
+  flags->Add("metrics-every-s", "10", "log metrics every S seconds");
+  flags->Add("max-drain-ms", "2", "time slice for reading transitions between two updates");
+  flags->Add("hwm", "64", "high-water mark (messages) of the PULL/PUB/ROUTER sockets");
+  flags->AddBool("allow-plain-remote", false,
+                 "accept a --bind-host beyond loopback (standalone sockets are never CURVE; use "
+                 "`serve` for authenticated remote workers)");
+  flags->EnableConfig();  // --config FILE: these options as `name = value` lines
+}
 
-int main(int argc, char** argv) {
-  if (argc > 1 && std::string(argv[1]) == "serve") return mtc::learner::ServeMain(argc, argv);
-  mtc::Flags flags(
-      "mtc-learner",
-      "mtc-learner --bind-host HOST [options]   (standalone)\n"
-      "       mtc-learner serve --server ENDPOINT [--member-id ID]   (mtc-server pool member)",
-      "SAC learner with prioritized replay. Binds PULL (TransitionBatch), PUB (PolicyWeights) and\n"
-      "ROUTER (weight snapshots) on ephemeral ports, prints them as one JSON line on stdout,\n"
-      "then trains until the budget is reached or SIGINT/SIGTERM, and writes a final checkpoint\n"
-      "and policy. SAC defaults are the paper's (Table II).");
-  flags.Add("bind-host", "127.0.0.1", "interface the three sockets bind (tcp://HOST:*)");
-  flags.Add("endpoints-file", "", "also write the endpoints JSON here (atomically)");
-  flags.Add("max-updates", "0",
-            "stop at this many gradient updates in total, resumed ones included (0: no limit)");
-  flags.Add("max-wall-s", "0", "stop after this many seconds (0: no limit)");
-  flags.Add("policy-out", "", "write the final policy (binary mtc.v1.PolicyWeights) here");
-  flags.Add("checkpoint-dir", "", "write checkpoints (ckpt-<updates>.pb) into this directory");
-  flags.Add("checkpoint-every", "10000", "checkpoint every N updates");
-  flags.Add("resume", "", "resume from this checkpoint file, or the newest valid one in a dir");
-  flags.Add("publish-every", "100", "publish weights every K updates");
-  flags.Add("replay-capacity", "50000", "prioritized replay capacity (transitions)");
-  flags.Add("min-replay", "1000", "transitions in the replay before the first update");
-  flags.Add("batch-size", "256", "minibatch size");
-  flags.Add("hidden", "256,256", "hidden layer sizes of actor and critics");
-  flags.Add("obs-dim", "60", "observation size");
-  flags.Add("act-dim", "1", "action size");
-  flags.Add("lr", "3e-4", "Adam learning rate (actor, critics, temperature)");
-  flags.Add("gamma", "0.99", "discount");
-  flags.Add("samples-per-insert", "8",
-            "target sampled/inserted ratio of the limiter (<= 0: no ratio limit)");
-  flags.Add("spi-tolerance", "0", "limiter tolerance band in samples (0: 100 * batch size)");
-  flags.Add("flood-policy", "drop",
-            "when inserts outrun training: drop (read, drop, count: data stays fresh) or block "
-            "(stop reading: senders' queues fill, data ages)");
-  flags.Add("workers", "", "comma-separated worker ids to accept (empty: any named worker)");
-  flags.Add("job-id", "", "job id recorded in weights and checkpoints");
-  flags.Add("seed", "0", "random seed (network init, sampling, noise)");
-  flags.Add("metrics-every-s", "10", "log metrics every S seconds");
-  flags.Add("max-drain-ms", "2", "time slice for reading transitions between two updates");
-  flags.Add("hwm", "64", "high-water mark (messages) of the PULL/PUB/ROUTER sockets");
-  flags.AddBool("allow-plain-remote", false,
-                "accept a --bind-host beyond loopback (standalone sockets are never CURVE; use "
-                "`serve` for authenticated remote workers)");
-  flags.EnableConfig();  // --config FILE: these options as `name = value` lines
-  if (auto rc = flags.Parse(argc, argv)) return *rc;
-
-  mtc::learner::LearnerServiceOptions opt;
+// The service's options and SAC config from the flags; false (after saying
+// why on stderr) when --hidden is not a list of sizes.
+bool OptionsFromFlags(const mtc::Flags& flags, mtc::learner::LearnerServiceOptions* out) {
+  mtc::learner::LearnerServiceOptions& opt = *out;
   opt.bind_host = flags.Get("bind-host");
   opt.max_updates = static_cast<uint64_t>(flags.GetInt("max-updates"));
   opt.max_wall_s = flags.GetDouble("max-wall-s");
@@ -104,7 +97,7 @@ int main(int argc, char** argv) {
   if (!ParseSizes(flags.Get("hidden"), &hidden)) {
     std::fprintf(stderr, "mtc-learner: --hidden must be comma-separated positive sizes, got '%s'\n",
                  flags.Get("hidden").c_str());
-    return 2;
+    return false;
   }
   for (uint32_t h : hidden) c.add_hidden(h);
   c.set_obs_dim(static_cast<uint32_t>(flags.GetInt("obs-dim")));
@@ -121,24 +114,35 @@ int main(int argc, char** argv) {
   c.set_publish_every(static_cast<uint32_t>(flags.GetInt("publish-every")));
   c.set_checkpoint_every(static_cast<uint32_t>(flags.GetInt("checkpoint-every")));
   c.set_seed(static_cast<uint64_t>(flags.GetInt("seed")));
+  return true;
+}
 
-  if (const std::string resume = flags.Get("resume"); !resume.empty()) {
-    std::error_code ec;
-    auto cp = std::filesystem::is_directory(resume, ec) ? mtc::learner::LoadLatestCheckpoint(resume)
-                                                        : mtc::learner::LoadCheckpoint(resume);
-    if (!cp.ok()) {
-      spdlog::error("mtc-learner: cannot resume: {}", cp.status().ToString());
-      return 1;
-    }
-    // Budgets and I/O come from the flags; SAC config and state from the checkpoint.
-    auto cfg = cp->mutable_config();
-    if (flags.IsSet("publish-every")) cfg->set_publish_every(c.publish_every());
-    if (flags.IsSet("checkpoint-every")) cfg->set_checkpoint_every(c.checkpoint_every());
-    spdlog::info("mtc-learner: resuming from {} at update {}, version {}", resume, cp->updates(),
-                 cp->policy_version());
-    opt.resume = std::move(cp).value();
+// With --resume: the checkpoint into opt->resume; false (after logging why)
+// when it cannot be loaded.
+bool Resume(const mtc::Flags& flags, mtc::learner::LearnerServiceOptions* opt) {
+  const std::string resume = flags.Get("resume");
+  if (resume.empty()) return true;
+  std::error_code ec;
+  auto cp = std::filesystem::is_directory(resume, ec) ? mtc::learner::LoadLatestCheckpoint(resume)
+                                                      : mtc::learner::LoadCheckpoint(resume);
+  if (!cp.ok()) {
+    spdlog::error("mtc-learner: cannot resume: {}", cp.status().ToString());
+    return false;
   }
+  // Budgets and I/O come from the flags; SAC config and state from the checkpoint.
+  const auto& c = opt->config;
+  auto cfg = cp->mutable_config();
+  if (flags.IsSet("publish-every")) cfg->set_publish_every(c.publish_every());
+  if (flags.IsSet("checkpoint-every")) cfg->set_checkpoint_every(c.checkpoint_every());
+  spdlog::info("mtc-learner: resuming from {} at update {}, version {}", resume, cp->updates(),
+               cp->policy_version());
+  opt->resume = std::move(cp).value();
+  return true;
+}
 
+// Creates and binds the service, announces its endpoints (stdout and
+// --endpoints-file), then trains until the budget or a signal: the exit code.
+int RunService(const mtc::Flags& flags, const mtc::learner::LearnerServiceOptions& opt) {
   zmq::context_t ctx(1);
   auto svc = mtc::learner::LearnerService::Create(ctx, opt);
   if (!svc.ok()) {
@@ -168,4 +172,25 @@ int main(int argc, char** argv) {
   spdlog::info("mtc-learner: done after {} updates{}", (*svc)->trainer().sac().updates(),
                g_stop.load() ? " (signal)" : "");
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc > 1 && std::string(argv[1]) == "serve") return mtc::learner::ServeMain(argc, argv);
+  mtc::Flags flags(
+      "mtc-learner",
+      "mtc-learner --bind-host HOST [options]   (standalone)\n"
+      "       mtc-learner serve --server ENDPOINT [--member-id ID]   (mtc-server pool member)",
+      "SAC learner with prioritized replay. Binds PULL (TransitionBatch), PUB (PolicyWeights) and\n"
+      "ROUTER (weight snapshots) on ephemeral ports, prints them as one JSON line on stdout,\n"
+      "then trains until the budget is reached or SIGINT/SIGTERM, and writes a final checkpoint\n"
+      "and policy. SAC defaults are the paper's (Table II).");
+  AddFlags(&flags);
+  if (auto rc = flags.Parse(argc, argv)) return *rc;
+
+  mtc::learner::LearnerServiceOptions opt;
+  if (!OptionsFromFlags(flags, &opt)) return 2;
+  if (!Resume(flags, &opt)) return 1;
+  return RunService(flags, opt);
 }
