@@ -104,13 +104,9 @@ std::optional<mtc::v1::TopologyBuild> Reusable(const Context& ctx, const std::st
   return previous;
 }
 
-// Builds one topology into a private temporary directory, then moves it into
-// place. On failure the temporary directory is removed.
-StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInput& in,
-                                          bool* reused) {
-  auto start = std::chrono::steady_clock::now();
-  *reused = false;
-  const std::string& what = in.source.files.empty() ? in.id : in.source.files.back();
+// The sha256 of `in`'s source, whose files must exist and, when the manifest
+// gives a sha256, match it.
+StatusOr<std::string> CheckedSourceSha256(const TopologyInput& in, const std::string& what) {
   for (const auto& f : in.source.files) {
     std::error_code ec;
     if (!fs::is_regular_file(f, ec)) return NotFound(f + ": no such file");
@@ -121,6 +117,142 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
     return DataLoss(what + ": sha256 " + *source_sha + " differs from the manifest's " +
                     in.expected_sha256);
   }
+  return source_sha;
+}
+
+// The geographic bounds of `in`: the manifest's, else an OSM source's own
+// (an OSM source is validated either way).
+StatusOr<std::optional<mtc::v1::Bounds>> GeoBounds(const TopologyInput& in) {
+  std::optional<mtc::v1::Bounds> geo = in.geo_bounds;
+  if (in.source.kind == SourceKind::kOsm) {
+    auto osm_bounds = ValidateOsm(in.source.files[0]);
+    if (!osm_bounds.ok()) return osm_bounds.status();
+    if (!geo) geo = *osm_bounds;
+  }
+  return geo;
+}
+
+// Imports `in` into `net_path` (the tools' output appended to *log), then
+// reads and analyzes the imported network.
+StatusOr<TopologyAnalysis> ImportAndAnalyze(const Context& ctx, const TopologyInput& in,
+                                            const std::string& what,
+                                            const std::optional<mtc::v1::Bounds>& geo,
+                                            const std::string& net_path, std::string* log) {
+  if (Status st = ImportNetwork(ctx.tools, in.source, net_path, log, ctx.options.tool_timeout_s);
+      !st.ok())
+    return st;
+  auto net = ReadNetwork(net_path);
+  if (!net.ok())
+    return Status(net.status().code(), what + ": imported network: " + net.status().message());
+  TopologyHints hints;
+  hints.geo_bounds = geo;
+  hints.country = in.country;
+  hints.source_label = in.source_label;
+  auto analysis = AnalyzeTopology(*net, hints);
+  if (!analysis.ok()) {
+    return Status(analysis.status().code(), what + ": " + analysis.status().message());
+  }
+  return analysis;
+}
+
+// The topology's record, its scenarios not yet added.
+mtc::v1::TopologyBuild TopologyRecord(const Context& ctx, const TopologyInput& in,
+                                      const std::string& key, const std::string& source_sha,
+                                      const TopologyAnalysis& analysis,
+                                      const std::string& net_sha) {
+  mtc::v1::TopologyBuild build;
+  build.set_topology_id(in.id);
+  for (const auto& f : in.source.files) build.add_source_files(f);
+  build.set_source_sha256(source_sha);
+  build.set_netconvert_options(NetconvertOptionsString());
+  build.set_sumo_version(ctx.sumo_version);
+  build.set_mtc_version(kVersion);
+  build.set_build_key(key);
+  *build.mutable_stats() = analysis.stats;
+  build.set_zone_kind(analysis.zone_kind);
+  build.set_net_sha256(net_sha);
+  return build;
+}
+
+// One scenario per demand level, each with its routes and scenario.json in
+// tmp/scenarios/<id>, added to *build (the tools' output appended to *log).
+Status AddScenarios(const Context& ctx, const TopologyInput& in, const std::string& what,
+                    const TopologyAnalysis& analysis, const std::string& net_tmp,
+                    const std::string& net_sha, const fs::path& tmp, std::string* log,
+                    mtc::v1::TopologyBuild* build) {
+  std::error_code ec;
+  for (uint32_t demand : ctx.options.demands) {
+    std::string sid = ScenarioId(in.id, demand);
+    fs::path sdir = tmp / "scenarios" / sid;
+    fs::create_directories(sdir, ec);
+    if (ec) return Unavailable("cannot create " + sdir.string() + ": " + ec.message());
+    DemandOptions dopts;
+    dopts.veh_per_hour = demand;
+    dopts.seed = ScenarioSeed(sid);
+    dopts.timeout_s = ctx.options.tool_timeout_s;
+    auto demand_result =
+        GenerateDemand(ctx.tools, net_tmp, (sdir / kRouteFile).string(), dopts, log);
+    if (!demand_result.ok()) {
+      return Status(demand_result.status().code(),
+                    what + ": " + std::string(demand_result.status().message()));
+    }
+    auto route_sha = Sha256File((sdir / kRouteFile).string());
+    if (!route_sha.ok()) return route_sha.status();
+    mtc::v1::Scenario* s = build->add_scenarios();
+    s->set_id(sid);
+    s->set_topology_id(in.id);
+    s->set_demand_veh_h(demand);
+    s->set_split(in.split);
+    *s->mutable_stats() = analysis.stats;
+    s->set_net_path("../../topologies/" + in.id + "/" + kNetFile);
+    s->set_route_path(kRouteFile);
+    s->set_net_sha256(net_sha);
+    s->set_route_sha256(*route_sha);
+    s->set_seed(dopts.seed);
+    s->set_realized_veh_h(demand_result->realized_veh_h);
+    s->set_sumo_version(ctx.sumo_version);
+    s->set_netconvert_options(NetconvertOptionsString());
+    s->set_dir("scenarios/" + sid);
+    if (Status st = WriteFileAtomic((sdir / kScenarioFile).string(), ToJson(*s)); !st.ok())
+      return st;
+  }
+  return Status::Ok();
+}
+
+// Moves the built topology `id` from `tmp` into `out`: the old topology goes
+// first (so that an interrupted commit is never mistaken for a complete
+// build), then the scenarios, then the topology directory with
+// topology.json, which marks completion.
+Status Commit(const fs::path& out, const fs::path& tmp, const std::string& id,
+              const mtc::v1::TopologyBuild& build) {
+  std::error_code ec;
+  fs::path topo_dir = out / "topologies" / id;
+  fs::create_directories(out / "topologies", ec);
+  fs::create_directories(out / "scenarios", ec);
+  fs::remove_all(topo_dir, ec);
+  for (const auto& s : build.scenarios()) {
+    fs::path final_dir = out / s.dir();
+    fs::remove_all(final_dir, ec);
+    fs::rename(tmp / "scenarios" / s.id(), final_dir, ec);
+    if (ec)
+      return Unavailable("cannot move " + s.id() + " into " + final_dir.string() + ": " +
+                         ec.message());
+  }
+  fs::rename(tmp / "topology", topo_dir, ec);
+  if (ec)
+    return Unavailable("cannot move topology into " + topo_dir.string() + ": " + ec.message());
+  return Status::Ok();
+}
+
+// Builds one topology into a private temporary directory, then moves it into
+// place. On failure the temporary directory is removed.
+StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInput& in,
+                                          bool* reused) {
+  auto start = std::chrono::steady_clock::now();
+  *reused = false;
+  const std::string& what = in.source.files.empty() ? in.id : in.source.files.back();
+  auto source_sha = CheckedSourceSha256(in, what);
+  if (!source_sha.ok()) return source_sha.status();
   std::string key = BuildKey(ctx, in, *source_sha);
   if (!ctx.options.force) {
     if (auto previous = Reusable(ctx, key, in)) {
@@ -128,13 +260,8 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
       return *previous;
     }
   }
-
-  std::optional<mtc::v1::Bounds> geo = in.geo_bounds;
-  if (in.source.kind == SourceKind::kOsm) {
-    auto osm_bounds = ValidateOsm(in.source.files[0]);
-    if (!osm_bounds.ok()) return osm_bounds.status();
-    if (!geo) geo = *osm_bounds;
-  }
+  auto geo = GeoBounds(in);
+  if (!geo.ok()) return geo.status();
 
   const fs::path out(ctx.options.out_dir);
   const fs::path tmp = out / (".tmp-" + in.id + "-" + std::to_string(getpid()));
@@ -152,97 +279,22 @@ StatusOr<mtc::v1::TopologyBuild> BuildOne(const Context& ctx, const TopologyInpu
                     ctx.sumo_version + "\n# topology " + in.id + ", source sha256 " + *source_sha +
                     "\n# netconvert options: " + NetconvertOptionsString() + "\n";
   const std::string net_tmp = (tmp / "topology" / kNetFile).string();
-  if (Status st = ImportNetwork(ctx.tools, in.source, net_tmp, &log, ctx.options.tool_timeout_s);
-      !st.ok())
-    return fail(st);
-  auto net = ReadNetwork(net_tmp);
-  if (!net.ok())
-    return fail(
-        Status(net.status().code(), what + ": imported network: " + net.status().message()));
-  TopologyHints hints;
-  hints.geo_bounds = geo;
-  hints.country = in.country;
-  hints.source_label = in.source_label;
-  auto analysis = AnalyzeTopology(*net, hints);
-  if (!analysis.ok()) {
-    return fail(Status(analysis.status().code(), what + ": " + analysis.status().message()));
-  }
+  auto analysis = ImportAndAnalyze(ctx, in, what, *geo, net_tmp, &log);
+  if (!analysis.ok()) return fail(analysis.status());
   auto net_sha = Sha256File(net_tmp);
   if (!net_sha.ok()) return fail(net_sha.status());
 
-  mtc::v1::TopologyBuild build;
-  build.set_topology_id(in.id);
-  for (const auto& f : in.source.files) build.add_source_files(f);
-  build.set_source_sha256(*source_sha);
-  build.set_netconvert_options(NetconvertOptionsString());
-  build.set_sumo_version(ctx.sumo_version);
-  build.set_mtc_version(kVersion);
-  build.set_build_key(key);
-  *build.mutable_stats() = analysis->stats;
-  build.set_zone_kind(analysis->zone_kind);
-  build.set_net_sha256(*net_sha);
-
-  for (uint32_t demand : ctx.options.demands) {
-    std::string sid = ScenarioId(in.id, demand);
-    fs::path sdir = tmp / "scenarios" / sid;
-    fs::create_directories(sdir, ec);
-    if (ec) return fail(Unavailable("cannot create " + sdir.string() + ": " + ec.message()));
-    DemandOptions dopts;
-    dopts.veh_per_hour = demand;
-    dopts.seed = ScenarioSeed(sid);
-    dopts.timeout_s = ctx.options.tool_timeout_s;
-    auto demand_result =
-        GenerateDemand(ctx.tools, net_tmp, (sdir / kRouteFile).string(), dopts, &log);
-    if (!demand_result.ok()) {
-      return fail(Status(demand_result.status().code(),
-                         what + ": " + std::string(demand_result.status().message())));
-    }
-    auto route_sha = Sha256File((sdir / kRouteFile).string());
-    if (!route_sha.ok()) return fail(route_sha.status());
-    mtc::v1::Scenario* s = build.add_scenarios();
-    s->set_id(sid);
-    s->set_topology_id(in.id);
-    s->set_demand_veh_h(demand);
-    s->set_split(in.split);
-    *s->mutable_stats() = analysis->stats;
-    s->set_net_path("../../topologies/" + in.id + "/" + kNetFile);
-    s->set_route_path(kRouteFile);
-    s->set_net_sha256(*net_sha);
-    s->set_route_sha256(*route_sha);
-    s->set_seed(dopts.seed);
-    s->set_realized_veh_h(demand_result->realized_veh_h);
-    s->set_sumo_version(ctx.sumo_version);
-    s->set_netconvert_options(NetconvertOptionsString());
-    s->set_dir("scenarios/" + sid);
-    if (Status st = WriteFileAtomic((sdir / kScenarioFile).string(), ToJson(*s)); !st.ok())
-      return fail(st);
-  }
+  mtc::v1::TopologyBuild build = TopologyRecord(ctx, in, key, *source_sha, *analysis, *net_sha);
+  if (Status st = AddScenarios(ctx, in, what, *analysis, net_tmp, *net_sha, tmp, &log, &build);
+      !st.ok())
+    return fail(st);
   build.set_build_seconds(Seconds(start));
   if (Status st = WriteFileAtomic((tmp / "topology" / kBuildLog).string(), log); !st.ok())
     return fail(st);
   if (Status st = WriteFileAtomic((tmp / "topology" / kTopologyFile).string(), ToJson(build));
       !st.ok())
     return fail(st);
-
-  // Commit: the old topology goes first (so that an interrupted commit is
-  // never mistaken for a complete build), then the scenarios, then the
-  // topology directory with topology.json, which marks completion.
-  fs::path topo_dir = out / "topologies" / in.id;
-  fs::create_directories(out / "topologies", ec);
-  fs::create_directories(out / "scenarios", ec);
-  fs::remove_all(topo_dir, ec);
-  for (const auto& s : build.scenarios()) {
-    fs::path final_dir = out / s.dir();
-    fs::remove_all(final_dir, ec);
-    fs::rename(tmp / "scenarios" / s.id(), final_dir, ec);
-    if (ec)
-      return fail(Unavailable("cannot move " + s.id() + " into " + final_dir.string() + ": " +
-                              ec.message()));
-  }
-  fs::rename(tmp / "topology", topo_dir, ec);
-  if (ec)
-    return fail(
-        Unavailable("cannot move topology into " + topo_dir.string() + ": " + ec.message()));
+  if (Status st = Commit(out, tmp, in.id, build); !st.ok()) return fail(st);
   fs::remove_all(tmp, ec);
   return build;
 }
@@ -333,16 +385,9 @@ std::string NameDiskFull(const std::string& out_dir, const std::string& id,
          std::to_string(std::max<int64_t>(free, 0)) + " bytes free): " + error;
 }
 
-}  // namespace
-
-uint64_t ScenarioSeed(const std::string& scenario_id) {
-  std::string hex = Sha256Hex(scenario_id).substr(0, 8);
-  return std::stoull(hex, nullptr, 16) & 0x7fffffffULL;
-}
-
-StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
-                                       const BuildOptions& options) {
-  auto start = std::chrono::steady_clock::now();
+// The request's own checks: an output directory, demand levels, a known
+// split policy, no topology id twice.
+Status CheckRequest(const std::vector<TopologyInput>& inputs, const BuildOptions& options) {
   if (options.out_dir.empty()) return InvalidArgument("--out: no output directory");
   if (options.demands.empty()) return InvalidArgument("--demands: no demand level");
   if (options.split_policy != "manifest" && options.split_policy != "hash") {
@@ -353,6 +398,11 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   for (const auto& in : inputs) {
     if (!ids.insert(in.id).second) return InvalidArgument("duplicate topology id '" + in.id + "'");
   }
+  return Status::Ok();
+}
+
+// The options with the SUMO tools found and their version.
+StatusOr<Context> MakeContext(const BuildOptions& options) {
   Context ctx;
   ctx.options = options;
   auto tools = FindSumoTools();
@@ -361,6 +411,161 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   auto version = SumoVersion(ctx.tools);
   if (!version.ok()) return version.status();
   ctx.sumo_version = *version;
+  return ctx;
+}
+
+// What BuildAll found for each input: its build (or the previous complete
+// one, kept, when it was rejected) or why it was rejected.
+struct Outcomes {
+  std::vector<std::optional<mtc::v1::TopologyBuild>> results;
+  std::vector<std::string> errors;
+  std::vector<char> reused, kept;
+};
+
+// Builds every input on --jobs threads (0: one per core, at most one per
+// input), each reporting to the progress bar.
+Outcomes BuildAll(const Context& ctx, const std::vector<TopologyInput>& inputs) {
+  const BuildOptions& options = ctx.options;
+  Outcomes o;
+  o.results.resize(inputs.size());
+  o.errors.resize(inputs.size());
+  o.reused.assign(inputs.size(), 0);
+  o.kept.assign(inputs.size(), 0);
+  std::atomic<size_t> next{0};
+  Progress progress(inputs.size(), options.progress);
+  auto work = [&] {
+    for (size_t i = next++; i < inputs.size(); i = next++) {
+      bool was_reused = false;
+      auto r = BuildOne(ctx, inputs[i], &was_reused);
+      if (r.ok()) {
+        o.results[i] = std::move(*r);
+        o.reused[i] = was_reused;
+      } else {
+        o.errors[i] = NameDiskFull(options.out_dir, inputs[i].id, r.status().ToString());
+        // Bad input loses nothing already stored: a previous complete build
+        // of this topology stays in the catalog.
+        if (auto previous = PreviousBuild(ctx, inputs[i])) {
+          o.results[i] = std::move(*previous);
+          o.kept[i] = 1;
+        }
+      }
+      progress.Done(inputs[i].id, r.ok() ? (was_reused ? "reused" : "built") : "REJECTED");
+    }
+  };
+  int jobs = options.jobs > 0 ? options.jobs
+                              : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  jobs = std::min<int>(jobs, static_cast<int>(std::max<size_t>(1, inputs.size())));
+  std::vector<std::thread> pool;
+  for (int j = 0; j < jobs; ++j) pool.emplace_back(work);
+  for (auto& t : pool) t.join();
+  return o;
+}
+
+// Counts the outcomes into *summary; the inputs that have a build (a kept
+// previous one included) into *ok_inputs, their builds into *builds.
+void Tally(const std::vector<TopologyInput>& inputs, const Outcomes& o, BuildSummary* summary,
+           std::vector<const TopologyInput*>* ok_inputs,
+           std::vector<mtc::v1::TopologyBuild>* builds) {
+  summary->topologies = inputs.size();
+  for (size_t i = 0; i < inputs.size(); ++i) {
+    if (!o.errors[i].empty()) {
+      summary->rejections.push_back(
+          {inputs[i].id, inputs[i].source.files.empty() ? "" : inputs[i].source.files.back(),
+           o.errors[i], o.kept[i] != 0});
+      if (!o.kept[i]) continue;
+    } else {
+      (o.reused[i] ? summary->reused : summary->built)++;
+    }
+    ok_inputs->push_back(&inputs[i]);
+    builds->push_back(*o.results[i]);
+  }
+}
+
+// The catalog: the builds' scenarios with their splits (each scenario.json
+// rewritten only when it changed), then the existing entries of topologies
+// this run did not build, sorted by id.
+Status AssembleCatalog(const Context& ctx, const std::vector<const TopologyInput*>& ok_inputs,
+                       std::vector<mtc::v1::TopologyBuild>* builds,
+                       const mtc::v1::ScenarioCatalog& existing, BuildSummary* summary,
+                       mtc::v1::ScenarioCatalog* catalog) {
+  const BuildOptions& options = ctx.options;
+  auto split = AssignSplits(ok_inputs, *builds, options);
+  for (auto& b : *builds) {
+    for (auto& s : *b.mutable_scenarios()) {
+      s.set_split(split.at(b.topology_id()));
+      std::string path = (fs::path(options.out_dir) / s.dir() / kScenarioFile).string();
+      std::string json = ToJson(s);
+      auto current = ReadFile(path);
+      if (!current.ok() || *current != json) MTC_RETURN_IF_ERROR(WriteFileAtomic(path, json));
+      (s.split() == mtc::v1::SPLIT_TEST ? summary->test_scenarios : summary->train_scenarios)++;
+      *catalog->add_scenarios() = s;
+    }
+  }
+  std::set<std::string> built_topologies;
+  for (const auto& b : *builds) built_topologies.insert(b.topology_id());
+  for (const auto& s : existing.scenarios()) {
+    if (built_topologies.count(s.topology_id())) continue;  // replaced by this run
+    *catalog->add_scenarios() = s;
+    ++summary->kept_from_catalog;
+  }
+  std::sort(catalog->mutable_scenarios()->begin(), catalog->mutable_scenarios()->end(),
+            [](const mtc::v1::Scenario& a, const mtc::v1::Scenario& b) { return a.id() < b.id(); });
+  catalog->set_built_with(std::string("mtc ") + kVersion + ", SUMO " + ctx.sumo_version);
+  catalog->set_built_unix_ms(std::chrono::duration_cast<std::chrono::milliseconds>(
+                                 std::chrono::system_clock::now().time_since_epoch())
+                                 .count());
+  summary->scenarios = static_cast<size_t>(catalog->scenarios_size());
+  return Status::Ok();
+}
+
+// The same entries as the catalog already at `catalog_path` (every input
+// rejected, or reused unchanged).
+bool SameEntries(const fs::path& catalog_path, const mtc::v1::ScenarioCatalog& existing,
+                 const mtc::v1::ScenarioCatalog& catalog) {
+  std::error_code ec;
+  if (!fs::exists(catalog_path, ec) || existing.scenarios_size() != catalog.scenarios_size())
+    return false;
+  std::vector<std::string> a, b;
+  for (const auto& x : existing.scenarios()) a.push_back(x.SerializeAsString());
+  for (const auto& x : catalog.scenarios()) b.push_back(x.SerializeAsString());
+  std::sort(a.begin(), a.end());
+  std::sort(b.begin(), b.end());
+  return a == b;
+}
+
+// Writes the catalog, except when it has the same entries as the one there
+// (the file stays byte-identical) or has none and there is none.
+Status WriteOrKeepCatalog(const BuildOptions& options, bool out_existed,
+                          const mtc::v1::ScenarioCatalog& existing,
+                          const mtc::v1::ScenarioCatalog& catalog, BuildSummary* summary) {
+  std::error_code ec;
+  const fs::path catalog_path = fs::path(options.out_dir) / kCatalogFile;
+  if (SameEntries(catalog_path, existing, catalog)) {
+    summary->catalog_path = catalog_path.string();
+  } else if (catalog.scenarios_size() > 0 || fs::exists(catalog_path, ec)) {
+    MTC_RETURN_IF_ERROR(WriteCatalog(options.out_dir, catalog));
+    summary->catalog_path = catalog_path.string();
+  } else if (!out_existed) {
+    // Nothing was built: leave nothing behind (the lock file included).
+    fs::remove(fs::path(options.out_dir) / ".catalog.lock", ec);
+    fs::remove(options.out_dir, ec);
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+uint64_t ScenarioSeed(const std::string& scenario_id) {
+  std::string hex = Sha256Hex(scenario_id).substr(0, 8);
+  return std::stoull(hex, nullptr, 16) & 0x7fffffffULL;
+}
+
+StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
+                                       const BuildOptions& options) {
+  auto start = std::chrono::steady_clock::now();
+  MTC_RETURN_IF_ERROR(CheckRequest(inputs, options));
+  auto ctx = MakeContext(options);
+  if (!ctx.ok()) return ctx.status();
   std::error_code ec;
   const bool out_existed = fs::exists(options.out_dir, ec);
   fs::create_directories(options.out_dir, ec);
@@ -374,105 +579,16 @@ StatusOr<BuildSummary> BuildTopologies(const std::vector<TopologyInput>& inputs,
   if (!existing.ok()) return existing.status();
   RemoveStaleTemporaries(options.out_dir);
 
-  std::vector<std::optional<mtc::v1::TopologyBuild>> results(inputs.size());
-  std::vector<std::string> errors(inputs.size());
-  std::vector<char> reused(inputs.size(), 0), kept(inputs.size(), 0);
-  std::atomic<size_t> next{0};
-  Progress progress(inputs.size(), options.progress);
-  auto work = [&] {
-    for (size_t i = next++; i < inputs.size(); i = next++) {
-      bool was_reused = false;
-      auto r = BuildOne(ctx, inputs[i], &was_reused);
-      if (r.ok()) {
-        results[i] = std::move(*r);
-        reused[i] = was_reused;
-      } else {
-        errors[i] = NameDiskFull(options.out_dir, inputs[i].id, r.status().ToString());
-        // Bad input loses nothing already stored: a previous complete build
-        // of this topology stays in the catalog.
-        if (auto previous = PreviousBuild(ctx, inputs[i])) {
-          results[i] = std::move(*previous);
-          kept[i] = 1;
-        }
-      }
-      progress.Done(inputs[i].id, r.ok() ? (was_reused ? "reused" : "built") : "REJECTED");
-    }
-  };
-  int jobs = options.jobs > 0 ? options.jobs
-                              : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  jobs = std::min<int>(jobs, static_cast<int>(std::max<size_t>(1, inputs.size())));
-  std::vector<std::thread> pool;
-  for (int j = 0; j < jobs; ++j) pool.emplace_back(work);
-  for (auto& t : pool) t.join();
-
+  const Outcomes outcomes = BuildAll(*ctx, inputs);
   BuildSummary summary;
-  summary.topologies = inputs.size();
   std::vector<const TopologyInput*> ok_inputs;
   std::vector<mtc::v1::TopologyBuild> builds;
-  for (size_t i = 0; i < inputs.size(); ++i) {
-    if (!errors[i].empty()) {
-      summary.rejections.push_back(
-          {inputs[i].id, inputs[i].source.files.empty() ? "" : inputs[i].source.files.back(),
-           errors[i], kept[i] != 0});
-      if (!kept[i]) continue;
-    } else {
-      (reused[i] ? summary.reused : summary.built)++;
-    }
-    ok_inputs.push_back(&inputs[i]);
-    builds.push_back(*results[i]);
-  }
+  Tally(inputs, outcomes, &summary, &ok_inputs, &builds);
 
   // Splits, then each scenario.json (rewritten only when it changed) and the catalog.
-  auto split = AssignSplits(ok_inputs, builds, options);
   mtc::v1::ScenarioCatalog catalog;
-  for (auto& b : builds) {
-    for (auto& s : *b.mutable_scenarios()) {
-      s.set_split(split.at(b.topology_id()));
-      std::string path = (fs::path(options.out_dir) / s.dir() / kScenarioFile).string();
-      std::string json = ToJson(s);
-      auto current = ReadFile(path);
-      if (!current.ok() || *current != json) MTC_RETURN_IF_ERROR(WriteFileAtomic(path, json));
-      (s.split() == mtc::v1::SPLIT_TEST ? summary.test_scenarios : summary.train_scenarios)++;
-      *catalog.add_scenarios() = s;
-    }
-  }
-  std::set<std::string> built_topologies;
-  for (const auto& b : builds) built_topologies.insert(b.topology_id());
-  for (const auto& s : existing->scenarios()) {
-    if (built_topologies.count(s.topology_id())) continue;  // replaced by this run
-    *catalog.add_scenarios() = s;
-    ++summary.kept_from_catalog;
-  }
-  std::sort(catalog.mutable_scenarios()->begin(), catalog.mutable_scenarios()->end(),
-            [](const mtc::v1::Scenario& a, const mtc::v1::Scenario& b) { return a.id() < b.id(); });
-  catalog.set_built_with(std::string("mtc ") + kVersion + ", SUMO " + ctx.sumo_version);
-  catalog.set_built_unix_ms(std::chrono::duration_cast<std::chrono::milliseconds>(
-                                std::chrono::system_clock::now().time_since_epoch())
-                                .count());
-  summary.scenarios = static_cast<size_t>(catalog.scenarios_size());
-  const fs::path catalog_path = fs::path(options.out_dir) / kCatalogFile;
-  // The same entries as the catalog already there (every input rejected, or
-  // reused unchanged): the file stays byte-identical.
-  auto same_entries = [&] {
-    if (!fs::exists(catalog_path, ec) || existing->scenarios_size() != catalog.scenarios_size())
-      return false;
-    std::vector<std::string> a, b;
-    for (const auto& x : existing->scenarios()) a.push_back(x.SerializeAsString());
-    for (const auto& x : catalog.scenarios()) b.push_back(x.SerializeAsString());
-    std::sort(a.begin(), a.end());
-    std::sort(b.begin(), b.end());
-    return a == b;
-  };
-  if (same_entries()) {
-    summary.catalog_path = catalog_path.string();
-  } else if (catalog.scenarios_size() > 0 || fs::exists(catalog_path, ec)) {
-    MTC_RETURN_IF_ERROR(WriteCatalog(options.out_dir, catalog));
-    summary.catalog_path = catalog_path.string();
-  } else if (!out_existed) {
-    // Nothing was built: leave nothing behind (the lock file included).
-    fs::remove(fs::path(options.out_dir) / ".catalog.lock", ec);
-    fs::remove(options.out_dir, ec);
-  }
+  MTC_RETURN_IF_ERROR(AssembleCatalog(*ctx, ok_inputs, &builds, *existing, &summary, &catalog));
+  MTC_RETURN_IF_ERROR(WriteOrKeepCatalog(options, out_existed, *existing, catalog, &summary));
   summary.wall_s = Seconds(start);
   return summary;
 }
