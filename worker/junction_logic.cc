@@ -117,62 +117,47 @@ void FollowChain(const Connection& k,
   }
 }
 
-}  // namespace
+// The <request>s of one junction, by link index.
+struct Requests {
+  std::vector<std::string> response, foes;
+};
 
-double PolylineDistance(const std::vector<NetPoint>& a, const std::vector<NetPoint>& b) {
-  double best = 1e300;
-  for (const NetPoint& p : a) best = std::min(best, PointToPolyline(p, b));
-  for (const NetPoint& p : b) best = std::min(best, PointToPolyline(p, a));
-  return best;
-}
+// What Read takes from the <net> besides the lanes themselves.
+struct NetTables {
+  std::unordered_map<std::string, std::vector<NetPoint>> lane_shape;  // internal lanes
+  std::unordered_map<std::string, std::string> edge_to_node;  // normal edge -> its `to` junction
+  std::unordered_map<std::string, Requests> requests;         // by junction
+  // Internal lane -> its position in its junction's intLanes: the index of
+  // the link (of its <request>) it belongs to. Connections carry linkIndex
+  // only at signals, and there it is the signal's index.
+  std::unordered_map<std::string, int> int_lane_link;
+  // Connections by their from lane ("edge\tindex").
+  std::unordered_map<std::string, std::vector<Connection>> from_lane;
+  std::vector<Connection> normal;  // normal -> normal: one movement each
+  std::unordered_map<std::string, bool> ring_edge;
+};
 
-StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
-    const std::string& path, const JunctionLogicConfig& config) {
-  pugi::xml_document doc;
-  pugi::xml_parse_result parsed = doc.load_file(path.c_str());
+// Parses `path` into *doc; *net is its root, a <net>.
+Status LoadNet(const std::string& path, pugi::xml_document* doc, pugi::xml_node* net) {
+  pugi::xml_parse_result parsed = doc->load_file(path.c_str());
   if (!parsed) {
     if (parsed.status == pugi::status_file_not_found) return NotFound(path + ": no such file");
     return DataLoss(path + ": XML error at byte " + std::to_string(parsed.offset) + ": " +
                     parsed.description());
   }
-  pugi::xml_node net = doc.child("net");
-  if (!net) return InvalidArgument(path + ": root element is not <net> (not a SUMO network)");
+  *net = doc->child("net");
+  if (!*net) return InvalidArgument(path + ": root element is not <net> (not a SUMO network)");
+  return Status::Ok();
+}
 
-  auto logic = std::make_shared<JunctionLogic>();
-  std::unordered_map<std::string, std::vector<NetPoint>> lane_shape;
-  std::unordered_map<std::string, std::string> edge_to_node;
-  for (pugi::xml_node e : net.children("edge")) {
-    const std::string id = e.attribute("id").as_string();
-    const std::string function = e.attribute("function").as_string();
-    const bool internal = function == "internal";
-    if (!internal && !function.empty() && function != "normal") continue;
-    if (!internal) edge_to_node[id] = e.attribute("to").as_string();
-    bool first = true;
-    for (pugi::xml_node l : e.children("lane")) {
-      const std::string lane = l.attribute("id").as_string();
-      const double len = l.attribute("length").as_double();
-      logic->lane_length_[lane] = len;
-      if (logic->lane_index_.emplace(lane, static_cast<int>(logic->lane_index_.size())).second)
-        logic->lane_length_at_.push_back(len);
-      if (internal) lane_shape[lane] = mtc::scenarios::ParseShape(l.attribute("shape").as_string());
-      if (!internal && first) logic->edge_length_[id] = len;
-      first = false;
-    }
-  }
-  struct Requests {
-    std::vector<std::string> response, foes;
-  };
-  std::unordered_map<std::string, Requests> requests;
-  // Internal lane -> its position in its junction's intLanes: the index of
-  // the link (of its <request>) it belongs to. Connections carry linkIndex
-  // only at signals, and there it is the signal's index.
-  std::unordered_map<std::string, int> int_lane_link;
+// The <request>s and intLanes of every non-internal junction.
+void ReadJunctions(pugi::xml_node net, NetTables* t) {
   for (pugi::xml_node j : net.children("junction")) {
     if (std::strcmp(j.attribute("type").as_string(), "internal") == 0) continue;
     {
       std::istringstream is(j.attribute("intLanes").as_string());
       std::string lane;
-      for (int i = 0; is >> lane; ++i) int_lane_link.emplace(lane, i);
+      for (int i = 0; is >> lane; ++i) t->int_lane_link.emplace(lane, i);
     }
     Requests r;
     for (pugi::xml_node q : j.children("request")) {
@@ -185,11 +170,13 @@ StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
       r.response[index] = q.attribute("response").as_string();
       r.foes[index] = q.attribute("foes").as_string();
     }
-    requests[j.attribute("id").as_string()] = std::move(r);
+    t->requests[j.attribute("id").as_string()] = std::move(r);
   }
-  // Connections by their from lane ("edge\tindex").
-  std::unordered_map<std::string, std::vector<Connection>> from_lane;
-  std::vector<Connection> normal;
+}
+
+// The connections: those from internal lanes by their from lane, those from
+// a normal edge to a normal edge (known from the edges) as movements.
+void ReadConnections(pugi::xml_node net, NetTables* t) {
   for (pugi::xml_node c : net.children("connection")) {
     Connection k;
     k.from = c.attribute("from").as_string();
@@ -199,55 +186,110 @@ StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
     k.via = c.attribute("via").as_string();
     if (k.from.empty() || k.to.empty()) continue;
     if (k.from[0] == ':') {
-      from_lane[k.from + "\t" + k.from_lane_index].push_back(k);
-    } else if (k.to[0] != ':' && edge_to_node.count(k.from) && edge_to_node.count(k.to)) {
-      normal.push_back(k);  // normal -> normal: one movement
+      t->from_lane[k.from + "\t" + k.from_lane_index].push_back(k);
+    } else if (k.to[0] != ':' && t->edge_to_node.count(k.from) && t->edge_to_node.count(k.to)) {
+      t->normal.push_back(k);  // normal -> normal: one movement
     }
   }
+}
 
-  std::unordered_map<std::string, bool> ring_edge;
+// The edges of every <roundabout>.
+void ReadRoundabouts(pugi::xml_node net, NetTables* t) {
   for (pugi::xml_node r : net.children("roundabout")) {
     std::istringstream is(r.attribute("edges").as_string());
     std::string e;
-    while (is >> e) ring_edge[e] = true;
+    while (is >> e) t->ring_edge[e] = true;
   }
-  std::map<std::string, std::string> unguarded;  // junction -> reason (sorted, once each)
-  for (const Connection& k : normal) {
-    Movement m;
-    m.junction = edge_to_node[k.from];
-    m.from_edge = k.from;
-    m.to_edge = k.to;
-    m.from_lane = k.from + "_" + k.from_lane_index;
-    m.to_lane = k.to + "_" + k.to_lane_index;
-    m.ring = ring_edge.count(k.from) > 0 && ring_edge.count(k.to) > 0;
-    m.entry = ring_edge.count(k.from) == 0 && ring_edge.count(k.to) > 0;
-    if (k.via.empty()) {
-      unguarded.emplace(m.junction, m.junction + ": no internal lanes");
-      continue;
+}
+
+// The movement of normal connection `k` into *m: its lanes through the
+// junction, link index and right of way. False (the reason in *unguarded)
+// when there is no movement to guard; a movement without a <request> is
+// kept, its reason noted too.
+bool TraceMovement(const Connection& k, const NetTables& t,
+                   const std::unordered_map<std::string, double>& lane_length,
+                   std::map<std::string, std::string>* unguarded, Movement* m) {
+  m->junction = t.edge_to_node.at(k.from);  // normal connections have a known from edge
+  m->from_edge = k.from;
+  m->to_edge = k.to;
+  m->from_lane = k.from + "_" + k.from_lane_index;
+  m->to_lane = k.to + "_" + k.to_lane_index;
+  m->ring = t.ring_edge.count(k.from) > 0 && t.ring_edge.count(k.to) > 0;
+  m->entry = t.ring_edge.count(k.from) == 0 && t.ring_edge.count(k.to) > 0;
+  if (k.via.empty()) {
+    unguarded->emplace(m->junction, m->junction + ": no internal lanes");
+    return false;
+  }
+  FollowChain(k, t.lane_shape, lane_length, t.from_lane, m);
+  if (m->shape.empty()) {
+    unguarded->emplace(m->junction, m->junction + ": internal lane " + k.via + " has no shape");
+    return false;
+  }
+  for (const std::string& l : m->lanes) {
+    auto it = t.int_lane_link.find(l);
+    if (it != t.int_lane_link.end()) {
+      m->link_index = it->second;
+      break;
     }
-    FollowChain(k, lane_shape, logic->lane_length_, from_lane, &m);
-    if (m.shape.empty()) {
-      unguarded.emplace(m.junction, m.junction + ": internal lane " + k.via + " has no shape");
-      continue;
-    }
-    for (const std::string& l : m.lanes) {
-      auto it = int_lane_link.find(l);
-      if (it != int_lane_link.end()) {
-        m.link_index = it->second;
-        break;
-      }
-    }
-    auto rq = requests.find(m.junction);
-    if (m.link_index < 0 || rq == requests.end() ||
-        m.link_index >= static_cast<int>(rq->second.response.size()) ||
-        rq->second.response[m.link_index].empty()) {
-      unguarded.emplace(m.junction, m.junction + ": no <request> for link " +
-                                        std::to_string(m.link_index) +
+  }
+  auto rq = t.requests.find(m->junction);
+  if (m->link_index < 0 || rq == t.requests.end() ||
+      m->link_index >= static_cast<int>(rq->second.response.size()) ||
+      rq->second.response[m->link_index].empty()) {
+    unguarded->emplace(m->junction, m->junction + ": no <request> for link " +
+                                        std::to_string(m->link_index) +
                                         " (guarded by geometry, right of way unknown)");
-    } else {
-      const std::string& resp = rq->second.response[m.link_index];
-      m.has_priority = resp.find('1') == std::string::npos;
+  } else {
+    const std::string& resp = rq->second.response[m->link_index];
+    m->has_priority = resp.find('1') == std::string::npos;
+  }
+  return true;
+}
+
+}  // namespace
+
+double PolylineDistance(const std::vector<NetPoint>& a, const std::vector<NetPoint>& b) {
+  double best = 1e300;
+  for (const NetPoint& p : a) best = std::min(best, PointToPolyline(p, b));
+  for (const NetPoint& p : b) best = std::min(best, PointToPolyline(p, a));
+  return best;
+}
+
+StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
+    const std::string& path, const JunctionLogicConfig& config) {
+  pugi::xml_document doc;
+  pugi::xml_node net;
+  if (Status st = LoadNet(path, &doc, &net); !st.ok()) return st;
+
+  auto logic = std::make_shared<JunctionLogic>();
+  NetTables t;
+  for (pugi::xml_node e : net.children("edge")) {
+    const std::string id = e.attribute("id").as_string();
+    const std::string function = e.attribute("function").as_string();
+    const bool internal = function == "internal";
+    if (!internal && !function.empty() && function != "normal") continue;
+    if (!internal) t.edge_to_node[id] = e.attribute("to").as_string();
+    bool first = true;
+    for (pugi::xml_node l : e.children("lane")) {
+      const std::string lane = l.attribute("id").as_string();
+      const double len = l.attribute("length").as_double();
+      logic->lane_length_[lane] = len;
+      if (logic->lane_index_.emplace(lane, static_cast<int>(logic->lane_index_.size())).second)
+        logic->lane_length_at_.push_back(len);
+      if (internal)
+        t.lane_shape[lane] = mtc::scenarios::ParseShape(l.attribute("shape").as_string());
+      if (!internal && first) logic->edge_length_[id] = len;
+      first = false;
     }
+  }
+  ReadJunctions(net, &t);
+  ReadConnections(net, &t);
+  ReadRoundabouts(net, &t);
+
+  std::map<std::string, std::string> unguarded;  // junction -> reason (sorted, once each)
+  for (const Connection& k : t.normal) {
+    Movement m;
+    if (!TraceMovement(k, t, logic->lane_length_, &unguarded, &m)) continue;
     const int idx = static_cast<int>(logic->movements_.size());
     logic->between_[m.from_edge + "\t" + m.to_edge].push_back(idx);
     logic->from_lane_[m.from_lane + "\t" + m.to_edge].push_back(idx);
@@ -258,10 +300,10 @@ StatusOr<std::shared_ptr<const JunctionLogic>> JunctionLogic::Read(
       logic->lane_movement_.emplace(m.lanes[i], std::make_pair(idx, m.lane_start[i]));
     logic->movements_.push_back(std::move(m));
   }
-  for (auto& [junction, r] : requests) logic->foes_[junction] = r.foes;
+  for (auto& [junction, r] : t.requests) logic->foes_[junction] = r.foes;
   for (auto& [junction, reason] : unguarded) logic->unguarded_.push_back(reason);
 
-  for (auto& [junction, r] : requests) logic->responses_[junction] = r.response;
+  for (auto& [junction, r] : t.requests) logic->responses_[junction] = r.response;
   logic->BuildConflicts(config);
   return std::shared_ptr<const JunctionLogic>(std::move(logic));
 }
