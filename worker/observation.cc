@@ -24,16 +24,15 @@ constexpr double kMaxCells = 16384;
 
 ObservationBuilder::ObservationBuilder(ObservationConfig config) : config_(config) {}
 
-void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::vector<int>& egos,
-                               Eigen::MatrixXf* out) {
-  MTC_CHECK(config_.max_speed > 0, "ObservationConfig.max_speed must be positive");
-  const int dim = config_.dim();
-  out->resize(dim, static_cast<Eigen::Index>(egos.size()));
+void ObservationBuilder::Grid::CellOf(double x, double y, int64_t* cx, int64_t* cy) const {
+  *cx = static_cast<int64_t>(std::floor((x - min_x) * inv_cell));
+  *cy = static_cast<int64_t>(std::floor((y - min_y) * inv_cell));
+}
+
+// A dense grid over the vehicles' bounding box, kCellM cells unless that
+// would make more than kMaxCells.
+ObservationBuilder::Grid ObservationBuilder::GridOver(const std::vector<Kinematics>& all) {
   const size_t n = all.size();
-  // A dense grid over the vehicles' bounding box, column-major (cell = cx *
-  // ny + cy), filled by counting sort: the vehicles of one column between two
-  // rows are then one contiguous run of the sorted arrays, found without a
-  // search.
   double min_x = 0, min_y = 0, max_x = 0, max_y = 0;
   if (n > 0) {
     min_x = max_x = all[0].x;
@@ -48,23 +47,31 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
   double cell = kCellM;
   const double area_cells = (max_x - min_x + kCellM) * (max_y - min_y + kCellM) / (kCellM * kCellM);
   if (area_cells > kMaxCells) cell = kCellM * std::sqrt(area_cells / kMaxCells);
-  const double inv_cell = 1.0 / cell;
-  const auto cell_of = [min_x, min_y, inv_cell](double x, double y, int64_t* cx, int64_t* cy) {
-    *cx = static_cast<int64_t>(std::floor((x - min_x) * inv_cell));
-    *cy = static_cast<int64_t>(std::floor((y - min_y) * inv_cell));
-  };
-  int64_t nx = 1, ny = 1;
+  Grid grid;
+  grid.min_x = min_x;
+  grid.min_y = min_y;
+  grid.inv_cell = 1.0 / cell;
   if (n > 0) {
-    cell_of(max_x, max_y, &nx, &ny);
-    ++nx;
-    ++ny;
+    grid.CellOf(max_x, max_y, &grid.nx, &grid.ny);
+    ++grid.nx;
+    ++grid.ny;
   }
+  return grid;
+}
+
+// Headings and velocities of all vehicles, and the vehicles sorted by cell
+// (column-major, cell = cx * ny + cy) by counting sort: the vehicles of one
+// column between two rows are then one contiguous run of the sorted arrays,
+// found without a search.
+void ObservationBuilder::SortIntoGrid(const std::vector<Kinematics>& all, const Grid& grid) {
+  const size_t n = all.size();
+  const int64_t ny = grid.ny;
   vx_.resize(n);
   vy_.resize(n);
   fx_.resize(n);
   fy_.resize(n);
   cell_.resize(n);
-  start_.assign(static_cast<size_t>(nx * ny + 1), 0);
+  start_.assign(static_cast<size_t>(grid.nx * ny + 1), 0);
   for (size_t i = 0; i < n; ++i) {
     const double a = all[i].angle_deg * kDegToRad;
     fx_[i] = std::sin(a);
@@ -72,7 +79,7 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
     vx_[i] = all[i].speed * fx_[i];
     vy_[i] = all[i].speed * fy_[i];
     int64_t cx, cy;
-    cell_of(all[i].x, all[i].y, &cx, &cy);
+    grid.CellOf(all[i].x, all[i].y, &cx, &cy);
     cell_[i] = static_cast<int>(cx * ny + cy);
     ++start_[static_cast<size_t>(cell_[i]) + 1];
   }
@@ -91,76 +98,96 @@ void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::ve
     svy_[k] = vy_[i];
     sid_[k] = static_cast<int>(i);
   }
+}
 
+// Every other vehicle in ego e's front and rear regions into front_ and
+// rear_ (unsorted), scanning only the cells under the regions' bounding box.
+void ObservationBuilder::Gather(const std::vector<Kinematics>& all, const Grid& grid, int e) {
   const double lat_max = config_.lateral_m, front = config_.front_m, rear = config_.rear_m;
-  const double inv_lat = 1.0 / lat_max, inv_front = 1.0 / front;
-  const double inv_rear = 1.0 / rear, inv_v = 1.0 / config_.max_speed;
-  // Nearest first; equal distances in SUMO's vehicle order.
+  const int64_t nx = grid.nx, ny = grid.ny;
+  const double ex = all[e].x, ey = all[e].y;
+  const double fx = fx_[e], fy = fy_[e];  // forward
+  const double rx = fy, ry = -fx;         // right
+  const double evx = vx_[e], evy = vy_[e];
+  front_.clear();
+  rear_.clear();
+  // Bounding box of the region (ego frame [-lat_max, lat_max] x [-rear,
+  // front]) in network coordinates, widened by a millimetre for rounding.
+  constexpr double kEps = 1e-3;
+  const double x_lo = ex + std::min(-rear * fx, front * fx) - lat_max * std::abs(rx) - kEps;
+  const double x_hi = ex + std::max(-rear * fx, front * fx) + lat_max * std::abs(rx) + kEps;
+  const double y_lo = ey + std::min(-rear * fy, front * fy) - lat_max * std::abs(ry) - kEps;
+  const double y_hi = ey + std::max(-rear * fy, front * fy) + lat_max * std::abs(ry) + kEps;
+  int64_t cx_lo, cy_lo, cx_hi, cy_hi;
+  grid.CellOf(x_lo, y_lo, &cx_lo, &cy_lo);
+  grid.CellOf(x_hi, y_hi, &cx_hi, &cy_hi);
+  cx_lo = std::max<int64_t>(cx_lo, 0);
+  cy_lo = std::max<int64_t>(cy_lo, 0);
+  cx_hi = std::min<int64_t>(cx_hi, nx - 1);
+  cy_hi = std::min<int64_t>(cy_hi, ny - 1);
+  for (int64_t cx = cx_lo; cx <= cx_hi && cy_lo <= cy_hi; ++cx) {
+    const int end = start_[static_cast<size_t>(cx * ny + cy_hi + 1)];
+    for (int k = start_[static_cast<size_t>(cx * ny + cy_lo)]; k < end; ++k) {
+      const double px = sx_[k] - ex, py = sy_[k] - ey;
+      const double lat = px * rx + py * ry;
+      if (lat > lat_max || lat < -lat_max) continue;
+      const double lon = px * fx + py * fy;
+      if (lon > front || lon < -rear || sid_[k] == e) continue;
+      const double rvx = svx_[k] - evx, rvy = svy_[k] - evy;
+      Candidate c{px * px + py * py, sid_[k], lat, lon, rvx * rx + rvy * ry, rvx * fx + rvy * fy};
+      (lon >= 0 ? front_ : rear_).push_back(c);
+    }
+  }
+}
+
+// The k nearest of *c, nearest first; equal distances in SUMO's vehicle order.
+void ObservationBuilder::Nearest(std::vector<Candidate>* c, int k) {
   auto by_dist = [](const Candidate& a, const Candidate& b) {
     return a.dist2 < b.dist2 || (a.dist2 == b.dist2 && a.id < b.id);
   };
-  auto nearest = [&by_dist](std::vector<Candidate>* c, int k) {
-    if (static_cast<int>(c->size()) > k) {
-      std::partial_sort(c->begin(), c->begin() + k, c->end(), by_dist);
-      c->resize(k);
+  if (static_cast<int>(c->size()) > k) {
+    std::partial_sort(c->begin(), c->begin() + k, c->end(), by_dist);
+    c->resize(k);
+  } else {
+    std::sort(c->begin(), c->end(), by_dist);
+  }
+}
+
+// Writes `slots` slots of 4 floats from col on (missing ones `pad`); returns
+// the end of what it wrote.
+float* ObservationBuilder::FillSlots(float* col, const std::vector<Candidate>& c, int slots,
+                                     double inv_lat, double inv_lon, double inv_v, float pad) {
+  for (int s = 0; s < slots; ++s) {
+    if (s < static_cast<int>(c.size())) {
+      col[0] = Clip(c[s].lat * inv_lat);
+      col[1] = Clip(c[s].lon * inv_lon);
+      col[2] = Clip(c[s].vlat * inv_v);
+      col[3] = Clip(c[s].vlon * inv_v);
     } else {
-      std::sort(c->begin(), c->end(), by_dist);
+      col[0] = col[1] = col[2] = col[3] = pad;
     }
-  };
+    col += 4;
+  }
+  return col;
+}
+
+void ObservationBuilder::Build(const std::vector<Kinematics>& all, const std::vector<int>& egos,
+                               Eigen::MatrixXf* out) {
+  MTC_CHECK(config_.max_speed > 0, "ObservationConfig.max_speed must be positive");
+  const int dim = config_.dim();
+  out->resize(dim, static_cast<Eigen::Index>(egos.size()));
+  const Grid grid = GridOver(all);
+  SortIntoGrid(all, grid);
+
+  const double inv_lat = 1.0 / config_.lateral_m, inv_front = 1.0 / config_.front_m;
+  const double inv_rear = 1.0 / config_.rear_m, inv_v = 1.0 / config_.max_speed;
   for (size_t j = 0; j < egos.size(); ++j) {
-    const int e = egos[j];
-    const double ex = all[e].x, ey = all[e].y;
-    const double fx = fx_[e], fy = fy_[e];  // forward
-    const double rx = fy, ry = -fx;         // right
-    const double evx = vx_[e], evy = vy_[e];
-    front_.clear();
-    rear_.clear();
-    // Bounding box of the region (ego frame [-lat_max, lat_max] x [-rear,
-    // front]) in network coordinates, widened by a millimetre for rounding.
-    constexpr double kEps = 1e-3;
-    const double x_lo = ex + std::min(-rear * fx, front * fx) - lat_max * std::abs(rx) - kEps;
-    const double x_hi = ex + std::max(-rear * fx, front * fx) + lat_max * std::abs(rx) + kEps;
-    const double y_lo = ey + std::min(-rear * fy, front * fy) - lat_max * std::abs(ry) - kEps;
-    const double y_hi = ey + std::max(-rear * fy, front * fy) + lat_max * std::abs(ry) + kEps;
-    int64_t cx_lo, cy_lo, cx_hi, cy_hi;
-    cell_of(x_lo, y_lo, &cx_lo, &cy_lo);
-    cell_of(x_hi, y_hi, &cx_hi, &cy_hi);
-    cx_lo = std::max<int64_t>(cx_lo, 0);
-    cy_lo = std::max<int64_t>(cy_lo, 0);
-    cx_hi = std::min<int64_t>(cx_hi, nx - 1);
-    cy_hi = std::min<int64_t>(cy_hi, ny - 1);
-    for (int64_t cx = cx_lo; cx <= cx_hi && cy_lo <= cy_hi; ++cx) {
-      const int end = start_[static_cast<size_t>(cx * ny + cy_hi + 1)];
-      for (int k = start_[static_cast<size_t>(cx * ny + cy_lo)]; k < end; ++k) {
-        const double px = sx_[k] - ex, py = sy_[k] - ey;
-        const double lat = px * rx + py * ry;
-        if (lat > lat_max || lat < -lat_max) continue;
-        const double lon = px * fx + py * fy;
-        if (lon > front || lon < -rear || sid_[k] == e) continue;
-        const double rvx = svx_[k] - evx, rvy = svy_[k] - evy;
-        Candidate c{px * px + py * py, sid_[k], lat, lon, rvx * rx + rvy * ry, rvx * fx + rvy * fy};
-        (lon >= 0 ? front_ : rear_).push_back(c);
-      }
-    }
-    nearest(&front_, config_.front_slots);
-    nearest(&rear_, config_.rear_slots);
+    Gather(all, grid, egos[j]);
+    Nearest(&front_, config_.front_slots);
+    Nearest(&rear_, config_.rear_slots);
     float* col = out->col(static_cast<Eigen::Index>(j)).data();
-    auto fill = [&col, inv_lat, inv_v](const std::vector<Candidate>& c, int slots, double inv_lon,
-                                       float pad) {
-      for (int s = 0; s < slots; ++s) {
-        if (s < static_cast<int>(c.size())) {
-          col[0] = Clip(c[s].lat * inv_lat);
-          col[1] = Clip(c[s].lon * inv_lon);
-          col[2] = Clip(c[s].vlat * inv_v);
-          col[3] = Clip(c[s].vlon * inv_v);
-        } else {
-          col[0] = col[1] = col[2] = col[3] = pad;
-        }
-        col += 4;
-      }
-    };
-    fill(front_, config_.front_slots, inv_front, 1.0f);
-    fill(rear_, config_.rear_slots, inv_rear, -1.0f);
+    col = FillSlots(col, front_, config_.front_slots, inv_lat, inv_front, inv_v, 1.0f);
+    FillSlots(col, rear_, config_.rear_slots, inv_lat, inv_rear, inv_v, -1.0f);
   }
 }
 

@@ -95,6 +95,20 @@ class ObservationBuilder {
     int id;                       // index into `all` (tie-break: SUMO's order)
     double lat, lon, vlat, vlon;  // ego frame, not yet normalized
   };
+  // The dense grid over the vehicles' bounding box (cells cx in [0, nx), cy
+  // in [0, ny)).
+  struct Grid {
+    double min_x = 0, min_y = 0, inv_cell = 1;
+    int64_t nx = 1, ny = 1;
+    void CellOf(double x, double y, int64_t* cx, int64_t* cy) const;
+  };
+  // Phases of Build (observation.cc).
+  static Grid GridOver(const std::vector<Kinematics>& all);
+  void SortIntoGrid(const std::vector<Kinematics>& all, const Grid& grid);
+  void Gather(const std::vector<Kinematics>& all, const Grid& grid, int e);
+  static void Nearest(std::vector<Candidate>* c, int k);
+  static float* FillSlots(float* col, const std::vector<Candidate>& c, int slots, double inv_lat,
+                          double inv_lon, double inv_v, float pad);
   ObservationConfig config_;
   std::vector<int> cell_;          // grid cell of each vehicle
   std::vector<int> start_, fill_;  // first sorted index of each cell (+ the end); fill cursor
