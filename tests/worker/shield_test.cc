@@ -392,8 +392,9 @@ TEST(ShieldSiblings, AMovementMergesWithWhatItsParallelMovementMergesWith) {
   // h nearer the exit lane than e: not behind.
   EXPECT_FALSE(Shield::MergesFromBehind(logic, e, on("BC_0", -(logic.movements()[bc0].length - 1))));
   // h onto the other lane: not behind.
-  if (logic.movements()[logic.FromLane("BC_1", "CD")[0]].to_lane != logic.movements()[ac].to_lane)
+  if (logic.movements()[logic.FromLane("BC_1", "CD")[0]].to_lane != logic.movements()[ac].to_lane) {
     EXPECT_FALSE(Shield::MergesFromBehind(logic, e, on("BC_1", -1)));
+  }
   // e not inside yet: the rule does not apply.
   EXPECT_FALSE(Shield::MergesFromBehind(logic, on("AC_0", 5), on("BC_0", -1)));
 }
