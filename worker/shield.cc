@@ -209,7 +209,8 @@ void Shield::Plan(const std::vector<ShieldVehicle>& vehicles, double dt,
                   std::vector<ShieldDecision>* decisions) {
   decisions->assign(vehicles.size(), ShieldDecision());
   const std::vector<int> rvs = Collect(vehicles, decisions);
-  for (int i : Order(vehicles, rvs, dt)) Decide(vehicles, i, dt, &(*decisions)[i]);
+  MarkCommitted(vehicles, dt);
+  for (int i : Order(vehicles, rvs)) Decide(vehicles, i, dt, &(*decisions)[i]);
   // Following, for every acting RV (those with no junction ahead too).
   for (int i = 0; i < static_cast<int>(vehicles.size()); ++i) {
     ShieldDecision& d = (*decisions)[i];
@@ -346,9 +347,19 @@ std::vector<int> Shield::Collect(const std::vector<ShieldVehicle>& vehicles,
   return rvs;
 }
 
-// Phase 2: the order in which RVs are let go (the class comment).
+// Phase 2: which vehicles can no longer stop before their next crossing.
+void Shield::MarkCommitted(const std::vector<ShieldVehicle>& vehicles, double dt) {
+  committed_.assign(vehicles.size(), 0);
+  for (size_t i = 0; i < vehicles.size(); ++i) {
+    if (crossings_[i].empty()) continue;
+    const Crossing& c = crossings_[i].front();
+    committed_[i] = c.dist < 0 || !CanStop(vehicles[i], c.dist - config_.stop_buffer_m, dt);
+  }
+}
+
+// Phase 3: the order in which RVs are let go (the class comment).
 std::vector<int> Shield::Order(const std::vector<ShieldVehicle>& vehicles,
-                               const std::vector<int>& rvs, double dt) const {
+                               const std::vector<int>& rvs) const {
   struct Key {
     int committed;
     int off_ring;  // 0: on a roundabout ring (ring traffic goes before entering traffic)
@@ -361,8 +372,7 @@ std::vector<int> Shield::Order(const std::vector<ShieldVehicle>& vehicles,
   for (int i : rvs) {
     const ShieldVehicle& v = vehicles[i];
     const Crossing& c = crossings_[i].front();
-    const bool committed =
-        c.dist < 0 || !CanStop(v, c.dist - config_.stop_buffer_m, dt);
+    const bool committed = committed_[i] != 0;
     double t = TimeToCover(c.dist, v.speed, config_.accel, v.max_speed);
     bool ring = true, major = true;
     for (int m : c) {
@@ -386,7 +396,7 @@ std::vector<int> Shield::Order(const std::vector<ShieldVehicle>& vehicles,
   return out;
 }
 
-// Phase 3: RV i goes through its movements until one clashes with a holder
+// Phase 4: RV i goes through its movements until one clashes with a holder
 // (or has a full exit); there it is capped to stop, or, unable to, goes on.
 void Shield::Decide(const std::vector<ShieldVehicle>& vehicles, int i, double dt,
                     ShieldDecision* decision) {
@@ -410,17 +420,23 @@ void Shield::Decide(const std::vector<ShieldVehicle>& vehicles, int i, double dt
         double e_in, e_out;
         if (!Window(v, x.dist, cf.enter_m, cf.leave_m, config_.commit_accel, &e_in, &e_out))
           continue;
-        // Own window: it goes on accelerating (commit_accel) through the area.
+        // Own window: it goes on accelerating (commit_accel) through the area;
+        // against a holder that can no longer stop it opens at its earliest
+        // arrival (accel): the policy may well get it there that soon, and
+        // that holder cannot wait for it.
         e_out = std::max(e_in, TimeToCover(x.dist + cf.leave_m + config_.vehicle_length_m,
                                             v.speed, config_.commit_accel, v.max_speed));
+        const double e_in_earliest =
+            std::min(e_in, TimeToCover(x.dist + cf.enter_m, v.speed, config_.accel, v.max_speed));
         const double margin = cf.merge ? config_.merge_margin_s : config_.margin_s;
         for (const Holder& h : holders_[cf.other]) {
           if (h.vehicle == i || Behind(vehicles, h.vehicle, i)) continue;
+          const double own_in = committed_[h.vehicle] ? e_in_earliest : e_in;
           double f_in, f_out;
           if (!Window(vehicles[h.vehicle], h.dist, cf.other_enter_m, cf.other_leave_m,
                       config_.accel, &f_in, &f_out))
             continue;
-          if (e_in < f_out + margin && f_in < e_out + margin) {
+          if (own_in < f_out + margin && f_in < e_out + margin) {
             clash = true;
             blocker = h.vehicle;
             break;

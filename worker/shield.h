@@ -22,7 +22,9 @@
 // junction, or an RV let go that stood `held_steps` steps -- SUMO holds it --
 // holds nothing there: SUMO's speed mode 7 gives way to vehicles already
 // inside) (`merge_margin_s` where both end on one lane),
-// and its exit lane has room (not asked on the ring). Otherwise its speed command is capped so that
+// and its exit lane has room (not asked on the ring). Against a holder that
+// can no longer stop, the RV's own window opens at its earliest arrival
+// (`accel`), not at `commit_accel` (layer revision 3). Otherwise its speed command is capped so that
 // it can stop (planning with `decel`) before the movement, or before an
 // earlier one when there is no room to wait between them. An RV that can no
 // longer stop goes on (it holds its movements, and later RVs yield to it),
@@ -158,8 +160,9 @@ class Shield {
   // The phases of Plan.
   std::vector<int> Collect(const std::vector<ShieldVehicle>& vehicles,
                            std::vector<ShieldDecision>* decisions);
-  std::vector<int> Order(const std::vector<ShieldVehicle>& vehicles, const std::vector<int>& rvs,
-                         double dt) const;
+  void MarkCommitted(const std::vector<ShieldVehicle>& vehicles, double dt);
+  std::vector<int> Order(const std::vector<ShieldVehicle>& vehicles,
+                         const std::vector<int>& rvs) const;
   void Decide(const std::vector<ShieldVehicle>& vehicles, int i, double dt,
               ShieldDecision* decision);
   void Hold(int movement, int vehicle, double dist);
@@ -186,6 +189,7 @@ class Shield {
   std::vector<std::vector<Holder>> holders_;  // per movement
   std::vector<int> touched_;                  // movements with holders
   std::vector<int> lane_of_;                   // per vehicle: its lane's index (-1 unknown)
+  std::vector<char> committed_;  // per vehicle: cannot stop before its next crossing
   std::vector<double> standing_;  // per lane index: the nearest standing vehicle's position
   std::vector<int> standing_lanes_;  // lanes with a standing vehicle
   struct OnLane {

@@ -235,6 +235,43 @@ TEST_F(ShieldNet, StopsBeforeAFoeThatHasTheGapAndGoesWhenTheGapIsThere) {
   EXPECT_FALSE(d[0].yielding);
 }
 
+// Against a vehicle that can no longer stop before its crossing, an RV's own
+// window opens at its earliest arrival (accelerating at `accel`), not at the
+// gentle `commit_accel` it is assumed to go on with: the policy may drive it
+// there that fast. Scanned over the RV's distance at 2 m/s, with an HV 3 m
+// before its line at 13 m/s (committed) on the crossing road.
+TEST_F(ShieldNet, AgainstAVehicleThatCannotStopTheRvsEarliestArrivalCounts) {
+  const std::vector<std::string> ns = {"NC", "CS"}, we = {"WC", "CE"};
+  const ShieldConfig cfg;
+  Shield shield(*logic_, cfg);
+  const MovementConflict* cf = Conflict(Move("NC", "CS"), Move("WC", "CE"));
+  ASSERT_NE(cf, nullptr);
+  const double hv_from_end = 3, hv_speed = 13;
+  // When the HV has cleared the area (the shield's clearance estimate).
+  const double hv_out = (hv_from_end + cf->other_leave_m + cfg.vehicle_length_m) / hv_speed;
+  int yields_only_by_earliest = 0;
+  for (double from_end = 1; from_end <= 60; from_end += 0.5) {
+    std::vector<ShieldDecision> d;
+    std::vector<ShieldVehicle> v = {On(Logic(), "NC_0", from_end, 2, true, &ns),
+                                    On(Logic(), "WC_0", hv_from_end, hv_speed, false, &we)};
+    shield.Plan(v, 1.0, &d);
+    const double to_area = from_end + cf->enter_m;
+    const double earliest = Shield::TimeToCover(to_area, 2, cfg.accel, 13.89);
+    const double gentle = Shield::TimeToCover(to_area, 2, cfg.commit_accel, 13.89);
+    if (earliest < hv_out + cfg.margin_s - 0.05) {
+      // Close enough to meet it at full acceleration: held (where it can stop).
+      if (from_end - cfg.stop_buffer_m > 0.5) {
+        EXPECT_TRUE(d[0].yielding) << from_end << " m";
+      }
+      if (gentle >= hv_out + cfg.margin_s) ++yields_only_by_earliest;
+    } else if (earliest > hv_out + cfg.margin_s + 0.05) {
+      EXPECT_FALSE(d[0].yielding) << from_end << " m: it cannot be there before the HV is gone";
+    }
+  }
+  // Distances where the gentle window alone would have let it go.
+  EXPECT_GT(yields_only_by_earliest, 0);
+}
+
 TEST_F(ShieldNet, OfTwoRvsThatWouldMeetExactlyOneGoes) {
   const std::vector<std::string> ns = {"NC", "CS"}, we = {"WC", "CE"};
   Shield shield(*logic_, ShieldConfig());
